@@ -13,8 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
+
+from . import _validate as V
+from . import kernels
 
 __all__ = [
     "LEVANT_LAMBDAS",
@@ -115,73 +117,6 @@ def third_order_gains(L: float = 1.0, lambdas=(SECTION_VI["a3"], SECTION_VI["a2"
     return nonrecursive_gains(lambdas, L)
 
 
-@numba.njit(cache=True)
-def _sign(e):
-    return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-
-
-@numba.njit(cache=True)
-def _sgnpow(e, p):
-    """sign(e) |e|^p, the building block of every sliding-mode correction."""
-    if e > 0.0:
-        return e**p
-    if e < 0.0:
-        return -((-e) ** p)
-    return 0.0
-
-
-@numba.njit(cache=True)
-def _root(a, den):
-    """a**(1/den) for a >= 0 through sqrt/cbrt where den allows it (pow is the hot spot)."""
-    if den == 2:
-        return math.sqrt(a)
-    if den == 3:
-        return np.cbrt(a)
-    if den == 4:
-        return math.sqrt(math.sqrt(a))
-    if den == 6:
-        return np.cbrt(math.sqrt(a))
-    return a ** (1.0 / den)
-
-
-@numba.njit(cache=True)
-def _implicit_solve(r, c):
-    """Solve e + sum_(i<n) c_i |e|^((n-i)/(n+1)) sign(e) + c_n Sgn(e) ∋ r for e (c_i >= 0).
-
-    The left side is a maximal monotone map of e, so the solution is unique: e = 0 with the Sgn
-    selection sigma = r / c_n when |r| <= c_n; otherwise, with w = |e|^(1/(n+1)), the increasing
-    convex polynomial w^(n+1) + sum c_i w^(n-i) = |r| - c_n is solved by Newton's method from the
-    right (monotone convergence). Returns (e, sigma).
-    """
-    n = c.size - 1
-    cn = c[n]
-    if abs(r) <= cn:
-        return 0.0, (r / cn if cn > 0.0 else 0.0)
-    target = abs(r) - cn
-    s = 1.0 if r > 0.0 else -1.0
-    if n == 1:
-        # super-twisting: w^2 + c0 w = target, closed form (Brogliato, Polyakov & Efimov 2020)
-        w = 0.5 * (math.sqrt(c[0] * c[0] + 4.0 * target) - c[0])
-        return s * w * w, s
-    w = target ** (1.0 / (n + 1))  # p(w) >= 0 here: Newton from the right of the root
-    for _ in range(100):
-        p = w ** (n + 1) - target
-        dp = (n + 1) * w**n
-        for i in range(n):
-            p += c[i] * w ** (n - i)
-            dp += c[i] * (n - i) * w ** (n - i - 1)
-        if dp <= 0.0:
-            break
-        step = p / dp
-        w -= step
-        if w <= 0.0:
-            w = 0.0
-            break
-        if abs(step) <= 1e-16 * w:
-            break
-    return s * w ** (n + 1), s
-
-
 def deadbeat_weights(order: int, chain: str = "exact") -> np.ndarray:
     """Shapes W of the implicit corrections: z_m += sum_(i >= m) W[m, i] h^(i-m+1) k_i phi_i.
 
@@ -233,92 +168,6 @@ def deadbeat_weights(order: int, chain: str = "exact") -> np.ndarray:
     return W
 
 
-@numba.njit(cache=True)
-def _implicit_step(pred, y_new, k, W, dt, z, c, hp):
-    """One implicit correction: z = pred + Psi (k * phi(e+)), e+ = y_new - z[0]; returns sigma.
-
-    ``c`` (n + 1) and ``hp`` (n + 2) are work arrays (no allocation in the time-stepping loops).
-    """
-    n = k.size - 1
-    hp[0] = 1.0
-    for s_ in range(1, n + 2):
-        hp[s_] = hp[s_ - 1] * dt
-    for i in range(n + 1):
-        c[i] = W[0, i] * hp[i + 1] * k[i]
-    e, sig = _implicit_solve(y_new - pred[0], c)
-    ae = abs(e)
-    se = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-    for m_ in range(n + 1):
-        acc = pred[m_]
-        for i in range(m_, n + 1):
-            phi = sig if i == n else se * ae ** ((n - i) / (n + 1.0))
-            acc += W[m_, i] * hp[i - m_ + 1] * k[i] * phi
-        z[m_] = acc
-    return sig
-
-
-@numba.njit(cache=True)
-def _differentiate_implicit(y, dt, k, W, out):
-    # exact integrator chain as predictor (Taylor), implicit set-valued correction (deadbeat shapes)
-    n = k.size - 1
-    tc = np.empty(n + 1)
-    tc[0] = 1.0
-    for s_ in range(1, n + 1):
-        tc[s_] = tc[s_ - 1] * dt / s_
-    z = np.zeros(n + 1)
-    z[0] = y[0]
-    pred = np.empty(n + 1)
-    cw = np.empty(n + 1)
-    hw = np.empty(n + 2)
-    for i in range(n + 1):
-        out[0, i] = z[i]
-    for j in range(1, y.size):
-        for i in range(n + 1):
-            acc = 0.0
-            for s_ in range(0, n - i + 1):
-                acc += tc[s_] * z[i + s_]
-            pred[i] = acc
-        _implicit_step(pred, y[j], k, W, dt, z, cw, hw)
-        for i in range(n + 1):
-            out[j, i] = z[i]
-    return out
-
-
-@numba.njit(cache=True)
-def _differentiate(y, dt, k, taylor, out):
-    n = k.size - 1
-    z = np.zeros(n + 1)
-    z[0] = y[0]
-    corr = np.empty(n + 1)
-    # Taylor coefficients dt^s / s! of the free integrator chain (Livne & Levant)
-    tc = np.empty(n + 1)
-    tc[0] = 1.0
-    for s in range(1, n + 1):
-        tc[s] = tc[s - 1] * dt / s
-    for j in range(y.size):
-        for i in range(n + 1):
-            out[j, i] = z[i]
-        e = y[j] - z[0]
-        se = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-        # one root per sample: |e|^((n-i)/(n+1)) = r^(n-i), built from the top level down
-        r = _root(abs(e), n + 1)
-        pw = se * dt
-        for i in range(n, -1, -1):
-            corr[i] = k[i] * pw
-            pw *= r
-        if taylor:
-            for i in range(n + 1):
-                acc = z[i] + corr[i]
-                for s in range(1, n - i + 1):
-                    acc += tc[s] * z[i + s]
-                z[i] = acc  # z[i + s] for s >= 1 are not yet updated
-        else:
-            for i in range(n):
-                z[i] += dt * z[i + 1] + corr[i]
-            z[n] += corr[n]
-    return out
-
-
 def differentiate(y, dt, *, order=2, L=1.0, lambdas=None, scheme="euler"):
     """Robust exact differentiator of a sampled signal (Levant, ref. [14]), compiled.
 
@@ -341,7 +190,7 @@ def differentiate(y, dt, *, order=2, L=1.0, lambdas=None, scheme="euler"):
         same corrections with the Taylor terms of the integrator chain (Livne & Levant, Automatica
         2014, "Proper discretization of homogeneous differentiators"); "implicit": the exact
         (zero-order-hold) chain with the corrections evaluated at the new sample and the sign taken
-        set-valued, solved per sample by :func:`_implicit_solve` (after Acary & Brogliato, Systems
+        set-valued, solved per sample by :func:`stewart.kernels.implicit_solve` (after Acary & Brogliato, Systems
         & Control Letters 2010, and Mojallizadeh, Brogliato & Acary, IJRNC 2021), with the
         correction shapes of :func:`deadbeat_weights`. Exact on polynomials of degree <= order
         after convergence, no chattering; its row j uses y[0..j] (the explicit schemes' row j uses
@@ -381,18 +230,8 @@ def differentiate(y, dt, *, order=2, L=1.0, lambdas=None, scheme="euler"):
     k = nonrecursive_gains(lam, L)
     out = np.empty((y.size, int(order) + 1))
     if scheme == "implicit":
-        return _differentiate_implicit(y, dt, k, deadbeat_weights(int(order), "exact"), out)
-    return _differentiate(y, dt, k, scheme == "taylor", out)
-
-
-@numba.njit(cache=True)
-def _lowpass(z, dt, tau, out):
-    s = np.zeros(z.shape[1])
-    for j in range(z.shape[0]):
-        for c in range(z.shape[1]):
-            out[j, c] = s[c]
-            s[c] += dt / tau * (z[j, c] - s[c])
-    return out
+        return kernels.differentiate_implicit(y, dt, k, deadbeat_weights(int(order), "exact"), out)
+    return kernels.differentiate_explicit(y, dt, k, scheme == "taylor", out)
 
 
 def lowpass(z, dt, tau=None):
@@ -421,7 +260,7 @@ def lowpass(z, dt, tau=None):
     tau = math.sqrt(dt) if tau is None else float(tau)
     if not math.isfinite(tau) or tau <= dt:
         raise ValueError(f"tau must be a finite number > dt = {dt}, got {tau!r}")
-    out = _lowpass(zz, dt, tau, np.empty_like(zz))
+    out = kernels.lowpass(zz, dt, tau, np.empty_like(zz))
     return out.ravel() if flat else out
 
 

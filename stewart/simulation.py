@@ -1,43 +1,83 @@
 """The closed loop of Sections III-VI: plant, both observers, the filter (12) and the control (6), (30).
 
-One public entry point, :func:`simulate`, returns a :class:`Trajectory`. The time-stepping loop is
-compiled with Numba (``cache=True``); memory is proportional to the recorded samples.
+:func:`simulate` (the linear plant (2)) and :func:`simulate_nonlinear` (the constrained Lagrangian
+plant) take the same keywords and return a :class:`Trajectory`. Both validate their arguments once
+into a frozen :class:`RunSpec`, hand the compiled loop (:func:`stewart.kernels.closed_loop`) its
+arguments through :meth:`RunSpec.kernel_inputs`, and end in the same tail.
+
+Memory is that of the records: the wind and the noise are evaluated inside the loop (or, for a
+user's callable or array, one chunk of :data:`CHUNK` steps at a time), and a run whose records
+would exceed the memory budget is refused before it starts.
 """
 from __future__ import annotations
 
 import math
+import os
+import warnings
 from dataclasses import dataclass, field
+from typing import Callable
 
-import numba
 import numpy as np
 
+from . import _validate as V
+from . import kernels
+from .disturbances import SinusoidalWind, UniformNoise, paper_wind
 from .model import LinearModel, to_seconds
-# Numba's on-disk cache checks only this file's timestamp: after editing the njit helpers of
-# observers.py, clear __pycache__ (or touch this file) so _closed_loop recompiles against them.
-from .observers import _implicit_step, _sgnpow, _sign, deadbeat_weights, second_order_gains, third_order_gains
 
-__all__ = ["simulate", "simulate_nonlinear", "Trajectory", "SimulationDiverged", "paper_wind", "X0_PAPER", "SCHEMES"]
-
-_W2 = deadbeat_weights(1, "euler")
-_W3 = deadbeat_weights(2, "euler")
+__all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
+           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "CHUNK", "RECORD_BYTES", "memory_budget"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
-SCHEMES = ("euler", "implicit")
+#: Discretizations of the closed loop (:func:`simulate`'s ``scheme``).
+LOOP_SCHEMES = ("euler", "implicit")
+#: Which observer feeds the control.
 FEEDBACK = ("third", "second")
-#: A state (plant or observer) beyond this magnitude counts as divergence.
-BLOWUP = 1e6
+BLOWUP = kernels.BLOWUP
+#: Steps per call of the compiled loop when a wind or noise is a user's callable or array.
+CHUNK = 1 << 16
+#: Widths of the recorded arrays, in the order of :class:`stewart.kernels.Records`.
+RECORD_WIDTHS = (6, 3, 3, 2, 6, 3, 3, 6, 3)
+#: Bytes per recorded sample: t and the records.
+RECORD_BYTES = 8 * (1 + sum(RECORD_WIDTHS))
 
 
 class SimulationDiverged(RuntimeError):
-    """The closed loop blew up: the message says at which time and in which state."""
+    """The closed loop blew up: the message says at which time and in which state.
+
+    Attributes
+    ----------
+    t : float
+        Normalized time of the divergence.
+    t_seconds : float
+    state : str
+        What diverged (``"plant state x"``, ...).
+    index : int
+        Index of the state component, -1 when it does not apply.
+    """
+
+    def __init__(self, message, *, t=math.nan, t_seconds=math.nan, state="", index=-1):
+        super().__init__(message)
+        self.t, self.t_seconds, self.state, self.index = t, t_seconds, state, index
 
 
-def paper_wind(t):
-    """w_x = w_y = 0.1 + 0.5 sin(t) (Section VI), t normalized; shape (n, 2)."""
-    t = np.asarray(t, dtype=float)
-    w = 0.1 + 0.5 * np.sin(t)
-    return np.stack([w, w], axis=-1)
+def memory_budget() -> int:
+    """Default record budget of a run [bytes]: ``STEWART_MEMORY_BUDGET``, else half the available memory."""
+    env = os.environ.get("STEWART_MEMORY_BUDGET")
+    if env:
+        return V.integer("STEWART_MEMORY_BUDGET", int(float(env)), minimum=1)
+    avail = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    avail = int(line.split()[1]) * 1024
+                    break
+    except OSError:
+        pass
+    if avail is None:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return avail // 2
 
 
 @dataclass(frozen=True)
@@ -53,7 +93,8 @@ class Trajectory:
     u : ndarray (n, 3)
         Applied control u = u0 + u1 over [t_k, t_k + dt).
     g : ndarray (n, 3)
-        True perturbation (g1, g2, g3) (rows 2, 4, 6 of g(w, x), eq. (4)).
+        True perturbation (g1, g2, g3) (rows 2, 4, 6 of g(w, x), eq. (4)); for the nonlinear plant,
+        everything the linear model does not predict.
     w : ndarray (n, 2)
         Wind (w_x, w_y).
     xhat_second, z_second : ndarray (n, 6), (n, 3)
@@ -63,7 +104,9 @@ class Trajectory:
     xhat_third, z_third : ndarray (n, 6), (n, 3)
         Observer (14) and its perturbation estimate (17).
     settings : dict
-        The arguments of the run (dt, L, gains, tau, ...).
+        The arguments of the run (dt, L, gains, tau, ...), plain values.
+    spec : RunSpec
+        The validated run itself.
     """
 
     t: np.ndarray
@@ -77,6 +120,7 @@ class Trajectory:
     xhat_third: np.ndarray
     z_third: np.ndarray
     settings: dict = field(default_factory=dict)
+    spec: "RunSpec | None" = field(default=None, repr=False, compare=False)
 
     @property
     def t_seconds(self) -> np.ndarray:
@@ -84,413 +128,361 @@ class Trajectory:
         return to_seconds(self.t, self.settings.get("params"))
 
     @property
-    def dt(self) -> float:
+    def sample_dt(self) -> float:
+        """Spacing of the recorded samples: the step dt times ``record_every`` (normalized time)."""
         return float(self.settings["dt"]) * int(self.settings["record_every"])
 
-
-@numba.njit(cache=True, inline="always")
-def _control(K, Bpinv, xs, xt, zf, zt, compensate, feedback_third, u):
-    """Eqs. (6), (30): u = K xhat - B^+ zhat (the compensation only when ``compensate``)."""
-    for i in range(3):
-        acc = 0.0
-        for c in range(6):
-            acc += K[i, c] * (xt[c] if feedback_third else xs[c])
-        if compensate:
-            for c in range(3):
-                acc -= Bpinv[i, c] * (zt[c] if feedback_third else zf[c])
-        u[i] = acc
+    @property
+    def dt(self) -> float:
+        """Deprecated alias of :attr:`sample_dt` (it was never the step; use ``settings["dt"]``)."""
+        warnings.warn("Trajectory.dt is the spacing of the records, not the step: use Trajectory.sample_dt "
+                      "(or settings['dt'] for the step); the alias goes in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return self.sample_dt
 
 
-@numba.njit(cache=True, inline="always")
-def _record(r, x, u, g, xs, zf, zeq, xt, zt, rec_x, rec_u, rec_g, rec_xs, rec_zs, rec_zeq, rec_xt, rec_zt):
-    for i in range(6):
-        rec_x[r, i] = x[i]
-        rec_xs[r, i] = xs[i]
-        rec_xt[r, i] = xt[i]
-    for j in range(3):
-        rec_u[r, j] = u[j]
-        rec_g[r, j] = g[2 * j + 1]
-        rec_zs[r, j] = zf[j]
-        rec_zeq[r, j] = zeq[j]
-        rec_zt[r, j] = zt[j]
+def _interleave(triplets):
+    """Round-robin over the destinations: the first term of every row, then the second, ...
+
+    Consecutive updates of one row wait on each other through memory; interleaved, the rows'
+    chains overlap. Each row still sums its terms in column order, so the numbers do not change.
+    """
+    rank, seen = [], {}
+    for t in triplets:
+        rank.append(seen.get(t[0], 0))
+        seen[t[0]] = rank[-1] + 1
+    return [t for _, _, t in sorted(zip(rank, range(len(triplets)), triplets))]
 
 
-@numba.njit(cache=True, inline="always")
-def _observers_step(A, B, y, ynew, u, xs, xt, zf, zt, zeq, ks, kt, tau, dt, implicit, W2, W3,
-                    dxs, dxt, dzt, pred2, pred3, z2, z3, cw, hw):
-    """Advance both observers and the filter (12) by one step (Euler: all at step k; implicit:
-    the chain's Euler predictor and one implicit correction at the new measurement ``ynew``).
-    The last nine arguments are work arrays allocated once per run."""
-    for j in range(3):
-        p = 2 * j
-        v = p + 1
-        # known term F_j: measured positions, estimated velocities, applied input
-        Fs = 0.0
-        Ft = 0.0
-        for c in range(3):
-            Fs += A[v, 2 * c] * y[c] + A[v, 2 * c + 1] * xs[2 * c + 1] + B[v, c] * u[c]
-            Ft += A[v, 2 * c] * y[c] + A[v, 2 * c + 1] * xt[2 * c + 1] + B[v, c] * u[c]
-        dxs[v] = Fs
-        dxt[v] = Ft
-        if not implicit:
-            es = y[j] - xs[p]
-            dxs[p] = xs[v] + ks[0] * _sgnpow(es, 0.5)
-            dxs[v] = Fs + zeq[j]
-            et = y[j] - xt[p]
-            dxt[p] = xt[v] + kt[0] * _sgnpow(et, 2.0 / 3.0)
-            dxt[v] = Ft + kt[1] * _sgnpow(et, 1.0 / 3.0) + zt[j]
-            dzt[j] = kt[2] * _sign(et)
-    for j in range(3):
-        zf[j] += dt / tau * (zeq[j] - zf[j])
-    if implicit:
-        for j in range(3):
-            p = 2 * j
-            v = p + 1
-            pred2[0] = xs[p] + dt * xs[v]
-            pred2[1] = xs[v] + dt * dxs[v]
-            sig = _implicit_step(pred2, ynew[j], ks, W2, dt, z2, cw[:2], hw[:3])
-            xs[p] = z2[0]
-            xs[v] = z2[1]
-            zeq[j] = ks[1] * sig
-            pred3[0] = xt[p] + dt * xt[v]
-            pred3[1] = xt[v] + dt * (dxt[v] + zt[j])
-            pred3[2] = zt[j]
-            _implicit_step(pred3, ynew[j], kt, W3, dt, z3, cw[:3], hw[:4])
-            xt[p] = z3[0]
-            xt[v] = z3[1]
-            zt[j] = z3[2]
+def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: bool = True,
+                plant: str = "linear", lanes: int = 1) -> kernels.LinearMaps:
+    """One step's linear algebra as triplets of the loop's array V (:class:`stewart.kernels.LinearMaps`).
+
+    * control: u = K xhat - B^+ zhat (eqs. (6), (30)), the estimates of the ``feedback`` observer,
+      the compensation only when ``compensate``;
+    * plant, ``"linear"``: g = Gw w + w_x Gwx0 x + w_y Gwx1 x (eq. (4)) and dx = A x + B u + g
+      (eq. (2)); ``"nonlinear"``: g -= A x + B u (the nonlinear plant sets dx and g = dx first);
+    * known terms: F_j = (A xhat + B u)_(2j) with measured positions and each observer's
+      estimated velocities (the common part, then each observer's velocity terms).
+
+    Only non-zero entries are kept; rows are stored as offsets row * lanes into the loop's flat V.
+    """
+    R = kernels.STATE_ROWS
+    one = R["one"]
+    xh, zh = ((R["xhat_third"], R["z_third"]) if feedback == "third" else (R["xhat_second"], R["z_second"]))
+    A, B = np.asarray(model.A, float), np.asarray(model.B, float)
+
+    def block(M, dst0, src0, scale=one, dst_step=1, src_step=1, sign=1.0):
+        M = np.asarray(M, dtype=float)
+        r, c = np.nonzero(M)
+        return [(dst0 + dst_step * i, src0 + src_step * j, scale, sign * M[i, j]) for i, j in zip(r, c)]
+
+    control = block(K, R["u"], xh)
+    if compensate:
+        control += block(np.linalg.pinv(model.channel_input()), R["u"], zh, sign=-1.0)
+    if plant == "linear":
+        wind = [t for dst in (R["g"], R["dx"]) for M, scale in ((model.Gwx[0], R["w"]), (model.Gwx[1], R["w"] + 1))
+                for t in block(M, dst, R["x"], scale)]
+        rest = [t for dst in (R["g"], R["dx"]) for t in block(model.Gw, dst, R["w"])]
+        rest += block(A, R["dx"], R["x"]) + block(B, R["dx"], R["u"])
+    elif plant == "nonlinear":
+        wind = []
+        rest = block(A, R["g"], R["x"], sign=-1.0) + block(B, R["g"], R["u"], sign=-1.0)
     else:
-        for i in range(6):
-            xs[i] += dt * dxs[i]
-            xt[i] += dt * dxt[i]
-        for j in range(3):
-            zt[j] += dt * dzt[j]
+        raise ValueError(f"plant must be 'linear' or 'nonlinear', got {plant!r}")
+    known = block(A[1::2, 0::2], R["F_second"], R["y"]) + block(B[1::2], R["F_second"], R["u"])
+    own = (block(A[1::2, 1::2], R["F_second"], R["xhat_second"] + 1, src_step=2)
+           + block(A[1::2, 1::2], R["F_third"], R["xhat_third"] + 1, src_step=2))
+    ranges = tuple(_interleave(r) for r in (control, wind, rest, known, own))  # the order of kernels.MAP_*
+    triplets = [t for r in ranges for t in r]
+    bounds = np.cumsum([0] + [len(r) for r in ranges])
+    cols = list(zip(*triplets)) if triplets else [(), (), (), ()]
+    offsets = [np.array(c, dtype=np.uint64) * np.uint64(lanes) for c in cols[:3]]
+    return kernels.LinearMaps(dst=offsets[0], src=offsets[1], scale=offsets[2], vals=np.array(cols[3], dtype=float),
+                              bounds=bounds.astype(np.uint64))
 
 
-@numba.njit(cache=True, inline="always")
-def _blown_up(x, xs, xt):
-    for i in range(6):
-        if not (abs(x[i]) <= 1e6):
-            return 1, i
-        if not (abs(xs[i]) <= 1e6):
-            return 2, i
-        if not (abs(xt[i]) <= 1e6):
-            return 3, i
-    return 0, -1
+@dataclass(frozen=True, eq=False)
+class RunSpec:
+    """One closed-loop run, validated: the engine's settings, matrices and inputs.
 
+    Built by :meth:`build` (which every simulation entry point calls with its keywords);
+    :meth:`kernel_inputs` gives the compiled loop its arguments. Frozen: a spec never changes
+    after its checks passed.
 
-@numba.njit(cache=True)
-def _closed_loop(A, B, Gw, Gwx, K, Bpinv, x0, wind, dt, nsteps, every, ks, kt, tau,
-                 compensate, feedback_third, rec_x, rec_u, rec_g, rec_xs, rec_zs, rec_zeq, rec_xt, rec_zt,
-                 implicit, noise, W2, W3):
-    """The whole loop with the linear plant (2); returns (status, k, index).
-
-    Euler: every right-hand side at step k. Implicit: the plant steps (Euler), then each observer
-    takes the Euler predictor of its own chain and one implicit correction from y at k + 1.
-    ``noise`` (n + 1, 3) is added to the measured y (a single zero row means none).
-    """
-    x = x0.copy()
-    xs = np.zeros(6)
-    xt = np.zeros(6)
-    for j in range(3):
-        xs[2 * j] = x0[2 * j]
-        xt[2 * j] = x0[2 * j]
-    zf = np.zeros(3)
-    zt = np.zeros(3)
-    zeq = np.zeros(3)
-    u = np.zeros(3)
-    g = np.zeros(6)
-    dx = np.zeros(6)
-    y = np.zeros(3)
-    ynew = np.zeros(3)
-    dxs, dxt, dzt, pred2, pred3, z2, z3, cw, hw = (np.zeros(6), np.zeros(6), np.zeros(3), np.zeros(2), np.zeros(3),
-                                                   np.zeros(2), np.zeros(3), np.zeros(4), np.zeros(5))
-    has_noise = noise.shape[0] > 1
-    r = 0
-    for k in range(nsteps + 1):
-        wx = wind[k, 0]
-        wy = wind[k, 1]
-        for j in range(3):
-            y[j] = x[2 * j] + (noise[k, j] if has_noise else 0.0)
-        _control(K, Bpinv, xs, xt, zf, zt, compensate, feedback_third, u)
-        # perturbation (4)
-        for i in range(6):
-            acc = Gw[i, 0] * wx + Gw[i, 1] * wy
-            for c in range(6):
-                acc += (wx * Gwx[0, i, c] + wy * Gwx[1, i, c]) * x[c]
-            g[i] = acc
-        if not implicit:
-            for j in range(3):
-                zeq[j] = ks[1] * _sign(y[j] - xs[2 * j])
-        if k % every == 0:
-            _record(r, x, u, g, xs, zf, zeq, xt, zt, rec_x, rec_u, rec_g, rec_xs, rec_zs, rec_zeq, rec_xt, rec_zt)
-            r += 1
-        if k == nsteps:
-            break
-        # plant (2)
-        for i in range(6):
-            acc = g[i]
-            for c in range(6):
-                acc += A[i, c] * x[c]
-            for c in range(3):
-                acc += B[i, c] * u[c]
-            dx[i] = acc
-        for i in range(6):
-            x[i] += dt * dx[i]
-        for j in range(3):
-            ynew[j] = x[2 * j] + (noise[k + 1, j] if has_noise else 0.0)
-        # The body of _observers_step, written out: calling it here (even with inline="always")
-        # measured 1.94x the C baseline per step against 0.99x written out (make bench).
-        for j in range(3):
-            p = 2 * j
-            v = p + 1
-            # known term F_j: measured positions, estimated velocities, applied input
-            Fs = 0.0
-            Ft = 0.0
-            for c in range(3):
-                Fs += A[v, 2 * c] * y[c] + A[v, 2 * c + 1] * xs[2 * c + 1] + B[v, c] * u[c]
-                Ft += A[v, 2 * c] * y[c] + A[v, 2 * c + 1] * xt[2 * c + 1] + B[v, c] * u[c]
-            dxs[v] = Fs
-            dxt[v] = Ft
-            if not implicit:
-                es = y[j] - xs[p]
-                dxs[p] = xs[v] + ks[0] * _sgnpow(es, 0.5)
-                dxs[v] = Fs + zeq[j]
-                et = y[j] - xt[p]
-                dxt[p] = xt[v] + kt[0] * _sgnpow(et, 2.0 / 3.0)
-                dxt[v] = Ft + kt[1] * _sgnpow(et, 1.0 / 3.0) + zt[j]
-                dzt[j] = kt[2] * _sign(et)
-        for j in range(3):
-            zf[j] += dt / tau * (zeq[j] - zf[j])
-        if implicit:
-            for j in range(3):
-                p = 2 * j
-                v = p + 1
-                pred2[0] = xs[p] + dt * xs[v]
-                pred2[1] = xs[v] + dt * dxs[v]
-                sig = _implicit_step(pred2, ynew[j], ks, W2, dt, z2, cw[:2], hw[:3])
-                xs[p] = z2[0]
-                xs[v] = z2[1]
-                zeq[j] = ks[1] * sig
-                pred3[0] = xt[p] + dt * xt[v]
-                pred3[1] = xt[v] + dt * (dxt[v] + zt[j])
-                pred3[2] = zt[j]
-                _implicit_step(pred3, ynew[j], kt, W3, dt, z3, cw[:3], hw[:4])
-                xt[p] = z3[0]
-                xt[v] = z3[1]
-                zt[j] = z3[2]
-        else:
-            for i in range(6):
-                xs[i] += dt * dxs[i]
-                xt[i] += dt * dxt[i]
-            for j in range(3):
-                zt[j] += dt * dzt[j]
-        status, idx = _blown_up(x, xs, xt)
-        if status:
-            return status, k + 1, idx
-    return 0, nsteps, -1
-
-
-def _nonlinear_loop_factory(plant_rhs):
-    """The closed loop with the nonlinear plant ``plant_rhs`` (same observers, control, recording).
-
-    The true perturbation recorded as ``g`` is everything the linear model does not predict:
-    rows 2, 4, 6 of (nonlinear x' - A x - B u), wind and nonlinearity together.
-    """
-
-    @numba.njit
-    def loop(A, B, K, Bpinv, x0, wind, dt, nsteps, every, ks, kt, tau, compensate, feedback_third,
-             rec_x, rec_u, rec_g, rec_xs, rec_zs, rec_zeq, rec_xt, rec_zt, implicit, noise, W2, W3, p, dep):
-        x = x0.copy()
-        xs = np.zeros(6)
-        xt = np.zeros(6)
-        for j in range(3):
-            xs[2 * j] = x0[2 * j]
-            xt[2 * j] = x0[2 * j]
-        zf = np.zeros(3)
-        zt = np.zeros(3)
-        zeq = np.zeros(3)
-        u = np.zeros(3)
-        g = np.zeros(6)
-        dx = np.zeros(6)
-        w = np.zeros(2)
-        y = np.zeros(3)
-        ynew = np.zeros(3)
-        dxs, dxt, dzt, pred2, pred3, z2, z3, cw, hw = (np.zeros(6), np.zeros(6), np.zeros(3), np.zeros(2),
-                                                       np.zeros(3), np.zeros(2), np.zeros(3), np.zeros(4), np.zeros(5))
-        has_noise = noise.shape[0] > 1
-        r = 0
-        for k in range(nsteps + 1):
-            w[0] = wind[k, 0]
-            w[1] = wind[k, 1]
-            for j in range(3):
-                y[j] = x[2 * j] + (noise[k, j] if has_noise else 0.0)
-            _control(K, Bpinv, xs, xt, zf, zt, compensate, feedback_third, u)
-            if plant_rhs(x, u, w, p, dep, dx):
-                return 4, k, -1
-            for i in range(6):
-                acc = dx[i]
-                for c in range(6):
-                    acc -= A[i, c] * x[c]
-                for c in range(3):
-                    acc -= B[i, c] * u[c]
-                g[i] = acc
-            if not implicit:
-                for j in range(3):
-                    zeq[j] = ks[1] * _sign(y[j] - xs[2 * j])
-            if k % every == 0:
-                _record(r, x, u, g, xs, zf, zeq, xt, zt, rec_x, rec_u, rec_g, rec_xs, rec_zs, rec_zeq, rec_xt, rec_zt)
-                r += 1
-            if k == nsteps:
-                break
-            for i in range(6):
-                x[i] += dt * dx[i]
-            for j in range(3):
-                ynew[j] = x[2 * j] + (noise[k + 1, j] if has_noise else 0.0)
-            _observers_step(A, B, y, ynew, u, xs, xt, zf, zt, zeq, ks, kt, tau, dt, implicit, W2, W3,
-                            dxs, dxt, dzt, pred2, pred3, z2, z3, cw, hw)
-            status, idx = _blown_up(x, xs, xt)
-            if status:
-                return status, k + 1, idx
-        return 0, nsteps, -1
-
-    return loop
-
-
-_NL_LOOPS: dict = {}
-
-
-def simulate_nonlinear(params=None, *, model: LinearModel | None = None, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0,
-                       compensate=True, scheme="euler", record_every=1, wind=None, K=None, tau=None,
-                       feedback="third", noise=None) -> Trajectory:
-    """The closed loop of :func:`simulate` with the nonlinear plant of Section II-A.
-
-    The plant is the 6-coordinate constrained Lagrangian (:func:`stewart.symbolic.compiled_nonlinear`),
-    stepped by forward Euler in normalized time; observers, filter and control are those of
-    :func:`simulate`, designed on ``model`` (the derived linear model of the same parameters by
-    default). ``g`` records everything the linear model does not predict (wind and nonlinearity).
-
-    Parameters
+    Attributes
     ----------
-    params : PlatformParameters, optional
-        Section VI's platform by default.
-    model : LinearModel, optional
-        The observers' and controller's model; ``derived_model(params)`` by default.
-    K : array_like (3, 6), optional
-        Gains on the leg inputs of ``model``. There is no default: the printed gains are gains on
-        eq. (31)'s virtual inputs and destabilize the derived model (see notebook 03).
-
-    Other parameters are those of :func:`simulate`.
+    model : LinearModel
+        The observers' and the controller's model (and the plant of :func:`simulate`).
+    T, dt : float
+        Horizon and step, normalized time; ``T`` is ``nsteps`` steps exactly.
+    nsteps : int
+    x0 : ndarray (6,)
+    L : float
+    compensate : bool
+    scheme : str
+    record_every : int
+    wind : SinusoidalWind, ndarray (nsteps + 1, 2) or callable
+    K : ndarray (3, 6)
+    tau : float
+    feedback : str
+    gains_second : ndarray (2,)
+        (alpha_2, alpha_1) of (7).
+    gains_third : ndarray (3,)
+        (k1, k2, k3) of (14).
+    noise : None, UniformNoise, ndarray (nsteps + 1, 3) or callable
     """
-    from .model import derived_model
-    from .parameters import PlatformParameters
-    from .symbolic import compiled_nonlinear
 
-    params = params or PlatformParameters.paper()
-    model = model or derived_model(params)
-    a = _prepare(model, T, dt, x0, L, scheme, record_every, wind, K, tau, feedback, None, None, noise,
-                 default_K=False)
-    rhs, p, dep = compiled_nonlinear(params)
-    loop = _NL_LOOPS.get(id(rhs))
-    if loop is None:
-        loop = _NL_LOOPS[id(rhs)] = _nonlinear_loop_factory(rhs)
-    T, dt, every, nsteps, tgrid, w, noise_arr = (a[k] for k in ("T", "dt", "every", "nsteps", "tgrid", "w", "noise"))
-    n = nsteps // every + 1
-    rec = dict(x=np.empty((n, 6)), u=np.empty((n, 3)), g=np.empty((n, 3)), xs=np.empty((n, 6)),
-               zs=np.empty((n, 3)), zeq=np.empty((n, 3)), xt=np.empty((n, 6)), zt=np.empty((n, 3)))
-    status, k, idx = loop(
-        np.ascontiguousarray(model.A), np.ascontiguousarray(model.B), a["K"], np.linalg.pinv(model.channel_input()),
-        a["x0"].copy(), np.ascontiguousarray(w), dt, nsteps, every, a["ks"], a["kt"], a["tau"], bool(compensate),
-        feedback == "third", rec["x"], rec["u"], rec["g"], rec["xs"], rec["zs"], rec["zeq"], rec["xt"], rec["zt"],
-        scheme == "implicit", noise_arr, _W2, _W3, p, dep)
-    if status:
-        what = {1: "plant state x", 2: "second-order observer state xhat_second",
-                3: "third-order observer state xhat_third", 4: "constraint solve of the nonlinear plant"}[status]
+    model: LinearModel
+    T: float
+    dt: float
+    nsteps: int
+    x0: np.ndarray
+    L: float
+    compensate: bool
+    scheme: str
+    record_every: int
+    wind: object
+    K: np.ndarray
+    tau: float
+    feedback: str
+    gains_second: np.ndarray
+    gains_third: np.ndarray
+    noise: object
+
+    @classmethod
+    def build(cls, model, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compensate=True, scheme="euler",
+              record_every=1, wind=None, K=None, tau=None, feedback="third", gains_second=None,
+              gains_third=None, noise=None, memory_budget_bytes=None, require_K=False) -> "RunSpec":
+        """Check every argument of a run (``TypeError``/``ValueError`` naming it), before any work.
+
+        Parameters are those of :func:`simulate`; ``memory_budget_bytes`` overrides
+        :func:`memory_budget`, and ``require_K`` refuses the default gains.
+        """
+        from .control import paper_gains
+        from .observers import second_order_gains, third_order_gains
+
+        if not isinstance(model, LinearModel):
+            raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
+        T = V.positive("T", T)
+        dt = V.positive("dt", dt)
+        if dt >= T:
+            raise ValueError(f"dt must be < T, got dt={dt!r}, T={T!r}")
+        nsteps = int(round(T / dt))
+        if abs(nsteps * dt - T) > 1e-9 * T:
+            lo, hi = math.floor(T / dt) * dt, math.ceil(T / dt) * dt
+            raise ValueError(f"T must be a whole number of steps dt: T/dt = {T / dt:.6g}; "
+                             f"use T = {lo:.10g} or T = {hi:.10g} (or another dt)")
+        L = V.positive("L", L)
+        x0 = V.array("x0", x0, (6,))
+        compensate = V.boolean("compensate", compensate)
+        scheme = V.choice("scheme", scheme, LOOP_SCHEMES)
+        feedback = V.choice("feedback", feedback, FEEDBACK)
+        every = V.integer("record_every", record_every, minimum=1)
+        if K is None and require_K:
+            raise ValueError("K must be given for the nonlinear plant (3x6 gains on the leg inputs of the model)")
+        K = paper_gains() if K is None else V.array("K", K, (3, 6))
+        tau = math.sqrt(dt) if tau is None else V.positive("tau", tau)
+        if tau <= dt:
+            raise ValueError(f"tau must be > dt (filter (12) needs Delta << tau), got tau={tau!r}, dt={dt!r}")
+        ks = second_order_gains(L) if gains_second is None else V.array("gains_second", gains_second, (2,),
+                                                                         positive=True)
+        kt = third_order_gains(L) if gains_third is None else V.array("gains_third", gains_third, (3,),
+                                                                       positive=True)
+        wind = cls._check_signal("wind", wind, nsteps, 2)
+        noise = cls._check_signal("noise", noise, nsteps, 3)
+        n_rec = nsteps // every + 1
+        budget = memory_budget() if memory_budget_bytes is None else V.integer(
+            "memory_budget_bytes", memory_budget_bytes, minimum=1)
+        if n_rec * RECORD_BYTES > budget:
+            need = math.ceil(nsteps * RECORD_BYTES / budget)
+            raise ValueError(f"record_every={every} would record {n_rec} samples ({n_rec * RECORD_BYTES / 1e9:.3g} GB), "
+                             f"more than the memory budget of {budget / 1e9:.3g} GB (half the available memory; "
+                             f"STEWART_MEMORY_BUDGET overrides it): use record_every >= {need}")
+        for arr in (x0, K, ks, kt):
+            arr.setflags(write=False)
+        return cls(model=model, T=T, dt=dt, nsteps=nsteps, x0=x0, L=L, compensate=compensate, scheme=scheme,
+                   record_every=every, wind=wind, K=K, tau=tau, feedback=feedback, gains_second=ks,
+                   gains_third=kt, noise=noise)
+
+    @staticmethod
+    def _check_signal(name, value, nsteps, width):
+        if value is None:
+            return SinusoidalWind.paper() if name == "wind" else None
+        if isinstance(value, (SinusoidalWind if name == "wind" else UniformNoise)):
+            return value
+        if callable(value):
+            return value
+        arr = V.array(name, value, (nsteps + 1, width))
+        arr.setflags(write=False)
+        return arr
+
+    # -- derived quantities -----------------------------------------------------------------------
+    @property
+    def n_records(self) -> int:
+        return self.nsteps // self.record_every + 1
+
+    @property
+    def record_bytes(self) -> int:
+        """Memory of the run's records [bytes]."""
+        return self.n_records * RECORD_BYTES
+
+    def t_record(self) -> np.ndarray:
+        """Normalized times of the records (k dt for the recorded steps k)."""
+        return np.arange(0, self.nsteps + 1, self.record_every) * self.dt
+
+    def settings(self) -> dict:
+        """The run's arguments as plain values (what :attr:`Trajectory.settings` holds)."""
+        return dict(model=self.model.name, params=self.model.params, T=self.T, dt=self.dt, x0=self.x0.tolist(),
+                    L=self.L, noise=self.noise is not None, compensate=self.compensate, scheme=self.scheme,
+                    record_every=self.record_every, tau=self.tau, feedback=self.feedback, K=self.K.tolist(),
+                    gains_second=self.gains_second.tolist(), gains_third=self.gains_third.tolist())
+
+    def config(self) -> kernels.LoopConfig:
+        """The loop's scalar settings and gains (:class:`stewart.kernels.LoopConfig`)."""
+        from .observers import deadbeat_weights
+
+        return kernels.LoopConfig(
+            dt=self.dt, nsteps=self.nsteps, every=self.record_every, tau=self.tau,
+            ks=np.array(self.gains_second), kt=np.array(self.gains_third),
+            W2=deadbeat_weights(1, "euler"), W3=deadbeat_weights(2, "euler"), compensate=self.compensate,
+            feedback_third=self.feedback == "third", implicit=self.scheme == "implicit")
+
+    def maps(self, plant: str = "linear") -> kernels.LinearMaps:
+        """The model's matrices and the gains as sparse triplets (:func:`linear_maps`)."""
+        return linear_maps(self.model, self.K, feedback=self.feedback, compensate=self.compensate, plant=plant)
+
+    def kernel_inputs(self, *, record: bool = True, plant: str = "linear") -> "KernelInputs":
+        """Everything the compiled loop takes for this run, allocated once (records included)."""
+        n = self.n_records if record else 0
+        rec = kernels.Records(*(np.empty(n * width) for width in RECORD_WIDTHS))
+        return KernelInputs(V=initial_state([self.x0]), config=self.config(), maps=self.maps(plant),
+                            wind=wind_state([self.wind], self.dt), noise=noise_spec([self.noise]), records=rec,
+                            metrics=no_metrics(1), status=np.zeros((3, 1), dtype=np.int64), work=kernels.work(1))
+
+    def chunks(self):
+        """(k_start, k_stop) of each call: one call unless a callable or array must be sampled."""
+        sampled = not isinstance(self.wind, SinusoidalWind) or not (self.noise is None
+                                                                     or isinstance(self.noise, UniformNoise))
+        step = CHUNK if sampled else self.nsteps + 1
+        return [(k, min(k + step, self.nsteps + 1)) for k in range(0, self.nsteps + 1, step)]
+
+
+def initial_state(x0s) -> np.ndarray:
+    """The loop's array V for one run per initial state: the plant at x0, the observers at y(0)
+    with zero velocities, z and filter at 0 (Section VI's conventions)."""
+    R = kernels.STATE_ROWS
+    V = np.zeros((kernels.NV, len(x0s)))
+    for l, x0 in enumerate(x0s):
+        V[R["x"]:R["x"] + 6, l] = x0
+        for row in (R["xhat_second"], R["xhat_third"]):
+            V[row:row + 6:2, l] = x0[0::2]
+    return V.ravel()  # the loop indexes V[row * lanes + lane]
+
+
+@dataclass
+class KernelInputs:
+    """The arguments of a compiled loop call, in order (see :func:`stewart.kernels.closed_loop`)."""
+
+    V: np.ndarray
+    config: kernels.LoopConfig
+    maps: kernels.LinearMaps
+    wind: kernels.WindState
+    noise: kernels.NoiseSpec
+    records: kernels.Records
+    metrics: kernels.Metrics
+    status: np.ndarray
+    work: kernels.Work
+
+    def run(self, kernel, spec_or_specs, pdata=0) -> int:
+        """Call ``kernel`` over the run's chunks, sampling a callable or array wind/noise per chunk."""
+        specs = spec_or_specs if isinstance(spec_or_specs, (list, tuple)) else [spec_or_specs]
+        first = specs[0]
+        alive = 1
+        for k0, k1 in first.chunks():
+            wind = self.wind
+            noise = self.noise
+            if not isinstance(first.wind, SinusoidalWind):
+                wind = wind._replace(samples=_sample(first.wind, "wind", k0, k1, first, 2), k0=k0)
+            if first.noise is not None and not isinstance(first.noise, UniformNoise):
+                noise = noise._replace(samples=_sample(first.noise, "noise", k0, min(k1 + 1, first.nsteps + 1),
+                                                       first, 3), k0=k0)
+            alive = kernel(self.V, k0, k1, self.config, self.maps, wind, noise, self.records, self.metrics,
+                           self.status, self.work, pdata)
+            if alive == 0:
+                break
+        return alive
+
+
+def _sample(signal, name, k0, k1, spec, width):
+    """The rows k0..k1-1 of a callable's or an array's samples on the step grid."""
+    if callable(signal):
+        t = np.arange(k0, k1) * spec.dt
+        out = np.ascontiguousarray(signal(t), dtype=float)
+        if out.shape != (k1 - k0, width) or not np.all(np.isfinite(out)):
+            raise ValueError(f"{name}(t) must return finite values of shape (len(t), {width}); "
+                             f"got shape {out.shape} for t = k dt, k = {k0}..{k1 - 1}")
+        return out
+    return np.ascontiguousarray(signal[k0:k1])
+
+
+def wind_state(winds, dt) -> kernels.WindState:
+    """The loop's wind input for one run per entry of ``winds`` (lanes = len(winds))."""
+    lanes = len(winds)
+    sin = [w if isinstance(w, SinusoidalWind) else SinusoidalWind.zero() for w in winds]
+    m = max(w.modes for w in sin)
+    off = np.zeros((2, lanes))
+    modes = np.zeros((7, 2, m, lanes))
+    for l, w in enumerate(sin):
+        off[:, l] = w.offset
+        modes[kernels.WIND_AMP, :, :w.modes, l] = w.amplitude
+        modes[kernels.WIND_OMEGA, :, :w.modes, l] = w.omega
+        modes[kernels.WIND_PHASE, :, :w.modes, l] = w.phase
+    modes[kernels.WIND_CD] = np.cos(modes[kernels.WIND_OMEGA] * dt)
+    modes[kernels.WIND_SD] = np.sin(modes[kernels.WIND_OMEGA] * dt)
+    return kernels.WindState(offset=off.ravel(), modes=modes.ravel(), modes_per_axis=m, samples=np.zeros((0, 2)),
+                             k0=0)
+
+
+def noise_spec(noises) -> kernels.NoiseSpec:
+    """The loop's noise input for one run per entry of ``noises`` (None or UniformNoise per lane)."""
+    uni = [n if isinstance(n, UniformNoise) else None for n in noises]
+    if all(n is None for n in uni):
+        return kernels.NoiseSpec(eps=np.zeros(0), seed=np.zeros(0, dtype=np.int64), samples=np.zeros((0, 3)), k0=0)
+    return kernels.NoiseSpec(eps=np.array([n.eps if n else 0.0 for n in uni]),
+                             seed=np.array([n.seed if n else 0 for n in uni], dtype=np.int64),
+                             samples=np.zeros((0, 3)), k0=0)
+
+
+def no_metrics(lanes) -> kernels.Metrics:
+    """Metrics switched off (a single run computes them afterwards from its records)."""
+    z = np.zeros(0)
+    return kernels.Metrics(on=False, tol=0.0, klo=0, khi=-1, last_bad=np.zeros(0, dtype=np.int64), vel_max=z,
+                           pos_max=z, id_max=z, id_sq=z)
+
+
+def _trajectory(spec: RunSpec, inp: KernelInputs, label: str, params) -> Trajectory:
+    """The shared tail: raise on divergence, else wrap the records."""
+    code, k, idx = (int(v) for v in inp.status[:, 0])
+    if code:
+        what = kernels.STATUS[code]
         where = f"{what}[{idx}] (x{idx + 1})" if idx >= 0 else what
-        raise SimulationDiverged(f"simulation diverged at t = {k * dt:.6g} (normalized; "
-                                 f"{to_seconds(k * dt, params):.4g} s): {where} is non-finite, exceeds {BLOWUP:g} "
-                                 "or failed")
-    settings = dict(model=f"nonlinear plant, observers on {model.name}", params=params, T=T, dt=dt,
-                    x0=a["x0"].tolist(), L=a["L"], noise=noise is not None, compensate=bool(compensate), scheme=scheme,
-                    record_every=every, tau=a["tau"], feedback=feedback, K=a["K"].tolist(),
-                    gains_second=a["ks"].tolist(), gains_third=a["kt"].tolist())
-    return Trajectory(t=tgrid[::every].copy(), x=rec["x"], u=rec["u"], g=rec["g"], w=w[::every].copy(),
-                      xhat_second=rec["xs"], z_second=rec["zs"], zeq_second=rec["zeq"],
-                      xhat_third=rec["xt"], z_third=rec["zt"], settings=settings)
-
-
-def _positive_finite(name, v):
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number > 0, got {v!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-    return v
-
-
-def _prepare(model, T, dt, x0, L, scheme, record_every, wind, K, tau, feedback, gains_second, gains_third,
-             noise, default_K=True):
-    """Validate every argument of a run and build its arrays, before any work (ValueError otherwise)."""
-    if not isinstance(model, LinearModel):
-        raise ValueError(f"model must be a LinearModel, got {type(model).__name__}")
-    T = _positive_finite("T", T)
-    dt = _positive_finite("dt", dt)
-    if dt >= T:
-        raise ValueError(f"dt must be < T, got dt={dt!r}, T={T!r}")
-    L = _positive_finite("L", L)
-    x0a = np.asarray(x0, dtype=float).ravel() if np.ndim(x0) else None
-    if x0a is None or x0a.size != 6 or not np.all(np.isfinite(x0a)):
-        raise ValueError(f"x0 must be six finite numbers, got {x0!r}")
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
-    if feedback not in FEEDBACK:
-        raise ValueError(f"feedback must be one of {FEEDBACK}, got {feedback!r}")
-    if isinstance(record_every, bool) or int(record_every) != record_every or record_every < 1:
-        raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
-    every = int(record_every)
-    nsteps = int(round(T / dt))
-    tgrid = np.arange(nsteps + 1) * dt
-    if wind is None:
-        w = paper_wind(tgrid)
-    elif callable(wind):
-        w = np.asarray(wind(tgrid), dtype=float)
-    else:
-        w = np.asarray(wind, dtype=float)
-    if w.shape != (nsteps + 1, 2):
-        raise ValueError(f"wind must have shape (round(T/dt) + 1, 2) = {(nsteps + 1, 2)}, got {w.shape}")
-    if not np.all(np.isfinite(w)):
-        raise ValueError("wind must be finite")
-    from .control import paper_gains
-
-    if K is None and not default_K:
-        raise ValueError("K must be given for the nonlinear plant (3x6 gains on the leg inputs of the model)")
-    Km = paper_gains() if K is None else np.asarray(K, dtype=float)
-    if Km.shape != (3, 6) or not np.all(np.isfinite(Km)):
-        raise ValueError(f"K must be a finite 3x6 matrix, got shape {Km.shape}")
-    tau = math.sqrt(dt) if tau is None else _positive_finite("tau", tau)
-    if tau <= dt:
-        raise ValueError(f"tau must be > dt (filter (12) needs Delta << tau), got tau={tau!r}, dt={dt!r}")
-    ks = second_order_gains(L) if gains_second is None else np.asarray(gains_second, float)
-    kt = third_order_gains(L) if gains_third is None else np.asarray(gains_third, float)
-    if ks.shape != (2,) or np.any(~(ks > 0)):
-        raise ValueError(f"gains_second must be two positive numbers, got {gains_second!r}")
-    if kt.shape != (3,) or np.any(~(kt > 0)):
-        raise ValueError(f"gains_third must be three positive numbers, got {gains_third!r}")
-    if noise is None:
-        noise_arr = np.zeros((1, 3))
-    else:
-        noise_arr = np.ascontiguousarray(noise(tgrid) if callable(noise) else noise, dtype=float)
-        if noise_arr.shape != (nsteps + 1, 3) or not np.all(np.isfinite(noise_arr)):
-            raise ValueError(f"noise must be finite with shape (round(T/dt) + 1, 3) = {(nsteps + 1, 3)}, "
-                             f"got {noise_arr.shape}")
-    return dict(T=T, dt=dt, L=L, x0=x0a, every=every, nsteps=nsteps, tgrid=tgrid, w=w, K=Km, tau=tau, ks=ks,
-                kt=kt, noise=noise_arr)
+        t = k * spec.dt
+        ts = float(to_seconds(t, params))
+        raise SimulationDiverged(f"simulation diverged at t = {t:.6g} (normalized; {ts:.4g} s): {where} is "
+                                 f"non-finite, exceeds {BLOWUP:g} or failed", t=t, t_seconds=ts, state=what,
+                                 index=idx)
+    flat = [a.reshape(-1, width) for a, width in zip(inp.records, RECORD_WIDTHS)]
+    settings = spec.settings()
+    settings.update(model=label, params=params)
+    return Trajectory(t=spec.t_record(), x=flat[0], u=flat[1], g=flat[2], w=flat[3], xhat_second=flat[4],
+                      z_second=flat[5], zeq_second=flat[6], xhat_third=flat[7], z_third=flat[8],
+                      settings=settings, spec=spec)
 
 
 def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compensate=True,
              scheme="euler", record_every=1, wind=None, K=None, tau=None, feedback="third",
-             gains_second=None, gains_third=None, noise=None) -> Trajectory:
+             gains_second=None, gains_third=None, noise=None, memory_budget_bytes=None) -> Trajectory:
     """Simulate the closed loop of Section VI: plant (2), observers (7) and (14), filter (12), control.
 
     Parameters
@@ -499,7 +491,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
         Plant and observer model (A, B, g); the observers' known term is F_j = (A xhat + B u)_(2j),
         with measured positions and estimated velocities.
     T : float
-        Horizon in normalized time (> dt).
+        Horizon in normalized time (> dt); a whole number of steps (within 1e-9).
     dt : float
         Euler step in normalized time (> 0); also the sampling step Delta of the filter.
     x0 : sequence of 6 floats
@@ -515,13 +507,14 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
         set-valued (Acary & Brogliato 2010; Brogliato, Polyakov & Efimov, IEEE TAC 2020 for the
         super-twisting case), with deadbeat correction shapes (:func:`stewart.observers.deadbeat_weights`,
         chain "euler"). The scalar implicit equation per channel and step is solved by
-        :func:`stewart.observers._implicit_solve`. The injection (11) is then the Sgn selection
+        :func:`stewart.kernels.implicit_solve`. The injection (11) is then the Sgn selection
         alpha_1 sigma, already smooth; filter (12) still runs on it.
     record_every : int
         Keep every ``record_every``-th step (>= 1).
-    wind : callable or array_like, optional
-        w(t) -> (n, 2) on the step grid, or an array of shape (round(T/dt) + 1, 2);
-        default :func:`paper_wind`.
+    wind : SinusoidalWind, callable or array_like, optional
+        Evaluated in the loop when a :class:`~stewart.disturbances.SinusoidalWind`; otherwise
+        w(t) -> (n, 2) on the step grid (called one chunk of steps at a time), or an array of shape
+        (round(T/dt) + 1, 2). Default: Section VI's wind, ``SinusoidalWind.paper()``.
     K : array_like (3, 6), optional
         Nominal gain of u0 = K xhat (eq. (30)); the printed gains of Section VI by default.
     tau : float, optional
@@ -530,9 +523,12 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
         Which observer feeds the control: eq. (30) uses the third-order one.
     gains_second, gains_third : array_like, optional
         Override (alpha_2, alpha_1) of (7) and (k1, k2, k3) of (14).
-    noise : callable or array_like, optional
-        Measurement noise added to y: n(t) -> (n, 3) on the step grid, or an array of shape
-        (round(T/dt) + 1, 3). None: exact measurements.
+    noise : UniformNoise, callable or array_like, optional
+        Measurement noise added to y: a :class:`~stewart.disturbances.UniformNoise` (drawn in the
+        loop), n(t) -> (n, 3) on the step grid, or an array of shape (round(T/dt) + 1, 3).
+        None: exact measurements.
+    memory_budget_bytes : int, optional
+        Refuse runs whose records need more; :func:`memory_budget` by default.
 
     Returns
     -------
@@ -540,8 +536,8 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
 
     Raises
     ------
-    ValueError
-        Bad arguments, before any work.
+    TypeError, ValueError
+        Bad arguments, before any work (:meth:`RunSpec.build`).
     SimulationDiverged
         The state of the plant or of an observer became non-finite or exceeded 1e6.
 
@@ -561,28 +557,68 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
     >>> tr.x.shape
     (1001, 6)
     """
-    a = _prepare(model, T, dt, x0, L, scheme, record_every, wind, K, tau, feedback, gains_second, gains_third, noise)
-    T, dt, L, x0a, every, nsteps, tgrid, w, Km, tau, ks, kt, noise_arr = (
-        a[k] for k in ("T", "dt", "L", "x0", "every", "nsteps", "tgrid", "w", "K", "tau", "ks", "kt", "noise"))
-    Bpinv = np.linalg.pinv(model.channel_input())
-    n = nsteps // every + 1
-    rec = dict(x=np.empty((n, 6)), u=np.empty((n, 3)), g=np.empty((n, 3)), xs=np.empty((n, 6)),
-               zs=np.empty((n, 3)), zeq=np.empty((n, 3)), xt=np.empty((n, 6)), zt=np.empty((n, 3)))
-    status, k, idx = _closed_loop(
-        np.ascontiguousarray(model.A), np.ascontiguousarray(model.B), np.ascontiguousarray(model.Gw),
-        np.ascontiguousarray(model.Gwx), np.ascontiguousarray(Km), np.ascontiguousarray(Bpinv),
-        x0a, np.ascontiguousarray(w), dt, nsteps, every, ks, kt, tau, bool(compensate),
-        feedback == "third", rec["x"], rec["u"], rec["g"], rec["xs"], rec["zs"], rec["zeq"], rec["xt"], rec["zt"],
-        scheme == "implicit", noise_arr, _W2, _W3)
-    if status:
-        what = {1: "plant state x", 2: "second-order observer state xhat_second",
-                3: "third-order observer state xhat_third"}[status]
-        raise SimulationDiverged(
-            f"simulation diverged at t = {k * dt:.6g} (normalized; {to_seconds(k * dt, model.params):.4g} s): "
-            f"{what}[{idx}] (x{idx + 1}) is non-finite or exceeds {BLOWUP:g}")
-    settings = dict(model=model.name, params=model.params, T=T, dt=dt, x0=x0a.tolist(), L=L, noise=noise is not None,
-                    compensate=bool(compensate), scheme=scheme, record_every=every, tau=tau,
-                    feedback=feedback, K=Km.tolist(), gains_second=ks.tolist(), gains_third=kt.tolist())
-    return Trajectory(t=tgrid[::every].copy(), x=rec["x"], u=rec["u"], g=rec["g"], w=w[::every].copy(),
-                      xhat_second=rec["xs"], z_second=rec["zs"], zeq_second=rec["zeq"],
-                      xhat_third=rec["xt"], z_third=rec["zt"], settings=settings)
+    spec = RunSpec.build(model, T=T, dt=dt, x0=x0, L=L, compensate=compensate, scheme=scheme,
+                         record_every=record_every, wind=wind, K=K, tau=tau, feedback=feedback,
+                         gains_second=gains_second, gains_third=gains_third, noise=noise,
+                         memory_budget_bytes=memory_budget_bytes)
+    inp = spec.kernel_inputs()
+    inp.run(kernels.run_linear, spec)
+    return _trajectory(spec, inp, model.name, model.params)
+
+
+def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0,
+                       compensate=True, scheme="euler", record_every=1, wind=None, K=None, tau=None,
+                       feedback="third", gains_second=None, gains_third=None, noise=None,
+                       memory_budget_bytes=None) -> Trajectory:
+    """The closed loop of :func:`simulate` with the nonlinear plant of Section II-A.
+
+    The plant is the 6-coordinate constrained Lagrangian (:func:`stewart.symbolic.compiled_nonlinear`),
+    stepped by forward Euler in normalized time; observers, filter and control are those of
+    :func:`simulate`, designed on ``model``. ``g`` records everything the linear model does not
+    predict (wind and nonlinearity).
+
+    Parameters
+    ----------
+    model : LinearModel, optional
+        The observers' and controller's model; ``derived_model(params)`` by default.
+    params : PlatformParameters, optional
+        The plant's parameters: ``model.params``, else Section VI's platform.
+    K : array_like (3, 6)
+        Gains on the leg inputs of ``model``. There is no default: the printed gains are gains on
+        eq. (31)'s virtual inputs and destabilize the derived model (see notebook 03).
+    T, dt, x0, L, compensate, scheme, record_every, wind, tau, feedback, gains_second, gains_third, noise, memory_budget_bytes
+        As in :func:`simulate`.
+
+    Returns
+    -------
+    Trajectory
+    """
+    from .model import derived_model
+    from .parameters import PlatformParameters
+    from .symbolic import compiled_nonlinear
+
+    if isinstance(model, PlatformParameters):  # the old first argument
+        warnings.warn("simulate_nonlinear(params, ...) is deprecated: pass params=... (the first argument is "
+                      "the model, as in simulate)", DeprecationWarning, stacklevel=2)
+        model, params = None, model
+    if params is not None and not isinstance(params, PlatformParameters):
+        raise TypeError(f"params must be a PlatformParameters, got {type(params).__name__}")
+    params = params or (model.params if model is not None and model.params is not None else PlatformParameters.paper())
+    model = model or derived_model(params)
+    spec = RunSpec.build(model, T=T, dt=dt, x0=x0, L=L, compensate=compensate, scheme=scheme,
+                         record_every=record_every, wind=wind, K=K, tau=tau, feedback=feedback,
+                         gains_second=gains_second, gains_third=gains_third, noise=noise,
+                         memory_budget_bytes=memory_budget_bytes, require_K=True)
+    plant = compiled_nonlinear(params)
+    inp = spec.kernel_inputs(plant="nonlinear")
+    inp.run(plant.run, spec, plant.p)
+    return _trajectory(spec, inp, f"nonlinear plant, observers on {model.name}", params)
+
+
+def __getattr__(name):
+    if name == "SCHEMES":
+        warnings.warn("stewart.simulation.SCHEMES is renamed LOOP_SCHEMES (observers' differentiator schemes "
+                      "are stewart.observers.DIFFERENTIATOR_SCHEMES); the alias goes in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return LOOP_SCHEMES
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -15,7 +15,8 @@ def K():
 
 
 def test_compiled_plant_equals_constrained_lagrangian():
-    rhs, p, dep = symbolic.compiled_nonlinear(P)
+    plant = symbolic.compiled_nonlinear(P)
+    rhs, p, dep = plant.rhs, plant.p, np.zeros(3)
     ref = symbolic.nonlinear_dynamics(P)
     s = np.sqrt(P.g_r / P.h0)
     rng = np.random.default_rng(2)
@@ -37,7 +38,7 @@ def test_nonlinear_loop_approaches_the_linear_one_near_equilibrium(K):
     gaps = []
     for scale in (0.01, 0.02, 0.04):
         x0 = scale * np.asarray(sim.X0_PAPER)
-        a = sim.simulate_nonlinear(P, model=D, T=6.0, dt=2e-4, x0=x0, K=K)
+        a = sim.simulate_nonlinear(D, T=6.0, dt=2e-4, x0=x0, K=K)
         b = sim.simulate(D, T=6.0, dt=2e-4, x0=x0, K=K)
         gaps.append(np.abs(a.x - b.x).max() / scale)  # relative to the deviation itself
         # the third-order observer identifies the lumped perturbation (nonlinearity + wind)
@@ -50,8 +51,15 @@ def test_nonlinear_loop_approaches_the_linear_one_near_equilibrium(K):
 
 def test_nonlinear_needs_gains_and_reports_divergence(K):
     with pytest.raises(ValueError, match="K must be given"):
-        sim.simulate_nonlinear(P, T=1.0, dt=1e-3)
-    with pytest.raises(ValueError, match="x0 must be six finite numbers"):
-        sim.simulate_nonlinear(P, T=1.0, dt=1e-3, K=K, x0=(1, 2))
+        sim.simulate_nonlinear(params=P, T=1.0, dt=1e-3)
+    with pytest.raises(ValueError, match=r"x0 must have shape \(6,\)"):
+        sim.simulate_nonlinear(params=P, T=1.0, dt=1e-3, K=K, x0=(1, 2))
     with pytest.raises(sim.SimulationDiverged, match="diverged at t ="):
-        sim.simulate_nonlinear(P, T=20.0, dt=1e-4, K=K, x0=2.0 * np.asarray(sim.X0_PAPER))
+        sim.simulate_nonlinear(params=P, T=20.0, dt=1e-4, K=K, x0=2.0 * np.asarray(sim.X0_PAPER))
+
+
+def test_old_positional_params_still_work_with_a_deprecation_warning(K):
+    with pytest.warns(DeprecationWarning, match="params="):
+        old = sim.simulate_nonlinear(P, T=0.5, dt=1e-3, K=K)
+    new = sim.simulate_nonlinear(params=P, T=0.5, dt=1e-3, K=K)
+    np.testing.assert_array_equal(old.x, new.x)

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from stewart import kernels
 from stewart import observers as ob
 
 
@@ -199,14 +200,14 @@ def test_implicit_does_not_chatter_on_constant_input(order):
 def test_implicit_solve_closed_form_super_twisting():
     c = np.array([0.2, 1e-3])
     for r in (-3.0, -2e-3, 5e-4, 0.7):
-        e, sig = ob._implicit_solve(r, c)
+        e, sig = kernels.implicit_solve(r, c)
         assert e + c[0] * np.sign(e) * abs(e) ** 0.5 + c[1] * sig == pytest.approx(r, abs=1e-15 * max(1, abs(r)))
 
 
 def test_implicit_solve_residual_and_branches():
     c = np.array([0.3, 0.02, 1e-3])
     for r in (-2.0, -1e-4, 0.0, 5e-4, 0.9, 40.0):
-        e, sig = ob._implicit_solve(r, c)
+        e, sig = kernels.implicit_solve(r, c)
         lhs = e + c[0] * np.sign(e) * abs(e) ** (2 / 3) + c[1] * np.sign(e) * abs(e) ** (1 / 3) + c[2] * sig
         assert lhs == pytest.approx(r, abs=1e-14 * max(1, abs(r)))
         assert -1 <= sig <= 1

@@ -78,7 +78,9 @@ def test_record_every_subsamples_exactly_and_deterministic():
     np.testing.assert_array_equal(sub.x, full.x[::7])
     np.testing.assert_array_equal(sub.z_third, full.z_third[::7])
     np.testing.assert_array_equal(sub.x, again.x)
-    assert sub.dt == pytest.approx(7e-3)
+    assert sub.sample_dt == pytest.approx(7e-3)
+    with pytest.warns(DeprecationWarning, match="sample_dt"):
+        assert sub.dt == sub.sample_dt
 
 
 def test_observers_converge_and_identify_in_closed_loop():
@@ -109,37 +111,69 @@ def test_wind_argument_and_its_shape():
     assert np.all(zero.g == 0)
     arr = sim.paper_wind(np.arange(1001) * 1e-3)
     a = sim.simulate(PAPER, T=1.0, dt=1e-3, wind=arr)
-    b = sim.simulate(PAPER, T=1.0, dt=1e-3)
-    np.testing.assert_array_equal(a.x, b.x)
+    b = sim.simulate(PAPER, T=1.0, dt=1e-3)  # Section VI's wind, evaluated in the loop by rotation
+    np.testing.assert_allclose(b.w, arr, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-13)
+    c = sim.simulate(PAPER, T=1.0, dt=1e-3, wind=sim.paper_wind)  # a callable, sampled chunk by chunk
+    np.testing.assert_array_equal(a.x, c.x)
 
 
 @pytest.mark.parametrize(
     "kw, match",
     [
-        (dict(T=0.0), "T must be"),
+        (dict(T=0.0), r"T must be a finite number > 0, got 0.0"),
         (dict(T=-1.0), "T must be"),
         (dict(T=float("inf")), "T must be"),
         (dict(dt=0.0), "dt must be"),
         (dict(dt=float("nan")), "dt must be"),
         (dict(T=1.0, dt=1.0), "dt must be < T"),
+        (dict(T=1.0, dt=0.3), r"T must be a whole number of steps dt: T/dt = 3.333\d*; use T = 0.9 or T = 1.2"),
         (dict(L=0.0), "L must be"),
         (dict(L=float("nan")), "L must be"),
-        (dict(x0=(1, 2, 3)), "x0 must be six finite numbers"),
-        (dict(x0=(0, 0, 0, 0, 0, float("nan"))), "x0 must be six finite numbers"),
-        (dict(x0=5.0), "x0 must be six finite numbers"),
+        (dict(x0=(1, 2, 3)), r"x0 must have shape \(6,\), got shape \(3,\)"),
+        (dict(x0=(0, 0, 0, 0, 0, float("nan"))), "x0 must be finite"),
+        (dict(x0=5.0), r"x0 must have shape \(6,\)"),
         (dict(scheme="rk4"), "scheme must be one of"),
-        (dict(record_every=0), "record_every must be"),
-        (dict(record_every=1.5), "record_every must be"),
+        (dict(record_every=0), "record_every must be an integer >= 1, got 0"),
         (dict(wind=np.zeros((10, 2))), r"wind must have shape"),
-        (dict(K=np.zeros((3, 5))), "K must be"),
+        (dict(K=np.zeros((3, 5))), r"K must have shape \(3, 6\)"),
         (dict(feedback="first"), "feedback must be"),
+        (dict(T=1e3, record_every=1, memory_budget_bytes=10**6), "record_every=1 would record .* use record_every >= 2"),
     ],
 )
-def test_bad_input_raises_before_work(kw, match):
+def test_bad_values_raise_before_work(kw, match):
     args = dict(T=1.0, dt=1e-3)
     args.update(kw)
     with pytest.raises(ValueError, match=match):
         sim.simulate(PAPER, **args)
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(T="1"), "T must be a real number, got str '1'"),
+        (dict(dt=None), "dt must be a real number, got NoneType"),
+        (dict(L=True), "L must be a real number, got bool"),
+        (dict(record_every=1.5), "record_every must be an integer, got float 1.5"),
+        (dict(compensate=1), "compensate must be True or False, got int 1"),
+        (dict(scheme=1), "scheme must be one of"),
+        (dict(x0="abc"), "x0 must be an array of numbers"),
+    ],
+)
+def test_bad_types_raise_type_errors_naming_the_parameter(kw, match):
+    args = dict(T=1.0, dt=1e-3)
+    args.update(kw)
+    with pytest.raises(TypeError, match=match):
+        sim.simulate(PAPER, **args)
+
+
+def test_memory_refusal_names_record_every_before_any_allocation():
+    # T = 5000 at dt = 1e-4 records 50 million samples (14 GB at every step): refused up front
+    with pytest.raises(ValueError, match="record_every=1 would record 50000001 samples") as info:
+        sim.simulate(PAPER, T=5000.0, dt=1e-4, memory_budget_bytes=2 * 10**9)
+    assert "record_every >= 8" in str(info.value)
+    spec = sim.RunSpec.build(PAPER, T=5000.0, dt=1e-4, record_every=1000, memory_budget_bytes=2 * 10**9)
+    assert spec.record_bytes == 50001 * sim.RECORD_BYTES < 2 * 10**9
 
 
 def test_divergence_is_reported_with_time_and_state():
@@ -185,5 +219,5 @@ def test_noise_enters_the_measurement_only():
     a = sim.simulate(PAPER, T=2.0, dt=1e-3, noise=noise)
     b = sim.simulate(PAPER, T=2.0, dt=1e-3)
     np.testing.assert_array_equal(a.x, b.x)
-    with pytest.raises(ValueError, match="noise must be"):
+    with pytest.raises(ValueError, match=r"noise must have shape \(2001, 3\)"):
         sim.simulate(PAPER, T=2.0, dt=1e-3, noise=np.zeros((5, 3)))

@@ -1,0 +1,155 @@
+"""The package's one set of argument checks.
+
+Every public function and every notebook's first code cell checks its inputs with these, before
+any work. A wrong *type* raises ``TypeError`` and a wrong *value* ``ValueError``; each message
+names the parameter, says what is allowed and shows what was given:
+
+>>> positive("dt", -1.0)
+Traceback (most recent call last):
+...
+ValueError: dt must be a finite number > 0, got -1.0
+>>> positive("dt", "0.1")
+Traceback (most recent call last):
+...
+TypeError: dt must be a real number, got str '0.1'
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["real", "positive", "nonnegative", "in_range", "integer", "boolean", "choice", "array",
+           "interval", "optional"]
+
+
+def _show(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def real(name: str, value) -> float:
+    """A finite real number (bool excluded) as a float."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {_show(value)}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {_show(value)}")
+    return v
+
+
+def positive(name: str, value) -> float:
+    """A finite number > 0."""
+    _type_real(name, value)
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {_show(value)}")
+    return v
+
+
+def nonnegative(name: str, value) -> float:
+    """A finite number >= 0."""
+    _type_real(name, value)
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {_show(value)}")
+    return v
+
+
+def in_range(name: str, value, low: float, high: float, *, closed: tuple[bool, bool] = (False, False)) -> float:
+    """A finite number in the interval from ``low`` to ``high`` (open unless ``closed`` says otherwise).
+
+    >>> in_range("p", 0.1, 0.0, 1.0)
+    0.1
+    """
+    _type_real(name, value)
+    v = float(value)
+    lo_ok = v >= low if closed[0] else v > low
+    hi_ok = v <= high if closed[1] else v < high
+    if not (math.isfinite(v) and lo_ok and hi_ok):
+        brackets = ("[" if closed[0] else "(") + f"{low:g}, {high:g}" + ("]" if closed[1] else ")")
+        raise ValueError(f"{name} must be in {brackets}, got {_show(value)}")
+    return v
+
+
+def integer(name: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
+    """An integer (an int, or an integral NumPy integer; not a bool or a float) within bounds."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {_show(value)}")
+    v = int(value)
+    if (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
+        if maximum is None:
+            allowed = f">= {minimum}"
+        elif minimum is None:
+            allowed = f"<= {maximum}"
+        else:
+            allowed = f"in {minimum}..{maximum}"
+        raise ValueError(f"{name} must be an integer {allowed}, got {_show(value)}")
+    return v
+
+
+def boolean(name: str, value) -> bool:
+    """True or False (a NumPy bool too)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {type(value).__name__} {_show(value)}")
+    return bool(value)
+
+
+def choice(name: str, value, options: Sequence):
+    """One of ``options``."""
+    if not isinstance(value, str) and all(isinstance(o, str) for o in options):
+        raise TypeError(f"{name} must be one of {tuple(options)}, got {type(value).__name__} {_show(value)}")
+    if value not in options:
+        raise ValueError(f"{name} must be one of {tuple(options)}, got {_show(value)}")
+    return value
+
+
+def array(name: str, value, shape: tuple, *, positive: bool = False) -> np.ndarray:
+    """A finite float array of the given ``shape`` (``None`` in ``shape`` matches any length).
+
+    >>> array("x0", [1, 2, 3, 4, 5, 6], (6,)).dtype
+    dtype('float64')
+    """
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TypeError(f"{name} must be an array of numbers with shape {_fmt_shape(shape)}, "
+                        f"got {type(value).__name__} {_show(value)}")
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of numbers with shape {_fmt_shape(shape)}, "
+                        f"got {_show(value)}") from None
+    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
+        raise ValueError(f"{name} must have shape {_fmt_shape(shape)}, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {_show(value)}")
+    if positive and not np.all(a > 0):
+        raise ValueError(f"{name} must be positive, got {_show(value)}")
+    return a
+
+
+def interval(name: str, value) -> tuple[float, float]:
+    """A pair (start, end) of finite numbers with start < end."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) and not isinstance(value, np.ndarray):
+        raise TypeError(f"{name} must be a pair (start, end), got {type(value).__name__} {_show(value)}")
+    if len(value) != 2:
+        raise ValueError(f"{name} must be a pair (start, end), got {len(value)} entries: {_show(value)}")
+    lo, hi = real(f"{name}[0]", value[0]), real(f"{name}[1]", value[1])
+    if not lo < hi:
+        raise ValueError(f"{name} must be (start, end) with start < end, got {_show(value)}")
+    return lo, hi
+
+
+def optional(check, name: str, value, *args, **kwargs):
+    """``None``, or ``check(name, value, ...)``."""
+    return None if value is None else check(name, value, *args, **kwargs)
+
+
+def _type_real(name, value):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {_show(value)}")
+
+
+def _fmt_shape(shape) -> str:
+    return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"

@@ -1,0 +1,776 @@
+"""Every compiled (Numba) kernel of the package, in one file.
+
+Numba's on-disk cache (``cache=True``) checks the content of the file that defines a cached
+function and nothing else: a cached function that calls an njit helper from another file keeps
+serving the old machine code after that helper is edited. So every njit function the package
+runs lives here, and an edit, checkout or revert of this file recompiles all of them in the next
+process. The only compiled code outside this file is the nonlinear plant generated from the
+Lagrangian (:mod:`stewart.symbolic`), written to a file whose name carries a hash of this file,
+of ``symbolic.py`` and of the SymPy version, so its cache is keyed on everything it compiles.
+
+Contents
+--------
+* elementary functions: :func:`cbrt` (vectorizable, within 1 ulp), :func:`sign`, :func:`root`;
+* the implicit (set-valued) corrections: :func:`implicit_solve`, :func:`implicit_step`;
+* signal kernels: :func:`differentiate_explicit`, :func:`differentiate_implicit`, :func:`lowpass`;
+* the closed loop of Sections III-VI: one body, :func:`closed_loop`, with the plant passed in and
+  ``lanes`` runs advanced in lock-step (``lanes`` is a compile-time constant: 1 for
+  :func:`stewart.simulation.simulate`, :data:`LANES` for :mod:`stewart.ensemble`), and its cached
+  entry points for the linear plant, :func:`run_linear` and :func:`run_linear_lanes`.
+
+Every kernel uses ``error_model="numpy"``: IEEE semantics for division, no Python exception
+checks in the loops.
+"""
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic, overload
+
+__all__ = [
+    "LANES",
+    "BLOWUP",
+    "NSTATE",
+    "NV",
+    "STATE_ROWS",
+    "RESYNC",
+    "STATUS",
+    "LinearMaps",
+    "WIND_AMP", "WIND_OMEGA", "WIND_PHASE", "WIND_SIN", "WIND_COS", "WIND_CD", "WIND_SD",
+    "MAP_CONTROL", "MAP_WIND", "MAP_PLANT", "MAP_KNOWN", "MAP_OWN",
+    "ROW_X", "ROW_XS", "ROW_XT", "ROW_ZS", "ROW_ZT", "ROW_ZEQ", "ROW_DEP", "ROW_Y", "ROW_YNEW", "ROW_U", "ROW_W",
+    "ROW_ONE", "ROW_G", "ROW_DX", "ROW_FS", "ROW_FT",
+    "LoopConfig",
+    "WindState",
+    "NoiseSpec",
+    "Records",
+    "Metrics",
+    "constant",
+    "cbrt",
+    "sign",
+    "root",
+    "implicit_solve",
+    "implicit_step",
+    "differentiate_explicit",
+    "differentiate_implicit",
+    "lowpass",
+    "splitmix",
+    "apply_maps",
+    "apply_scaled_maps",
+    "Work",
+    "work",
+    "linear_plant",
+    "nonlinear_rhs",
+    "nonlinear_plant",
+    "closed_loop",
+    "plant",
+    "uniform_noise",
+    "uniform_noise_block",
+    "run_linear",
+    "run_linear_lanes",
+]
+
+_JIT = dict(cache=True, error_model="numpy")
+#: Runs advanced in lock-step by the ensemble kernel: two AVX-512 vectors of doubles, so the
+#: latency of one lane's cube root is hidden behind the others'.
+LANES = 16
+#: Rows of the loop's array V (NV x lanes): the state of a run (NSTATE rows, carried from call
+#: to call), then the work rows of a step: the measurements y(k) and y(k + 1), u, w, a row of
+#: ones, g, dx and the observers' known terms F_j (second, third).
+STATE_ROWS = {"x": 0, "xhat_second": 6, "xhat_third": 12, "z_second": 18, "z_third": 21, "zeq_second": 24,
+              "dependent": 27, "y": 30, "y_next": 33, "u": 36, "w": 39, "one": 41, "g": 42, "dx": 48,
+              "F_second": 54, "F_third": 57}
+NSTATE = 30
+NV = 60
+#: The wind's sinusoids are advanced by rotation and recomputed exactly every RESYNC steps, so
+#: their rounding drift stays below ~1e-13 at any horizon.
+RESYNC = 4096
+#: Status codes of a run: what diverged.
+STATUS = {0: "ok", 1: "plant state x", 2: "second-order observer state xhat_second",
+          3: "third-order observer state xhat_third", 4: "constraint solve of the nonlinear plant"}
+#: A state (plant or observer) beyond this magnitude counts as divergence.
+BLOWUP = 1e6
+
+# --- the engine's data, as typed tuples ------------------------------------------------------------
+#: Sparse linear maps of eq. (2) and of the control as (rows, cols, vals) triplets: only the
+#: non-zero entries are multiplied, so eq. (31)'s mostly-zero matrices cost what they hold.
+#: The linear algebra of one step as (destination, source, scale, value) triplets of the loop's
+#: array V: ``V[dst] += value * V[src]``, times ``V[scale]`` (a wind row) in the MAP_WIND range
+#: (the bilinear terms of eq. (4)). Consecutive ranges, bounds[i]:bounds[i + 1]: the control
+#: (6)/(30); the plant's wind terms, then the rest of the plant (its perturbation g and
+#: derivative dx); the known term F_j common to both observers, then each observer's own
+#: velocity terms. Only non-zero entries are stored, so eq. (31)'s mostly-zero matrices cost what
+#: they hold. Rows are stored as unsigned offsets row * lanes into the flat V, and the bounds are
+#: unsigned too, so the loop does no index arithmetic and no negative-index handling for them.
+LinearMaps = namedtuple("LinearMaps", ["dst", "src", "scale", "vals", "bounds"])
+MAP_CONTROL, MAP_WIND, MAP_PLANT, MAP_KNOWN, MAP_OWN = 0, 1, 2, 3, 4
+LoopConfig = namedtuple("LoopConfig", [
+    "dt", "nsteps", "every", "tau", "ks", "kt", "W2", "W3", "compensate", "feedback_third", "implicit",
+])
+#: Per-lane sinusoidal wind w_a = offset_a + sum_m amplitude_am sin(omega_am t + phase_am), a = x, y:
+#: ``offset`` (2, lanes) and ``modes`` (7, 2, M, lanes) holding, by WIND_* row, the amplitudes,
+#: frequencies, phases, the current sines and cosines and the rotation cos(omega dt), sin(omega dt).
+#: ``samples`` (n, 2), when non-empty, replaces them (a user's wind, one chunk of steps at a time).
+WindState = namedtuple("WindState", ["offset", "modes", "modes_per_axis", "samples", "k0"])
+WIND_AMP, WIND_OMEGA, WIND_PHASE, WIND_SIN, WIND_COS, WIND_CD, WIND_SD = range(7)
+#: Measurement noise: uniform in [-eps, eps] from a counter-based hash of (seed, step, channel)
+#: per lane, or ``samples`` (n, 3) for one chunk of steps.
+NoiseSpec = namedtuple("NoiseSpec", ["eps", "seed", "samples", "k0"])
+#: Recorded samples, arrays (n_records, width, lanes); n_records = 0 records nothing.
+Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "zt"])
+#: Metrics on the fly (per observer o = second, third; channel j; lane): ``last_bad`` the last
+#: step with |velocity error| > tol, ``vel_max``/``pos_max``/``id_max`` the max errors and
+#: ``id_sq`` the summed squared identification errors over steps ``klo..khi``; ``x_final``.
+Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "last_bad", "vel_max", "pos_max", "id_max", "id_sq"])
+
+
+# --- compile-time constants -----------------------------------------------------------------------
+def constant(x):
+    """``x``, which must be an integer literal where it is compiled: as a constant the compiler can fold.
+
+    An argument of literal type still arrives as a run-time value in a function that is not
+    inlined; ``constant`` turns it back into a constant, so loops over ``lanes`` have a known
+    trip count (unrolled for one lane, exact vectors for LANES).
+    """
+    return x
+
+
+@overload(constant)
+def _constant(x):
+    if isinstance(x, types.IntegerLiteral):
+        value = x.literal_value
+        return lambda x: value
+    raise numba.errors.TypingError(f"constant() needs an integer literal, got {x}")
+
+
+# --- elementary functions ------------------------------------------------------------------------
+@intrinsic
+def _f2u(typingctx, x):
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.uint64(types.float64), codegen
+
+
+@intrinsic
+def _u2f(typingctx, x):
+    def codegen(context, builder, sig, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.uint64), codegen
+
+
+_P0, _P1, _P2 = 1.87595182427177009643, -1.88497979543377169875, 1.621429720105354466140
+_P3, _P4 = -0.758397934778766047437, 0.145996192886612446982
+
+
+@numba.njit(**_JIT)
+def cbrt(x):
+    """Cube root of x >= 0 (finite, normal or zero), within 1 ulp of libm's.
+
+    Bruce Evans' algorithm of FreeBSD's msun ``s_cbrt.c``: a 5-bit estimate from the exponent
+    bits, a degree-4 polynomial to 23 bits, one Newton step to 53 bits (error < 0.667 ulp).
+    Unlike libm's ``cbrt`` it has no branches and no calls, so the ensemble kernel vectorizes it
+    across runs; :func:`~stewart.simulation.simulate` uses it too, so both give the same numbers.
+
+    Examples
+    --------
+    >>> float(cbrt(27.0)), float(cbrt(0.0))
+    (3.0, 0.0)
+    """
+    hx = _f2u(x) >> numba.uint64(32)
+    # hx // 3 as a 64-bit multiply (hx < 2**32): vectorizes where integer division does not
+    t = _u2f((((hx * numba.uint64(0xAAAAAAAB)) >> numba.uint64(33)) + numba.uint64(715094163)) << numba.uint64(32))
+    r = (t * t) * (t / x)
+    t = t * ((_P0 + r * (_P1 + r * _P2)) + ((r * r) * r) * (_P3 + r * _P4))
+    t = _u2f((_f2u(t) + numba.uint64(0x80000000)) & numba.uint64(0xFFFFFFFFC0000000))
+    s = t * t
+    r = x / s
+    r = (r - t) / ((t + t) + r)
+    t = t + t * r
+    return 0.0 if x == 0.0 else t
+
+
+@numba.njit(**_JIT)
+def sign(e):
+    """sign(e) with sign(0) = 0: the selection of Sgn the explicit schemes use."""
+    return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
+
+
+@numba.njit(**_JIT)
+def root(a, den):
+    """a**(1/den) for a >= 0 through sqrt/cbrt where den allows it (pow is the slow path)."""
+    if den == 2:
+        return math.sqrt(a)
+    if den == 3:
+        return cbrt(a)
+    if den == 4:
+        return math.sqrt(math.sqrt(a))
+    if den == 6:
+        return cbrt(math.sqrt(a))
+    return a ** (1.0 / den)
+
+
+# --- implicit corrections --------------------------------------------------------------------------
+@numba.njit(**_JIT)
+def implicit_solve(r, c):
+    """Solve e + sum_(i<n) c_i |e|^((n-i)/(n+1)) sign(e) + c_n Sgn(e) ∋ r for e (c_i >= 0).
+
+    The left side is a maximal monotone map of e, so the solution is unique: e = 0 with the Sgn
+    selection sigma = r / c_n when |r| <= c_n; otherwise, with w = |e|^(1/(n+1)), the increasing
+    convex polynomial w^(n+1) + sum c_i w^(n-i) = |r| - c_n is solved by Newton's method from the
+    right (monotone convergence). Returns (e, sigma).
+    """
+    n = c.size - 1
+    cn = c[n]
+    if abs(r) <= cn:
+        return 0.0, (r / cn if cn > 0.0 else 0.0)
+    target = abs(r) - cn
+    s = 1.0 if r > 0.0 else -1.0
+    if n == 1:
+        # super-twisting: w^2 + c0 w = target, closed form (Brogliato, Polyakov & Efimov 2020)
+        w = 0.5 * (math.sqrt(c[0] * c[0] + 4.0 * target) - c[0])
+        return s * w * w, s
+    w = target ** (1.0 / (n + 1))  # p(w) >= 0 here: Newton from the right of the root
+    for _ in range(100):
+        p = w ** (n + 1) - target
+        dp = (n + 1) * w**n
+        for i in range(n):
+            p += c[i] * w ** (n - i)
+            dp += c[i] * (n - i) * w ** (n - i - 1)
+        if dp <= 0.0:
+            break
+        step = p / dp
+        w -= step
+        if w <= 0.0:
+            w = 0.0
+            break
+        if abs(step) <= 1e-16 * w:
+            break
+    return s * w ** (n + 1), s
+
+
+@numba.njit(**_JIT)
+def implicit_step(pred, y_new, k, W, dt, z, c, hp):
+    """One implicit correction: z = pred + Psi (k * phi(e+)), e+ = y_new - z[0]; returns sigma.
+
+    ``c`` (n + 1) and ``hp`` (n + 2) are work arrays (no allocation in the time-stepping loops).
+    """
+    n = k.size - 1
+    hp[0] = 1.0
+    for s_ in range(1, n + 2):
+        hp[s_] = hp[s_ - 1] * dt
+    for i in range(n + 1):
+        c[i] = W[0, i] * hp[i + 1] * k[i]
+    e, sig = implicit_solve(y_new - pred[0], c)
+    ae = abs(e)
+    se = sign(e)
+    for m_ in range(n + 1):
+        acc = pred[m_]
+        for i in range(m_, n + 1):
+            phi = sig if i == n else se * ae ** ((n - i) / (n + 1.0))
+            acc += W[m_, i] * hp[i - m_ + 1] * k[i] * phi
+        z[m_] = acc
+    return sig
+
+
+# --- signal kernels ----------------------------------------------------------------------------------
+@numba.njit(**_JIT)
+def differentiate_explicit(y, dt, k, taylor, out):
+    """Levant's differentiator in error-driven form, explicit: Euler or Taylor (Livne-Levant) chain."""
+    n = k.size - 1
+    z = np.zeros(n + 1)
+    z[0] = y[0]
+    corr = np.empty(n + 1)
+    # Taylor coefficients dt^s / s! of the free integrator chain (Livne & Levant)
+    tc = np.empty(n + 1)
+    tc[0] = 1.0
+    for s in range(1, n + 1):
+        tc[s] = tc[s - 1] * dt / s
+    for j in range(y.size):
+        for i in range(n + 1):
+            out[j, i] = z[i]
+        e = y[j] - z[0]
+        se = sign(e)
+        # one root per sample: |e|^((n-i)/(n+1)) = r^(n-i), built from the top level down
+        r = root(abs(e), n + 1)
+        pw = se * dt
+        for i in range(n, -1, -1):
+            corr[i] = k[i] * pw
+            pw *= r
+        if taylor:
+            for i in range(n + 1):
+                acc = z[i] + corr[i]
+                for s in range(1, n - i + 1):
+                    acc += tc[s] * z[i + s]
+                z[i] = acc  # z[i + s] for s >= 1 are not yet updated
+        else:
+            for i in range(n):
+                z[i] += dt * z[i + 1] + corr[i]
+            z[n] += corr[n]
+    return out
+
+
+@numba.njit(**_JIT)
+def differentiate_implicit(y, dt, k, W, out):
+    """Levant's differentiator with the exact chain as predictor and one implicit correction."""
+    n = k.size - 1
+    tc = np.empty(n + 1)
+    tc[0] = 1.0
+    for s_ in range(1, n + 1):
+        tc[s_] = tc[s_ - 1] * dt / s_
+    z = np.zeros(n + 1)
+    z[0] = y[0]
+    pred = np.empty(n + 1)
+    cw = np.empty(n + 1)
+    hw = np.empty(n + 2)
+    for i in range(n + 1):
+        out[0, i] = z[i]
+    for j in range(1, y.size):
+        for i in range(n + 1):
+            acc = 0.0
+            for s_ in range(0, n - i + 1):
+                acc += tc[s_] * z[i + s_]
+            pred[i] = acc
+        implicit_step(pred, y[j], k, W, dt, z, cw, hw)
+        for i in range(n + 1):
+            out[j, i] = z[i]
+    return out
+
+
+@numba.njit(**_JIT)
+def lowpass(z, dt, tau, out):
+    """Filter (12) by forward Euler, z~(0) = 0; each output sample is taken before its update."""
+    s = np.zeros(z.shape[1])
+    for j in range(z.shape[0]):
+        for c in range(z.shape[1]):
+            out[j, c] = s[c]
+            s[c] += dt / tau * (z[j, c] - s[c])
+    return out
+
+
+# --- the closed loop -----------------------------------------------------------------------------------
+(ROW_X, ROW_XS, ROW_XT, ROW_ZS, ROW_ZT, ROW_ZEQ, ROW_DEP, ROW_Y, ROW_YNEW, ROW_U, ROW_W, ROW_ONE, ROW_G, ROW_DX,
+ ROW_FS, ROW_FT) = (STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "z_second", "z_third", "zeq_second",
+                                             "dependent", "y", "y_next", "u", "w", "one", "g", "dx", "F_second",
+                                             "F_third"))
+#: Scratch of a call: the implicit corrections' predictors and results (sizes 2, 2, 3, 3) and
+#: work (2, 3, 3, 4), and the plant's failure flags (lanes,).
+Work = namedtuple("Work", ["pred2", "z2", "pred3", "z3", "c2", "h3", "c3", "h4", "fail"])
+
+
+def work(lanes: int) -> Work:
+    """Scratch arrays of :func:`closed_loop`, allocated by its caller.
+
+    Arrays the loop's function allocates itself cost reference-count updates wherever they are
+    handed on inside the loop (Numba's pruning of those gives up on a function this large), so
+    the loop takes every array it uses as an argument and calls no helper with array arguments
+    but :func:`implicit_step`.
+    """
+    e = np.empty
+    return Work(pred2=e(2), z2=e(2), pred3=e(3), z3=e(3), c2=e(2), h3=e(3), c3=e(3), h4=e(4),
+                fail=np.zeros(lanes, dtype=np.int64))
+
+
+@numba.njit(**_JIT)
+def splitmix(z):
+    """One step of the splitmix64 generator (Steele, Lea & Flood 2014): a 64-bit mixing function."""
+    z = z + numba.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> numba.uint64(30))) * numba.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> numba.uint64(27))) * numba.uint64(0x94D049BB133111EB)
+    return z ^ (z >> numba.uint64(31))
+
+
+@numba.njit(**_JIT)
+def uniform_noise(seed, k, j, eps):
+    """Noise of step k, channel j: uniform in [-eps, eps), from splitmix64 of (seed, 3 k + j).
+
+    Counter-based, so any step's sample is known without generating the ones before it: the
+    noise of a run costs no memory and is the same whether the run is done in one piece, in
+    chunks or as a lane of an ensemble.
+    """
+    h = splitmix(splitmix(numba.uint64(seed)) ^ numba.uint64(3 * k + j))
+    return eps * (2.0 * ((h >> numba.uint64(11)) * (1.0 / 9007199254740992.0)) - 1.0)
+
+
+@numba.njit(**_JIT)
+def uniform_noise_block(seed, start, n, eps):
+    """The noise of steps start .. start + n - 1 of every channel, shape (n, 3)."""
+    out = np.empty((n, 3))
+    for k in range(n):
+        for j in range(3):
+            out[k, j] = uniform_noise(seed, start + k, j, eps)
+    return out
+
+
+@numba.njit(inline="always", **_JIT)
+def apply_maps(V, dst, src, val, lo, hi, lanes):
+    """V[d + l] += v * V[s + l] for the triplets lo..hi-1 and every lane l (offsets unsigned)."""
+    for n in range(lo, hi):
+        d = dst[n]
+        s = src[n]
+        v = val[n]
+        for l in range(lanes):
+            ul = numba.uint64(l)
+            V[d + ul] += v * V[s + ul]
+
+
+@numba.njit(inline="always", **_JIT)
+def apply_scaled_maps(V, dst, src, scl, val, lo, hi, lanes):
+    """V[d + l] += v * V[s + l] * V[c + l] for the triplets lo..hi-1 and every lane l."""
+    for n in range(lo, hi):
+        d = dst[n]
+        s = src[n]
+        c = scl[n]
+        v = val[n]
+        for l in range(lanes):
+            ul = numba.uint64(l)
+            V[d + ul] += v * V[s + ul] * V[c + ul]
+
+
+@numba.njit(**_JIT)
+def linear_plant(pdata, V, lanes, fail):
+    """The linear plant (2) is its matrices: the loop's MAP_PLANT triplets give g and dx."""
+    return
+
+
+def constraints(q, p, phi, J):
+    """The constraints and their Jacobian: generated from the Lagrangian (see :func:`nonlinear_rhs`)."""
+    raise NotImplementedError("compiled only in the generated module of stewart.symbolic.compiled_nonlinear")
+
+
+def augmented(q, u, df, w, p, M, F):
+    """The augmented 9x9 system of the constrained Lagrangian: generated (see :func:`nonlinear_rhs`)."""
+    raise NotImplementedError("compiled only in the generated module of stewart.symbolic.compiled_nonlinear")
+
+
+@numba.njit(**_JIT)
+def nonlinear_rhs(x, u, w, p, work, dx):
+    """The constrained 6-coordinate plant in normalized units; 1 when the constraint solve fails.
+
+    Newton on the three constraints for the dependent coordinates (px, py, psi), warm-started
+    from ``work``; their rates from J q' = 0; then the augmented system [M J'; J 0] for q''.
+    ``constraints`` and ``augmented`` are the equations generated from the Lagrangian: this
+    function is compiled only in the generated module of :func:`stewart.symbolic.compiled_nonlinear`,
+    which defines them.
+    """
+    h0_, g_ = p[2], p[4]
+    s = math.sqrt(g_ / h0_)
+    sin_g = h0_ / math.sqrt((p[0] - p[1]) ** 2 / 3.0 + h0_**2)  # legs in the radial planes
+    f0 = p[3] * g_ / (3.0 * sin_g)
+    q = np.empty(6)
+    q[2] = h0_ * (1.0 + x[4])
+    q[4] = x[0]
+    q[5] = x[2]
+    phi = np.empty(3)
+    J = np.empty((3, 6))
+    dep = np.empty((3, 3))
+    converged = False
+    for _ in range(60):
+        q[0], q[1], q[3] = work[0], work[1], work[2]
+        constraints(q, p, phi, J)
+        if max(abs(phi[0]), abs(phi[1]), abs(phi[2])) < 1e-14:
+            converged = True
+            break
+        for r_ in range(3):
+            dep[r_, 0], dep[r_, 1], dep[r_, 2] = J[r_, 0], J[r_, 1], J[r_, 3]
+        step = np.linalg.solve(dep, phi)
+        work[0] -= step[0]
+        work[1] -= step[1]
+        work[2] -= step[2]
+    if not converged:
+        return 1
+    qd = np.empty(6)
+    qd[4] = x[1] * s
+    qd[5] = x[3] * s
+    qd[2] = x[5] * h0_ * s
+    rhs = -(J[:, 2] * qd[2] + J[:, 4] * qd[4] + J[:, 5] * qd[5])
+    for r_ in range(3):
+        dep[r_, 0], dep[r_, 1], dep[r_, 2] = J[r_, 0], J[r_, 1], J[r_, 3]
+    v = np.linalg.solve(dep, rhs)
+    qd[0], qd[1], qd[3] = v[0], v[1], v[2]
+    M = np.empty((9, 9))
+    F = np.empty(9)
+    df = np.empty(3)
+    for i in range(3):
+        df[i] = f0 * u[i]
+    augmented(q, qd, df, w, p, M, F)
+    sol = np.linalg.solve(M, F)
+    dx[0] = x[1]
+    dx[1] = sol[4] / (s * s)
+    dx[2] = x[3]
+    dx[3] = sol[5] / (s * s)
+    dx[4] = x[5]
+    dx[5] = sol[2] / (h0_ * s * s)
+    return 0
+
+
+@numba.njit(**_JIT)
+def nonlinear_plant(pdata, V, lanes, fail):
+    """The nonlinear plant of Section II-A: dx of every lane, and g = dx before the MAP_PLANT
+    triplets subtract A x + B u (g is what the linear model misses).
+
+    ``pdata`` is the parameter vector; the dependent coordinates' warm start lives in V. Compiled
+    only in the generated module, where ``nonlinear_rhs`` finds its equations.
+    """
+    xl = np.empty(6)
+    ul = np.empty(3)
+    wl = np.empty(2)
+    dl = np.empty(3)
+    dxl = np.empty(6)
+    for l in range(lanes):
+        for i in range(6):
+            xl[i] = V[(ROW_X + i) * lanes + l]
+        for i in range(3):
+            ul[i] = V[(ROW_U + i) * lanes + l]
+            dl[i] = V[(ROW_DEP + i) * lanes + l]
+        wl[0] = V[(ROW_W) * lanes + l]
+        wl[1] = V[(ROW_W + 1) * lanes + l]
+        fail[l] = nonlinear_rhs(xl, ul, wl, pdata, dl, dxl)
+        for i in range(3):
+            V[(ROW_DEP + i) * lanes + l] = dl[i]
+        for i in range(6):
+            V[(ROW_DX + i) * lanes + l] = dxl[i]
+            V[(ROW_G + i) * lanes + l] = dxl[i]
+
+
+@numba.njit(**_JIT)
+def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
+    """Steps k_start .. k_stop - 1 of the closed loop of Section VI, for ``lanes`` runs at once.
+
+    Plant (2) (or the nonlinear one), observers (7) and (14), filter (12), control (6)/(30). Step
+    k (t_k = k dt) measures y(k); completes step k - 1 of the observers and the filter (explicit
+    Euler with every right-hand side at k - 1, or the Euler predictor of each observer's chain and
+    one implicit correction at y(k)); then computes the control from the estimates, the plant's
+    derivative and perturbation and the injection (11), takes the sample (recorded when k is a
+    multiple of ``every``, metrics when ``met.on``), and, unless k = nsteps, steps the plant by
+    forward Euler and forms the observers' known terms of step k. Whatever a step leaves pending
+    lives in V, so a run can be cut into chunks of steps at any k.
+
+    The plant is the module-level name ``plant``, ``plant(pdata, V, lanes, fail)``, called after
+    g and dx are zeroed and before the plant's triplets are added: here :func:`linear_plant`;
+    the generated module of the nonlinear plant compiles this same source with
+    ``plant = nonlinear_plant`` (a plant passed as an argument would make the loop uncacheable).
+
+    Parameters
+    ----------
+    lanes : int (compile-time constant)
+        Runs advanced in lock-step; the innermost loops run over them, so they vectorize.
+    V : ndarray (NV, lanes)
+        State and work rows of every lane (:data:`STATE_ROWS`), updated in place.
+    k_start, k_stop : int
+        The steps to take; the last chunk of a run has ``k_stop = nsteps + 1`` (its final sample).
+    cfg, maps, wind, noise, rec, met
+        :class:`LoopConfig`, :class:`LinearMaps`, :class:`WindState`, :class:`NoiseSpec`,
+        :class:`Records`, :class:`Metrics`.
+    status : ndarray (3, lanes) int64
+        Per lane: a :data:`STATUS` code, the step at which it diverged, and the state index.
+        A diverged lane is zeroed and carried along (the others go on); the call returns the
+        number of lanes still running, 0 when all have diverged.
+    wk : Work
+        Scratch (:func:`work`).
+    pdata : any
+        The plant's own data (the parameter vector of the nonlinear plant; 0 for the linear one).
+    """
+    lanes = constant(lanes)
+    # every field is taken out of its tuple once, before the loop
+    dt, nsteps, every, tau = cfg.dt, cfg.nsteps, cfg.every, cfg.tau
+    ks, kt, W2, W3, implicit = cfg.ks, cfg.kt, cfg.W2, cfg.W3, cfg.implicit
+    ks0, ks1 = ks[0], ks[1]
+    kt0, kt1, kt2 = kt[0], kt[1], kt[2]
+    gain_f = dt / tau
+    dst, src, scl, val, bnd = maps.dst, maps.src, maps.scale, maps.vals, maps.bounds
+    w_off, w_modes, w_samples, w_k0 = wind.offset, wind.modes, wind.samples, wind.k0
+    n_eps, n_seed, n_samples, n_k0 = noise.eps, noise.seed, noise.samples, noise.k0
+    rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt = rec.x, rec.u, rec.g, rec.w, rec.xs, rec.zs, rec.zeq, rec.xt, rec.zt
+    recording = rx.shape[0] > 0
+    tracking, tol, klo, khi = met.on, met.tol, met.klo, met.khi
+    last_bad, vel_max, pos_max, id_max, id_sq = met.last_bad, met.vel_max, met.pos_max, met.id_max, met.id_sq
+    pred2, z2, pred3, z3, c2, h3, c3, h4, fail = wk.pred2, wk.z2, wk.pred3, wk.z3, wk.c2, wk.h3, wk.c3, wk.h4, wk.fail
+    sampled_wind = w_samples.shape[0] > 0
+    sampled_noise = n_samples.shape[0] > 0
+    uniform = n_eps.size > 0
+    nm = wind.modes_per_axis
+    alive = 0
+    for l in range(lanes):
+        V[ROW_ONE * lanes + l] = 1.0
+        alive += status[0, l] == 0
+    for k in range(k_start, k_stop):
+        # y(k) = C x (eq. (3)) plus the measurement noise
+        for j in range(3):
+            for l in range(lanes):
+                V[(ROW_YNEW + j) * lanes + l] = V[(ROW_X + 2 * j) * lanes + l]
+                if sampled_noise:
+                    V[(ROW_YNEW + j) * lanes + l] += n_samples[k - n_k0, j]
+                elif uniform:
+                    V[(ROW_YNEW + j) * lanes + l] += uniform_noise(n_seed[l], k, j, n_eps[l])
+        if k > 0:
+            # step k - 1 of the filter (12) and the observers (7), (14)
+            for j in range(3):
+                for l in range(lanes):
+                    V[(ROW_ZS + j) * lanes + l] += gain_f * (V[(ROW_ZEQ + j) * lanes + l] - V[(ROW_ZS + j) * lanes + l])
+            if not implicit:
+                for j in range(3):
+                    p = 2 * j
+                    for l in range(lanes):
+                        y = V[(ROW_Y + j) * lanes + l]
+                        es = y - V[(ROW_XS + p) * lanes + l]
+                        et = y - V[(ROW_XT + p) * lanes + l]
+                        ss = sign(es)
+                        st = sign(et)
+                        r = cbrt(abs(et))
+                        V[(ROW_XS + p) * lanes + l] += dt * (V[(ROW_XS + p + 1) * lanes + l] + ks0 * ss * math.sqrt(abs(es)))
+                        V[(ROW_XS + p + 1) * lanes + l] += dt * (V[(ROW_FS + j) * lanes + l] + V[(ROW_ZEQ + j) * lanes + l])
+                        V[(ROW_XT + p) * lanes + l] += dt * (V[(ROW_XT + p + 1) * lanes + l] + kt0 * st * (r * r))
+                        V[(ROW_XT + p + 1) * lanes + l] += dt * (V[(ROW_FT + j) * lanes + l] + kt1 * st * r + V[(ROW_ZT + j) * lanes + l])
+                        V[(ROW_ZT + j) * lanes + l] += dt * kt2 * st
+            else:
+                for j in range(3):
+                    p = 2 * j
+                    for l in range(lanes):
+                        pred2[0] = V[(ROW_XS + p) * lanes + l] + dt * V[(ROW_XS + p + 1) * lanes + l]
+                        pred2[1] = V[(ROW_XS + p + 1) * lanes + l] + dt * V[(ROW_FS + j) * lanes + l]
+                        sig = implicit_step(pred2, V[(ROW_YNEW + j) * lanes + l], ks, W2, dt, z2, c2, h3)
+                        V[(ROW_XS + p) * lanes + l] = z2[0]
+                        V[(ROW_XS + p + 1) * lanes + l] = z2[1]
+                        V[(ROW_ZEQ + j) * lanes + l] = ks1 * sig
+                        pred3[0] = V[(ROW_XT + p) * lanes + l] + dt * V[(ROW_XT + p + 1) * lanes + l]
+                        pred3[1] = V[(ROW_XT + p + 1) * lanes + l] + dt * (V[(ROW_FT + j) * lanes + l] + V[(ROW_ZT + j) * lanes + l])
+                        pred3[2] = V[(ROW_ZT + j) * lanes + l]
+                        implicit_step(pred3, V[(ROW_YNEW + j) * lanes + l], kt, W3, dt, z3, c3, h4)
+                        V[(ROW_XT + p) * lanes + l] = z3[0]
+                        V[(ROW_XT + p + 1) * lanes + l] = z3[1]
+                        V[(ROW_ZT + j) * lanes + l] = z3[2]
+            # divergence: a non-finite state, or one beyond BLOWUP
+            n_ok = 0
+            for i in range(18):
+                for l in range(lanes):
+                    n_ok += abs(V[i * lanes + l]) <= BLOWUP  # False for NaN too
+            if n_ok < 18 * lanes:
+                for l in range(lanes):
+                    if status[0, l] != 0:
+                        continue
+                    for i in range(6):
+                        for code, row in ((1, ROW_X), (2, ROW_XS), (3, ROW_XT)):
+                            if status[0, l] == 0 and not (abs(V[(row + i) * lanes + l]) <= BLOWUP):
+                                status[0, l], status[1, l], status[2, l] = code, k, i
+                    if status[0, l] != 0:
+                        alive -= 1
+                        for i in range(NSTATE):
+                            V[i * lanes + l] = 0.0
+                if alive == 0:
+                    break
+        for j in range(3):
+            for l in range(lanes):
+                V[(ROW_Y + j) * lanes + l] = V[(ROW_YNEW + j) * lanes + l]
+        # the wind w(t_k): a chunk's samples, or the sinusoids, advanced by one rotation per step
+        if sampled_wind:
+            for a in range(2):
+                for l in range(lanes):
+                    V[(ROW_W + a) * lanes + l] = w_samples[k - w_k0, a]
+        else:
+            if k % RESYNC == 0:
+                for a in range(2):
+                    for m in range(nm):
+                        for l in range(lanes):
+                            ph = w_modes[((WIND_OMEGA * 2 + a) * nm + m) * lanes + l] * (k * dt) + w_modes[((WIND_PHASE * 2 + a) * nm + m) * lanes + l]
+                            w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l] = math.sin(ph)
+                            w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = math.cos(ph)
+            for a in range(2):
+                for l in range(lanes):
+                    V[(ROW_W + a) * lanes + l] = w_off[a * lanes + l]
+                for m in range(nm):
+                    for l in range(lanes):
+                        sn = w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l]
+                        cs = w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l]
+                        V[(ROW_W + a) * lanes + l] += w_modes[((WIND_AMP * 2 + a) * nm + m) * lanes + l] * sn
+                        w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l] = sn * w_modes[((WIND_CD * 2 + a) * nm + m) * lanes + l] + cs * w_modes[((WIND_SD * 2 + a) * nm + m) * lanes + l]
+                        w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = cs * w_modes[((WIND_CD * 2 + a) * nm + m) * lanes + l] - sn * w_modes[((WIND_SD * 2 + a) * nm + m) * lanes + l]
+        # control (6), (30) u = K xhat - B^+ zhat; the plant's g and dx (eqs. (2), (4))
+        for i in range(ROW_U, ROW_U + 3):
+            for l in range(lanes):
+                V[i * lanes + l] = 0.0
+        for i in range(ROW_G, ROW_DX + 6):
+            for l in range(lanes):
+                V[i * lanes + l] = 0.0
+        apply_maps(V, dst, src, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], lanes)
+        plant(pdata, V, lanes, fail)
+        apply_scaled_maps(V, dst, src, scl, val, bnd[MAP_WIND], bnd[MAP_WIND + 1], lanes)
+        apply_maps(V, dst, src, val, bnd[MAP_PLANT], bnd[MAP_PLANT + 1], lanes)
+        if not implicit:  # the injection (11)
+            for j in range(3):
+                for l in range(lanes):
+                    V[(ROW_ZEQ + j) * lanes + l] = ks1 * sign(V[(ROW_Y + j) * lanes + l] - V[(ROW_XS + 2 * j) * lanes + l])
+        for l in range(lanes):
+            if fail[l] and status[0, l] == 0:
+                status[0, l], status[1, l], status[2, l] = 4, k, -1
+                alive -= 1
+                for i in range(NSTATE):
+                    V[i * lanes + l] = 0.0
+        if recording and k % every == 0:
+            r = k // every
+            for l in range(lanes):
+                for i in range(6):
+                    rx[(r * 6 + i) * lanes + l] = V[(ROW_X + i) * lanes + l]
+                    rxs[(r * 6 + i) * lanes + l] = V[(ROW_XS + i) * lanes + l]
+                    rxt[(r * 6 + i) * lanes + l] = V[(ROW_XT + i) * lanes + l]
+                for j in range(3):
+                    ru[(r * 3 + j) * lanes + l] = V[(ROW_U + j) * lanes + l]
+                    rg[(r * 3 + j) * lanes + l] = V[(ROW_G + 2 * j + 1) * lanes + l]
+                    rzs[(r * 3 + j) * lanes + l] = V[(ROW_ZS + j) * lanes + l]
+                    rzeq[(r * 3 + j) * lanes + l] = V[(ROW_ZEQ + j) * lanes + l]
+                    rzt[(r * 3 + j) * lanes + l] = V[(ROW_ZT + j) * lanes + l]
+                rw[(r * 2 + 0) * lanes + l] = V[ROW_W * lanes + l]
+                rw[(r * 2 + 1) * lanes + l] = V[(ROW_W + 1) * lanes + l]
+        if tracking:
+            inwin = klo <= k <= khi
+            for o in range(2):
+                xh = ROW_XS if o == 0 else ROW_XT
+                zh = ROW_ZS if o == 0 else ROW_ZT
+                for j in range(3):
+                    for l in range(lanes):
+                        ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+                        if not (ev <= tol):
+                            last_bad[(o * 3 + j) * lanes + l] = k
+                        if inwin:
+                            ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
+                            ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
+                            vel_max[(o * 3 + j) * lanes + l] = max(vel_max[(o * 3 + j) * lanes + l], ev)
+                            pos_max[(o * 3 + j) * lanes + l] = max(pos_max[(o * 3 + j) * lanes + l], ep)
+                            id_max[(o * 3 + j) * lanes + l] = max(id_max[(o * 3 + j) * lanes + l], ez)
+                            id_sq[(o * 3 + j) * lanes + l] += ez * ez
+        if k == nsteps or alive == 0:
+            break
+        # the plant steps by forward Euler; the observers' known terms F_j of step k (measured
+        # positions, estimated velocities, u), used when step k completes
+        for i in range(6):
+            for l in range(lanes):
+                V[(ROW_X + i) * lanes + l] += dt * V[(ROW_DX + i) * lanes + l]
+        for i in range(ROW_FS, ROW_FS + 3):
+            for l in range(lanes):
+                V[i * lanes + l] = 0.0
+        apply_maps(V, dst, src, val, bnd[MAP_KNOWN], bnd[MAP_KNOWN + 1], lanes)
+        for i in range(3):
+            for l in range(lanes):
+                V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
+        apply_maps(V, dst, src, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], lanes)
+    return alive
+
+
+#: The plant this module's closed loop calls (see :func:`closed_loop`).
+plant = linear_plant
+
+
+@numba.njit(nogil=True, **_JIT)
+def run_linear(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
+    """:func:`closed_loop` of one run on the linear plant (what :func:`~stewart.simulation.simulate` calls)."""
+    return closed_loop(1, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
+
+
+@numba.njit(nogil=True, **_JIT)
+def run_linear_lanes(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
+    """:func:`closed_loop` of LANES runs in lock-step on the linear plant (the ensemble's block)."""
+    return closed_loop(LANES, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
