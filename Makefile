@@ -31,8 +31,9 @@ test: unit nbval params
 unit: $(VENV)/.stamp
 	$(PY) -m pytest tests -q
 
+# nbval runs the clean source notebooks; their outputs go to build/nbval, never to figures/ or results/
 nbval: $(VENV)/.stamp
-	$(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-current-env \
+	STEWART_OUTPUT_DIR=build/nbval $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-current-env \
 	    --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
 
 params: $(VENV)/.stamp
@@ -61,8 +62,10 @@ lock:
 strip: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline strip $(wildcard notebooks/*.ipynb)
 
+## make clean: every generated output and every compiled cache (Numba's __pycache__ included)
 clean:
-	rm -rf build figures/*.png figures/*.pdf results/*.json results/summary.md
+	rm -rf build figures/*.png figures/*.pdf results/*.json results/summary.md results/INCOMPLETE
+	find stewart tests benchmarks -name __pycache__ -type d -prune -exec rm -rf {} +
 
 ## make record: execute the source notebooks in place and strip them (records the checked numbers)
 record: $(VENV)/.stamp

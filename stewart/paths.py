@@ -1,46 +1,115 @@
-"""Every path the project reads or writes, absolute from the repository root.
+"""Every path the project reads or writes, absolute from the repository root, and where a run goes.
 
-Outputs go under ``STEWART_OUTPUT_DIR`` when that environment variable is set (the non-default
-parameter runs of ``make test`` use it so they never overwrite the reproduction's results).
+* ``figures/`` and ``results/`` hold the default reproduction and nothing else: a notebook run
+  writes there only when its parameters are the defaults of its own parameters cell.
+* A run with other parameters (papermill's ``-p``/``-y`` included) writes under
+  ``build/runs/<notebook>-<hash of its parameters>/``.
+* ``STEWART_OUTPUT_DIR`` sends any run elsewhere; a relative value is relative to the
+  repository root, wherever the process runs.
+* Outputs are staged (``build/staging/``) and move into place only when the run completes
+  (:class:`stewart.results.Run`); ``STEWART_STAGE_DIR`` makes a default run commit into a batch's
+  own staging instead, which ``make reproduce`` moves into place once every notebook succeeded.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import tempfile
 from pathlib import Path
 
-__all__ = ["ROOT", "NOTEBOOKS", "BUILD", "CACHE", "output_root", "figures_dir", "results_dir",
-           "results_file", "figure_file", "summary_file"]
+__all__ = ["ROOT", "NOTEBOOKS", "BUILD", "CACHE", "RUNS", "STAGING", "FIGURES", "RESULTS", "REPORT",
+           "SCREENSHOTS", "output_dir_from_env", "resolve", "notebook_defaults", "parameters_hash", "run_dir",
+           "is_default", "destination", "check_writable", "summary_file", "incomplete_file"]
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 BUILD = ROOT / "build"
 CACHE = BUILD / "cache"
+RUNS = BUILD / "runs"
+STAGING = BUILD / "staging"
+FIGURES = ROOT / "figures"
+RESULTS = ROOT / "results"
+REPORT = BUILD / "report"
+SCREENSHOTS = BUILD / "screenshots"
 
 
-def output_root() -> Path:
+def resolve(path) -> Path:
+    """An absolute path: a relative one is taken relative to the repository root."""
+    p = Path(os.path.expanduser(str(path)))
+    return (p if p.is_absolute() else ROOT / p).resolve()
+
+
+def output_dir_from_env() -> Path | None:
+    """``STEWART_OUTPUT_DIR`` as an absolute path, or None."""
     env = os.environ.get("STEWART_OUTPUT_DIR")
-    return Path(env).resolve() if env else ROOT
+    return resolve(env) if env else None
 
 
-def figures_dir() -> Path:
-    d = output_root() / "figures"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+def notebook_defaults(notebook: str) -> dict:
+    """The parameters cell (papermill tag) of ``notebooks/<notebook>.ipynb``, evaluated: name -> value."""
+    nb = json.loads((NOTEBOOKS / f"{notebook}.ipynb").read_text())
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code" and "parameters" in cell.get("metadata", {}).get("tags", []):
+            ns: dict = {}
+            exec("".join(cell["source"]), {}, ns)  # our own notebook's literal assignments
+            return {k: v for k, v in ns.items() if not k.startswith("_")}
+    raise ValueError(f"notebooks/{notebook}.ipynb has no cell tagged 'parameters'")
 
 
-def results_dir() -> Path:
-    d = output_root() / "results"
-    d.mkdir(parents=True, exist_ok=True)
-    return d
+def _canonical(parameters: dict) -> str:
+    def plain(v):
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, bool) or v is None or isinstance(v, str):
+            return v
+        if isinstance(v, (int, float)):
+            return float(v)  # 1 and 1.0 are the same knob value
+        return str(v)
+    return json.dumps({k: plain(v) for k, v in parameters.items()}, sort_keys=True)
 
 
-def results_file(notebook: str) -> Path:
-    return results_dir() / f"{notebook}.json"
+def parameters_hash(parameters: dict) -> str:
+    """Short hash of a parameter set (canonical JSON; 1 and 1.0 hash alike)."""
+    return hashlib.sha256(_canonical(parameters).encode()).hexdigest()[:10]
 
 
-def figure_file(name: str, ext: str) -> Path:
-    return figures_dir() / f"{name}.{ext}"
+def run_dir(notebook: str, parameters: dict) -> Path:
+    """``build/runs/<notebook>-<hash>``: where a run with non-default parameters writes."""
+    return RUNS / f"{notebook}-{parameters_hash(parameters)}"
 
 
-def summary_file() -> Path:
-    return results_dir() / "summary.md"
+def is_default(notebook: str, parameters: dict) -> bool:
+    """Whether ``parameters`` are exactly the defaults of the notebook's parameters cell."""
+    return _canonical(parameters) == _canonical(notebook_defaults(notebook))
+
+
+def destination(notebook: str, parameters: dict) -> tuple[Path, bool]:
+    """Where a run's ``figures/`` and ``results/`` go, and whether it is the default reproduction."""
+    explicit = output_dir_from_env()
+    default = is_default(notebook, parameters)
+    if explicit is not None:
+        return explicit, default
+    if default:
+        stage = os.environ.get("STEWART_STAGE_DIR")
+        return (resolve(stage) if stage else ROOT), True
+    return run_dir(notebook, parameters), False
+
+
+def check_writable(directory: Path) -> Path:
+    """Create ``directory`` and prove it writable, before any work (``PermissionError`` naming it)."""
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=directory):
+            pass
+    except OSError as exc:
+        raise PermissionError(f"output directory {directory} is not writable: {exc.strerror or exc}") from None
+    return directory
+
+
+def summary_file(root: Path = ROOT) -> Path:
+    return root / "results" / "summary.md"
+
+
+def incomplete_file(root: Path = ROOT) -> Path:
+    return root / "results" / "INCOMPLETE"

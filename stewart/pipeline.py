@@ -1,12 +1,23 @@
-"""Batch runner behind ``make reproduce``, ``make test`` (parameter runs) and ``make strip``.
+"""Batch runner behind ``make reproduce``, ``make test`` (parameter runs), ``make record`` and ``make strip``.
 
 Usage: ``python -m stewart.pipeline {reproduce|params|record|strip} NOTEBOOK...``
+
+``reproduce`` is all-or-nothing: every notebook commits its outputs into one staging directory
+(``STEWART_STAGE_DIR``), and only when all of them succeeded are the figures and results moved
+into ``figures/`` and ``results/`` and ``results/summary.md`` written. A failed or interrupted
+reproduction leaves the previous outputs as they were, says which notebook failed (its failing
+cell's first line and the exception's last line, and the executed copy), and lists what was not
+reproduced in ``results/INCOMPLETE``.
 """
 from __future__ import annotations
 
+import datetime
 import json
 import os
+import shutil
+import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -18,47 +29,183 @@ CHECK = "NBVAL_CHECK_OUTPUT"
 TEST_PARAMETERS_FILE = paths.NOTEBOOKS / "test_parameters.json"
 
 
-def _execute(src: Path, dst: Path, parameters: dict | None = None) -> float:
+def kernel_manager_class():
+    """A kernel manager that talks to the kernel over IPC sockets in a private temporary directory.
+
+    Over TCP without CurveZMQ keys ipykernel warns once per kernel that traffic is unencrypted;
+    local sockets need no encryption, and the warning is not filtered but avoided.
+    """
+    from jupyter_client.manager import KernelManager
+    from traitlets import default
+
+    class IPCKernelManager(KernelManager):
+        @default("transport")
+        def _transport_default(self):
+            return "ipc"
+
+        @default("ip")
+        def _ip_default(self):
+            return os.path.join(tempfile.mkdtemp(prefix="stewart-kernel-"), "kernel")
+
+    return IPCKernelManager
+
+
+class NotebookFailed(RuntimeError):
+    """A notebook of a batch failed: the message says where and why, in three lines."""
+
+
+def _describe_failure(exc, executed: Path, name: str) -> str:
+    cell = getattr(exc, "source", "") or ""
+    first = next((ln for ln in cell.splitlines() if ln.strip() and not ln.strip().startswith("#")), cell.strip())
+    last = f"{getattr(exc, 'ename', type(exc).__name__)}: {getattr(exc, 'evalue', str(exc))}".strip()
+    where = f"cell {getattr(exc, 'exec_count', '?')}: {first}" if cell else "before any cell"
+    return f"FAILED {name}: {where}\n  {last.splitlines()[-1] if last else ''}\n  executed copy: {executed}"
+
+
+def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | None = None) -> float:
+    """Run ``src`` with papermill into ``dst`` (written only when it succeeds); returns the wall time.
+
+    On failure the partial copy is kept as ``<dst stem>.failed.ipynb`` and :class:`NotebookFailed`
+    says which cell failed and why.
+    """
     import papermill as pm
 
     dst.parent.mkdir(parents=True, exist_ok=True)
+    partial = dst.with_name(dst.stem + ".partial.ipynb")
+    failed = dst.with_name(dst.stem + ".failed.ipynb")
+    failed.unlink(missing_ok=True)
+    saved = {k: os.environ.get(k) for k in (env or {})}
+    os.environ.update(env or {})
     t0 = time.perf_counter()
-    pm.execute_notebook(str(src), str(dst), parameters=parameters or {}, kernel_name=KERNEL,
-                        cwd=str(paths.NOTEBOOKS), progress_bar=False, log_output=False)
+    try:
+        pm.execute_notebook(str(src), str(partial), parameters=parameters or {}, kernel_name=KERNEL,
+                            cwd=str(paths.NOTEBOOKS), progress_bar=False, log_output=False,
+                            kernel_manager_class=kernel_manager_class())
+    except BaseException as exc:
+        if partial.exists():
+            os.replace(partial, failed)
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise NotebookFailed(_describe_failure(exc, failed, src.name)) from None
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    os.replace(partial, dst)
     return time.perf_counter() - t0
 
 
-def reproduce(notebooks: list[str]) -> None:
-    from .results import write_summary
-
-    total = 0.0
-    for nb in notebooks:
-        src = Path(nb).resolve()
-        dt = _execute(src, paths.BUILD / "notebooks" / src.name)
-        total += dt
-        print(f"{src.name:32s} {dt:7.1f} s (wall)", flush=True)
-    f = write_summary()
-    print(f"summary: {f.relative_to(paths.ROOT)}   total {total:.1f} s (wall)")
+def _move_tree(src: Path, dst: Path) -> None:
+    for f in sorted(p for p in src.rglob("*") if p.is_file()):
+        target = dst / f.relative_to(src)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(f, target)
 
 
-def params(notebooks: list[str]) -> None:
+def _incomplete(done: list[str], missing: list[str], why: str) -> Path:
+    from .results import atomic_write
+
+    f = paths.incomplete_file()
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    text = (f"make reproduce of {stamp} did not complete: {why}\n"
+            f"not reproduced: {', '.join(missing)}\n"
+            f"reproduced in that run but not moved into place: {', '.join(done) or 'none'}\n"
+            "figures/ and results/ still hold the previous complete reproduction, if any.\n")
+    return atomic_write(f, text)
+
+
+def reproduce(notebooks: list[str]) -> int:
+    """Run every notebook with its defaults; move the outputs into place only if all succeed."""
+    from .results import atomic_write, write_summary
+
+    paths.check_writable(paths.RESULTS)
+    paths.check_writable(paths.FIGURES)
+    paths.STAGING.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=paths.STAGING, prefix="reproduce-"))
+    names = [Path(nb).stem for nb in notebooks]
+    done: list[str] = []
+    times: dict[str, float] = {}
+    # SIGTERM (a CI timeout, a kill) is handled like Ctrl-C: the same cleanup, the same report
+    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    try:
+        for nb, name in zip(notebooks, names):
+            src = Path(nb).resolve()
+            times[name] = execute(src, paths.BUILD / "notebooks" / src.name, env={"STEWART_STAGE_DIR": str(stage)})
+            done.append(name)
+            print(f"{src.name:32s} {times[name]:7.1f} s (wall)", flush=True)
+    except (NotebookFailed, KeyboardInterrupt) as exc:
+        missing = [n for n in names if n not in done]
+        why = str(exc).splitlines()[0] if isinstance(exc, NotebookFailed) else f"interrupted during {missing[0]}"
+        if isinstance(exc, NotebookFailed):
+            print(exc, file=sys.stderr)
+        f = _incomplete(done, missing, why)
+        shutil.rmtree(stage, ignore_errors=True)
+        print(f"INCOMPLETE: {len(done)} of {len(names)} notebooks reproduced; nothing moved into figures/ or "
+              f"results/; see {f.relative_to(paths.ROOT)}", flush=True)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 1
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    _move_tree(stage, paths.ROOT)
+    shutil.rmtree(stage, ignore_errors=True)
+    atomic_write(paths.RESULTS / "timings.json", json.dumps(
+        {"date": datetime.datetime.now().isoformat(timespec="seconds"), "wall_seconds": times}, indent=1) + "\n")
+    summary = write_summary()
+    paths.incomplete_file().unlink(missing_ok=True)
+    print(f"summary: {summary.relative_to(paths.ROOT)}   total {sum(times.values()):.1f} s (wall)", flush=True)
+    return 0
+
+
+def full_parameters(notebook: str, overrides: dict) -> dict:
+    """A notebook's defaults with ``overrides`` applied: what its run records and hashes."""
+    p = paths.notebook_defaults(notebook)
+    unknown = set(overrides) - set(p)
+    if unknown:
+        raise SystemExit(f"{notebook}: {sorted(unknown)} are not parameters of its parameters cell")
+    p.update(overrides)
+    return p
+
+
+def params(notebooks: list[str]) -> int:
+    """Run each notebook once with its set from test_parameters.json; check the set reaches its results.
+
+    The runs are non-default, so they write under ``build/runs/<notebook>-<hash>/`` and leave
+    ``figures/`` and ``results/`` alone (checked).
+    """
+    from .results import read_results
+
     table = json.loads(TEST_PARAMETERS_FILE.read_text())
-    out = paths.BUILD / "params-run"
-    os.environ["STEWART_OUTPUT_DIR"] = str(out)
+    before = _snapshot()
     for nb in notebooks:
         src = Path(nb).resolve()
         p = table.get(src.stem)
         if p is None:
             raise SystemExit(f"{TEST_PARAMETERS_FILE.name} has no parameter set for {src.stem}")
-        dt = _execute(src, out / "notebooks" / src.name, p)
-        res = out / "results" / f"{src.stem}.json"
-        if not res.exists():
-            raise SystemExit(f"{src.name} with {p} wrote no {res}")
-        got = json.loads(res.read_text())["results"].get("parameters", {})
+        where = paths.run_dir(src.stem, full_parameters(src.stem, p))
+        try:
+            dt = execute(src, paths.BUILD / "params-run" / src.name, p, env={"STEWART_OUTPUT_DIR": ""})
+        except NotebookFailed as exc:
+            print(exc, file=sys.stderr)
+            return 1
+        got = read_results(src.stem, where)["results"].get("parameters", {})
         for k, v in p.items():
             if got.get(k) != v:
                 raise SystemExit(f"{src.name}: parameter {k}={v!r} not honoured (results say {got.get(k)!r})")
-        print(f"{src.name:32s} {dt:7.1f} s (wall)  parameters {p} honoured", flush=True)
+        print(f"{src.name:32s} {dt:7.1f} s (wall)  parameters honoured, outputs in "
+              f"{where.relative_to(paths.ROOT)}", flush=True)
+    if _snapshot() != before:
+        raise SystemExit("a non-default run changed figures/ or results/")
+    return 0
+
+
+def _snapshot() -> dict:
+    out = {}
+    for d in (paths.FIGURES, paths.RESULTS):
+        for f in sorted(d.glob("*")):
+            if f.is_file():
+                out[str(f)] = f.read_bytes()
+    return out
 
 
 def strip_notebook(nb) -> None:
@@ -82,16 +229,17 @@ def strip_notebook(nb) -> None:
         nb.metadata.pop(key, None)
 
 
-def strip(notebooks: list[str]) -> None:
+def strip(notebooks: list[str]) -> int:
     import nbformat
 
     for f in notebooks:
         nb = nbformat.read(f, as_version=4)
         strip_notebook(nb)
         nbformat.write(nb, f)
+    return 0
 
 
-def record(notebooks: list[str]) -> None:
+def record(notebooks: list[str]) -> int:
     """Execute each source notebook in place, then strip it: records the checked numbers."""
     import nbformat
     from nbclient import NotebookClient
@@ -99,19 +247,22 @@ def record(notebooks: list[str]) -> None:
     for f in notebooks:
         nb = nbformat.read(f, as_version=4)
         t0 = time.perf_counter()
-        NotebookClient(nb, kernel_name=KERNEL, timeout=1800,
+        NotebookClient(nb, kernel_name=KERNEL, timeout=1800, kernel_manager_class=kernel_manager_class(),
                        resources={"metadata": {"path": str(paths.NOTEBOOKS)}}).execute()
         strip_notebook(nb)
         nbformat.write(nb, f)
         print(f"recorded {f} in {time.perf_counter() - t0:.1f} s")
+    return 0
 
 
-def main(argv: list[str]) -> None:
-    if len(argv) < 1 or argv[0] not in {"reproduce", "params", "record", "strip"}:
+COMMANDS = {"reproduce": reproduce, "params": params, "record": record, "strip": strip}
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) < 1 or argv[0] not in COMMANDS:
         raise SystemExit(__doc__)
-    cmd, nbs = argv[0], argv[1:]
-    {"reproduce": reproduce, "params": params, "record": record, "strip": strip}[cmd](nbs)
+    return COMMANDS[argv[0]](argv[1:])
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main(sys.argv[1:]))

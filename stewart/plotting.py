@@ -1,15 +1,18 @@
-"""One function per figure; every figure is saved byte-identically (PNG and PDF) to figures/.
+"""One function per figure: each takes the computed objects, draws, and returns the figure.
 
-This is the only module that imports matplotlib.
+Nothing here computes a result or writes a file: a notebook saves a figure with
+:meth:`stewart.results.Run.savefig`. Figures are drawn in this module's fixed :func:`style` (a
+``matplotlib.style.context``), so they do not depend on a user's matplotlibrc, and importing the
+module changes no global setting. This is the only module that imports matplotlib.
 """
 from __future__ import annotations
 
 import matplotlib.pyplot as plt
 import numpy as np
 
-from . import paths
-
-__all__ = ["STYLE", "savefig", "model_coefficients", "fig3_velocity_errors", "fig4_identification", "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo", "explore_figure", "nonlinear_validity"]
+__all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
+           "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
+           "explore_figure", "nonlinear_validity"]
 
 #: Fixed style: figures do not depend on a user's matplotlibrc.
 STYLE = {
@@ -25,22 +28,26 @@ STYLE = {
     "pdf.compression": 6,
     "path.simplify": False,
 }
-plt.rcParams.update(STYLE)
-
-_META = {"png": {"Software": None}, "pdf": {"Creator": None, "Producer": None, "CreationDate": None}}
 
 
-def savefig(fig, name: str):
-    """Save ``fig`` as figures/<name>.png and .pdf with fixed metadata (byte-reproducible)."""
-    out = []
-    for ext in ("png", "pdf"):
-        f = paths.figure_file(name, ext)
-        fig.savefig(f, format=ext, metadata=_META[ext])
-        out.append(f)
-    return out
+def style():
+    """Context manager applying :data:`STYLE` (``matplotlib.style.context``)."""
+    return plt.style.context(STYLE)
 
 
-def model_coefficients(models, name="fig_model_coefficients"):
+def _styled(func):
+    """Draw the figure inside :func:`style`."""
+    import functools
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        with style():
+            return func(*args, **kwargs)
+    return wrapper
+
+
+@_styled
+def model_coefficients(models):
     """Bar chart of a_i and the input entries of rows 2, 4, 6 of B for several LinearModels."""
     fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.2), constrained_layout=True)
     width = 0.8 / len(models)
@@ -54,7 +61,6 @@ def model_coefficients(models, name="fig_model_coefficients"):
                        [f"B{2 * i + 2},{j + 1}" for i in range(3) for j in range(3)], rotation=60)
     axes[1].set_title("input entries of B (rows 2, 4, 6)")
     axes[0].legend()
-    savefig(fig, name)
     return fig
 
 
@@ -65,7 +71,8 @@ def _every(traj, max_points=20000):
     return max(1, traj.t.size // max_points)
 
 
-def fig3_velocity_errors(traj, t_zoom=5.0, tol=None, name="fig3_velocity_errors"):
+@_styled
+def fig3_velocity_errors(traj, t_zoom=5.0, tol=None):
     """Fig. 3: velocity estimation errors x_(2j) - xhat_(2j) of both observers, per channel.
 
     Top row: linear scale on [0, t_zoom]; bottom row: |error| on a log scale over the whole run.
@@ -89,11 +96,11 @@ def fig3_velocity_errors(traj, t_zoom=5.0, tol=None, name="fig3_velocity_errors"
     axes[1, 0].set_ylabel("|velocity error|")
     axes[0, 0].legend()
     axes[1, 0].legend()
-    savefig(fig, name)
     return fig
 
 
-def fig4_identification(traj, t_zoom=(0.0, 10.0), name="fig4_identification"):
+@_styled
+def fig4_identification(traj, t_zoom=(0.0, 10.0)):
     """Fig. 4: (a) filtered injection (12) and (b) third-order estimate (17) against the true g."""
     s = _every(traj)
     t = traj.t[::s]
@@ -111,11 +118,11 @@ def fig4_identification(traj, t_zoom=(0.0, 10.0), name="fig4_identification"):
         axes[2, j].set_xlabel("normalized time tau")
     for ax in axes[:, 0]:
         ax.legend()
-    savefig(fig, name)
     return fig
 
 
-def filter_tradeoff(trade, name="fig4c_filter_tradeoff"):
+@_styled
+def filter_tradeoff(trade):
     """Steady error of the filtered injection against the filter constant tau, with ripple + lag."""
     fig, ax = plt.subplots(figsize=(5.5, 3.6), constrained_layout=True)
     ax.loglog(trade["tau"], trade["max"], "o-", label="measured max |g - z~| (worst channel)")
@@ -124,11 +131,11 @@ def filter_tradeoff(trade, name="fig4c_filter_tradeoff"):
     ax.set_xlabel("filter constant tau (normalized time)")
     ax.set_ylabel("steady identification error")
     ax.legend()
-    savefig(fig, name)
     return fig
 
 
-def fig5_compensation(runs: dict, name="fig5_compensation"):
+@_styled
+def fig5_compensation(runs: dict):
     """Fig. 5: velocities and their third-order estimates, compensated (C) vs nominal only (NC).
 
     Parameters
@@ -152,11 +159,11 @@ def fig5_compensation(runs: dict, name="fig5_compensation"):
             if r == len(rows) - 1:
                 ax.set_xlabel("normalized time tau (35 = 5.0 s)")
         axes[r, 0].legend(ncol=2)
-    savefig(fig, name)
     return fig
 
 
-def error_vs_dt(points, theory, name="fig_discretization"):
+@_styled
+def error_vs_dt(points, theory):
     """Log-log steady errors against dt per scheme, with reference slopes, and chattering."""
     schemes = sorted({p["scheme"] for p in points})
     fig, axes = plt.subplots(1, len(schemes) + 1, figsize=(4.2 * (len(schemes) + 1), 3.8), constrained_layout=True)
@@ -179,11 +186,11 @@ def error_vs_dt(points, theory, name="fig_discretization"):
     ax.set_title("chattering amplitude of the estimates")
     ax.set_xlabel("dt (normalized)")
     ax.legend(fontsize=7)
-    savefig(fig, name)
     return fig
 
 
-def noise_scaling(points, theory, name="fig_noise_scaling"):
+@_styled
+def noise_scaling(points, theory):
     """Steady errors against the noise amplitude, with the eps^order references."""
     eps = np.array([p["noise_eps"] for p in points])
     fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)
@@ -195,11 +202,11 @@ def noise_scaling(points, theory, name="fig_noise_scaling"):
     ax.set_ylabel("steady error (max over window)")
     ax.set_title("dotted: eps^((n+1-i)/(n+1))")
     ax.legend(fontsize=7)
-    savefig(fig, name)
     return fig
 
 
-def gain_scale(rows, name="fig_gain_scale"):
+@_styled
+def gain_scale(rows):
     """Convergence time and steady errors against the gain scale L."""
     L = np.array([r["L"] for r in rows])
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5), constrained_layout=True)
@@ -216,11 +223,11 @@ def gain_scale(rows, name="fig_gain_scale"):
             break
     axes[1].set_xlabel("L")
     axes[1].legend(fontsize=7)
-    savefig(fig, name)
     return fig
 
 
-def monte_carlo(samples, keys, name="fig_monte_carlo"):
+@_styled
+def monte_carlo(samples, keys):
     """Histograms of the Monte Carlo quantities (log scale for the error-like ones)."""
     fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.0), constrained_layout=True)
     for ax, k in zip(axes, keys):
@@ -231,7 +238,6 @@ def monte_carlo(samples, keys, name="fig_monte_carlo"):
             ax.hist(np.log10(v), bins=12)
             k = f"log10 {k}"
         ax.set_title(k, fontsize=8)
-    savefig(fig, name)
     return fig
 
 
@@ -248,6 +254,7 @@ def _explore_series(traj):
     return out  # per panel, column by column: errors, identification, velocities of channel j
 
 
+@_styled
 def explore_figure(traj, fig=None):
     """Figs. 3-5 of one run in one figure (velocity errors, identification, velocities), for widgets.
 
@@ -289,7 +296,8 @@ def explore_figure(traj, fig=None):
     return fig
 
 
-def nonlinear_validity(points, name="fig_nonlinear"):
+@_styled
+def nonlinear_validity(points):
     """Gap between nonlinear and linear plants, identification error and final deviation vs the scale."""
     ok = [p for p in points if not p["diverged"]]
     s = np.array([p["scale"] for p in ok])
@@ -306,5 +314,4 @@ def nonlinear_validity(points, name="fig_nonlinear"):
             break
     ax.set_xlabel("initial deviation (multiple of Section VI's x0)")
     ax.legend(fontsize=7)
-    savefig(fig, name)
     return fig

@@ -1,15 +1,20 @@
-"""JSON results of each notebook and the paper-vs-reproduction summary table."""
+"""A notebook run's outputs (staged, then committed), its JSON results and the summary table."""
 from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from . import paths
 
-__all__ = ["Claim", "write_results", "read_results", "summary_table", "write_summary", "markdown_table"]
+__all__ = ["Claim", "Run", "start", "atomic_write", "results_json", "read_results", "summary_table", "write_summary",
+           "markdown_table", "FIGURE_METADATA", "CheckFailed", "require"]
 
 
 @dataclass(frozen=True)
@@ -79,29 +84,111 @@ def _clean(obj):
     return obj
 
 
-def write_results(notebook: str, data: dict, claims=(), errata=()) -> "paths.Path":
-    """Write ``results/<notebook>.json`` (sorted keys, so runs are byte-comparable).
+def atomic_write(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same directory and ``os.replace``:
+    a reader sees the old file or the new one, never a part."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
 
-    Parameters
-    ----------
-    notebook : str
-        Stem of the notebook (``00_model``).
-    data : dict
-        Every number the notebook reports; include the ``parameters`` it ran with.
-    claims : sequence of Claim
-        Rows for the summary table.
-    errata : sequence of stewart.errata.Erratum
-        Rows for the errata table.
-    """
+
+def results_json(notebook: str, data: dict, claims=(), errata=()) -> str:
+    """The results file's text (sorted keys, so runs are byte-comparable)."""
     payload = {"notebook": notebook, "claims": [_clean(c) for c in claims],
                "errata": [e.as_dict() for e in errata], "results": _clean(data)}
-    f = paths.results_file(notebook)
-    f.write_text(json.dumps(payload, indent=1, sort_keys=True) + "\n")
-    return f
+    return json.dumps(payload, indent=1, sort_keys=True) + "\n"
 
 
-def read_results(notebook: str) -> dict:
-    return json.loads(paths.results_file(notebook).read_text())
+#: PNG and PDF metadata fixed, so figures are byte-reproducible.
+FIGURE_METADATA = {"png": {"Software": None}, "pdf": {"Creator": None, "Producer": None, "CreationDate": None}}
+
+
+class Run:
+    """One notebook run's outputs: staged while it works, moved into place by :meth:`commit`.
+
+    Created by :func:`start` in a notebook's first code cell, which decides the destination
+    (:func:`stewart.paths.destination`) and proves it writable before any work. Figures and the
+    results file are written into ``build/staging/``; a run that fails or is interrupted never
+    reaches :meth:`commit`, so nothing it made lands in ``figures/`` or ``results/``.
+
+    Attributes
+    ----------
+    notebook : str
+    parameters : dict
+        The run's parameters, recorded in the results file.
+    default : bool
+        Whether they are the notebook's defaults (the reproduction).
+    destination : Path
+        The directory that receives ``figures/`` and ``results/``.
+    staging : Path
+    """
+
+    def __init__(self, notebook: str, parameters: dict):
+        self.notebook = notebook
+        self.parameters = dict(parameters)
+        self.destination, self.default = paths.destination(notebook, self.parameters)
+        paths.check_writable(self.destination)
+        paths.STAGING.mkdir(parents=True, exist_ok=True)
+        self.staging = Path(tempfile.mkdtemp(dir=paths.STAGING, prefix=f"{notebook}-"))
+        self.committed = False
+
+    def figure_path(self, name: str, ext: str) -> Path:
+        return self.staging / "figures" / f"{name}.{ext}"
+
+    def savefig(self, fig, name: str) -> list[Path]:
+        """Save ``fig`` as ``<name>.png`` and ``.pdf`` (fixed style and metadata) into the staging."""
+        from . import plotting
+
+        out = []
+        for ext in ("png", "pdf"):
+            f = self.figure_path(name, ext)
+            f.parent.mkdir(parents=True, exist_ok=True)
+            with plotting.style():
+                fig.savefig(f, format=ext, metadata=FIGURE_METADATA[ext])
+            out.append(f)
+        return out
+
+    def write(self, data: dict, claims=(), errata=()) -> Path:
+        """Stage ``results/<notebook>.json``: every number, the claims for the summary, the errata."""
+        data = dict(data)
+        data.setdefault("parameters", self.parameters)
+        f = self.staging / "results" / f"{self.notebook}.json"
+        return atomic_write(f, results_json(self.notebook, data, claims, errata))
+
+    def commit(self) -> Path:
+        """Move the staged figures, then the results file, into the destination; returns it."""
+        if self.committed:
+            raise RuntimeError(f"run {self.notebook} is already committed")
+        staged = sorted(self.staging.rglob("*"))
+        files = [f for f in staged if f.is_file()]
+        files.sort(key=lambda f: f.suffix == ".json")  # the results file last: its presence means done
+        for f in files:
+            target = self.destination / f.relative_to(self.staging)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(f, target)
+        shutil.rmtree(self.staging, ignore_errors=True)
+        self.committed = True
+        return self.destination
+
+    def __repr__(self):
+        kind = "default reproduction" if self.default else "non-default run"
+        return f"Run({self.notebook!r}: {kind} -> {self.destination})"
+
+
+def start(notebook: str, parameters: dict) -> Run:
+    """Begin a notebook run: see :class:`Run`."""
+    return Run(notebook, parameters)
+
+
+def read_results(notebook: str, root: Path = paths.ROOT) -> dict:
+    return json.loads((root / "results" / f"{notebook}.json").read_text())
 
 
 def _fmt(v) -> str:
@@ -121,18 +208,16 @@ def summary_table(results: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_summary() -> "paths.Path":
-    """Collect every ``results/*.json`` into ``results/summary.md``."""
-    files = sorted(p for p in paths.results_dir().glob("*.json"))
+def write_summary(root: Path = paths.ROOT) -> Path:
+    """Collect every ``<root>/results/*.json`` into ``<root>/results/summary.md`` (atomically)."""
+    files = sorted((root / "results").glob("*.json"))
     results = [json.loads(p.read_text()) for p in files]
     text = "# Paper vs reproduction\n\nGenerated by `make reproduce` from `results/*.json`.\n\n"
     text += summary_table(results)
     errata = [dict(notebook=r["notebook"], **e) for r in results for e in r.get("errata", [])]
     if errata:
         text += "\n## Errata\n\n" + markdown_table(errata, ["notebook", "where", "printed", "correct", "note"]) + "\n"
-    f = paths.summary_file()
-    f.write_text(text)
-    return f
+    return atomic_write(paths.summary_file(root), text)
 
 
 def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4) -> str:
@@ -147,3 +232,13 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: i
     out = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     out += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(out)
+
+
+class CheckFailed(AssertionError):
+    """A check a notebook relies on failed: the run stops, and nothing it made is committed."""
+
+
+def require(condition, message: str) -> None:
+    """Fail the run (:class:`CheckFailed`) unless ``condition`` holds."""
+    if not bool(condition):
+        raise CheckFailed(message)

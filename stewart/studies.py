@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import metrics
+from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potential
 from .model import by_name
 from .simulation import X0_PAPER, simulate
 
@@ -42,7 +43,7 @@ def error_point(dt: float, scheme: str, *, T: float = 20.0, window=(8.0, 20.0), 
         ``errors`` (max over the window and channels) per quantity, ``chattering`` per estimate,
         ``convergence_t`` (slowest channel, normalized) per observer, ``final_deviation`` max|x(T)|.
     """
-    noise = bounded_noise(int(round(T / dt)) + 1, noise_eps, seed) if noise_eps > 0 else None
+    noise = UniformNoise(noise_eps, seed) if noise_eps > 0 else None
     tr = simulate(by_name(model_name), T=T, dt=dt, L=L, x0=x0, scheme=scheme, noise=noise)
     rep = metrics.observer_report(tr, tol, window)
     err = {
@@ -70,48 +71,13 @@ def fit_slopes(xs, ys) -> float:
 
 
 def bounded_noise(n: int, eps: float, seed: int = 0) -> np.ndarray:
-    """Uniform measurement noise in [-eps, eps] on the three outputs, shape (n, 3), reproducible."""
-    if not eps >= 0:
-        raise ValueError(f"eps must be >= 0, got {eps!r}")
-    return np.random.default_rng(seed).uniform(-eps, eps, size=(n, 3))
+    """Deprecated: ``UniformNoise(eps, seed).samples(n)`` (the engine draws it in the loop)."""
+    import warnings
 
-
-def _wind_modes(v0, w0, seed, n_modes):
-    """Amplitudes (sum |a| = 1), frequencies (<= w0/v0) and phases of the two wind axes."""
-    if not (v0 > 0 and w0 > 0):
-        raise ValueError(f"v0 and w0 must be > 0, got v0={v0!r}, w0={w0!r}")
-    rng = np.random.default_rng(seed)
-    modes = []
-    for _ in range(2):
-        a = rng.uniform(-1, 1, n_modes)
-        a /= np.abs(a).sum()
-        modes.append((a, rng.uniform(0.1, 1.0, n_modes) * (w0 / v0), rng.uniform(0, 2 * np.pi, n_modes)))
-    return modes
-
-
-def wind_in_V(t, *, v0: float, w0: float, seed: int = 0, n_modes: int = 4) -> np.ndarray:
-    """A smooth random wind in the set V of eq. (2): w = dv/dt with |v_i| <= v0 and |w_i| <= w0.
-
-    v_i(t) = v0 sum_k a_ik sin(omega_ik t + phi_ik) with sum_k |a_ik| = 1 and omega_ik <= w0 / v0, so
-    |v_i| <= v0 and |w_i| = |dv_i/dt| <= v0 sum_k |a_ik| omega_ik <= w0 hold for every t.
-
-    Returns
-    -------
-    ndarray (n, 2)
-        (w_x, w_y) at the times ``t`` (w_z = 0 as in Section II).
-    """
-    t = np.asarray(t, float)
-    cols = [v0 * np.sum(a[:, None] * om[:, None] * np.cos(om[:, None] * t[None, :] + ph[:, None]), axis=0)
-            for a, om, ph in _wind_modes(v0, w0, seed, n_modes)]
-    return np.stack(cols, axis=1)
-
-
-def wind_potential(t, *, v0: float, w0: float, seed: int = 0, n_modes: int = 4) -> np.ndarray:
-    """The v of :func:`wind_in_V` (same seed): v(t) with dv/dt = w, for checking the bounds."""
-    t = np.asarray(t, float)
-    cols = [v0 * np.sum(a[:, None] * np.sin(om[:, None] * t[None, :] + ph[:, None]), axis=0)
-            for a, om, ph in _wind_modes(v0, w0, seed, n_modes)]
-    return np.stack(cols, axis=1)
+    warnings.warn("studies.bounded_noise is deprecated: pass noise=disturbances.UniformNoise(eps, seed) to "
+                  "simulate (drawn in the loop, no array); the alias goes in the next release",
+                  DeprecationWarning, stacklevel=2)
+    return UniformNoise(eps, seed).samples(n)
 
 
 def sample_ball(mu: float, n: int, seed: int = 0, dim: int = 6) -> np.ndarray:
@@ -128,8 +94,7 @@ def monte_carlo_point(i: int, *, mu: float, v0: float, w0: float, seed: int = 0,
                       dt: float = 1e-4, window=(10.0, 20.0), scheme: str = "euler", tol: float = 1e-2) -> dict:
     """Sample ``i`` of the Monte Carlo: x0 uniform in |x0| <= mu, a wind in V, both from (seed, i)."""
     x0 = sample_ball(mu, 1, seed=seed * 100003 + i)[0]
-    n = int(round(T / dt)) + 1
-    w = wind_in_V(np.arange(n) * dt, v0=v0, w0=w0, seed=seed * 100003 + i)
+    w = SinusoidalWind.in_V(v0=v0, w0=w0, seed=seed * 100003 + i)
     tr = simulate(by_name("paper"), T=T, dt=dt, x0=x0, wind=w, scheme=scheme, record_every=10)
     rep = metrics.observer_report(tr, tol, window)
     return {"i": i, "x0": x0.tolist(), "x0_norm": float(np.linalg.norm(x0)),
@@ -148,12 +113,10 @@ def explore_run(*, L: float = 1.0, dt: float = 1e-4, scheme: str = "euler", wind
     """
     if not (wind_scale >= 0 and noise_eps >= 0):
         raise ValueError(f"wind_scale and noise_eps must be >= 0, got {wind_scale!r}, {noise_eps!r}")
-    from .simulation import paper_wind
-
     n = int(round(T / dt)) + 1
-    noise = bounded_noise(n, noise_eps, seed) if noise_eps > 0 else None
+    noise = UniformNoise(noise_eps, seed) if noise_eps > 0 else None
     return simulate(by_name("paper"), T=T, dt=dt, L=L, scheme=scheme, compensate=compensate,
-                    wind=lambda t: wind_scale * paper_wind(t), noise=noise, record_every=max(1, n // 20000))
+                    wind=SinusoidalWind.paper().scaled(wind_scale), noise=noise, record_every=max(1, n // 20000))
 
 
 def nonlinear_point(scale: float, K, *, T: float = 20.0, dt: float = 1e-4, window=(10.0, 20.0),

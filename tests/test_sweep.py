@@ -65,7 +65,37 @@ def test_sample_ball_is_uniform_in_the_ball():
         assert np.mean(r <= 2.0 * s) == pytest.approx(s**6, abs=0.01)
 
 
-def test_bounded_noise():
-    n = studies.bounded_noise(10000, 1e-3, seed=4)
-    assert n.shape == (10000, 3) and np.abs(n).max() <= 1e-3
-    np.testing.assert_array_equal(n, studies.bounded_noise(10000, 1e-3, seed=4))
+def test_uniform_noise_is_uniform_independent_and_chunk_consistent():
+    from stewart.disturbances import UniformNoise
+
+    eps = 1e-3
+    n = UniformNoise(eps, seed=4).samples(200000)
+    assert n.shape == (200000, 3) and np.abs(n).max() <= eps
+    # uniform on [-eps, eps]: mean 0, variance eps^2 / 3, within 5 standard errors
+    se_mean = eps / np.sqrt(3 * n.shape[0])
+    assert np.all(np.abs(n.mean(axis=0)) < 5 * se_mean)
+    np.testing.assert_allclose(n.var(axis=0), eps**2 / 3, rtol=0.02)
+    # channels and consecutive steps uncorrelated
+    c = np.corrcoef(np.column_stack([n, np.roll(n[:, 0], 1)]).T)
+    assert np.abs(c[np.triu_indices(4, 1)]).max() < 0.01
+    # the draw of step k does not depend on where the chunk starts; other seeds differ
+    np.testing.assert_array_equal(UniformNoise(eps, seed=4).samples(1000, start=5000), n[5000:6000])
+    assert not np.array_equal(UniformNoise(eps, seed=5).samples(10), n[:10])
+
+
+def test_engine_draws_the_noise_it_documents():
+    from stewart import model, simulation
+    from stewart.disturbances import UniformNoise
+
+    noise = UniformNoise(1e-4, seed=2)
+    a = simulation.simulate(model.paper_model(), T=2.0, dt=1e-3, noise=noise)
+    b = simulation.simulate(model.paper_model(), T=2.0, dt=1e-3, noise=noise.samples(2001))
+    np.testing.assert_array_equal(a.xhat_third, b.xhat_third)
+
+
+def test_bounded_noise_is_a_deprecated_alias():
+    from stewart.disturbances import UniformNoise
+
+    with pytest.warns(DeprecationWarning, match="UniformNoise"):
+        n = studies.bounded_noise(100, 1e-3, seed=4)
+    np.testing.assert_array_equal(n, UniformNoise(1e-3, seed=4).samples(100))

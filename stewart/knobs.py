@@ -1,0 +1,162 @@
+"""Every notebook's knobs, checked in its first code cell before any work.
+
+One function per notebook whose checks need more than a few lines (a new notebook may just call
+:mod:`stewart._validate` in its first cell); each takes the notebook's parameters as keywords,
+checks every knob with :mod:`stewart._validate` (``TypeError`` for a wrong type, ``ValueError`` for
+a wrong value, each naming the knob, what is allowed and what was given), checks the simulation
+knobs together the way :func:`stewart.simulation.simulate` will (:meth:`RunSpec.build`), and
+returns the parameters as plain values for the results file.
+
+>>> observation(model_name="paper", T=12.0, dt=2e-4, L=1.0, x0=[0.1, 0, 0, 0, 0, 0], tol=1e-2,
+...             window=[6.0, 12.0], t_zoom=5.0, p=0.1)["T"]
+12.0
+>>> observation(model_name="paper", T=12.0, dt=2e-4, L=1.0, x0=[0.1, 0, 0, 0, 0, 0], tol=1e-2,
+...             window=[6.0, 20.0], t_zoom=5.0, p=0.1)
+Traceback (most recent call last):
+...
+ValueError: window must lie in [0, T] = [0, 12], got [6.0, 20.0]
+"""
+from __future__ import annotations
+
+from . import _validate as V
+
+__all__ = ["model", "observation", "identification", "minmax_control", "discretization", "robustness",
+           "nonlinear", "explore"]
+
+
+def _window(window, T, name="window"):
+    lo, hi = V.interval(name, window)
+    if lo < 0 or hi > T:
+        raise ValueError(f"{name} must lie in [0, T] = [0, {T:g}], got {list(window)!r}")
+    return [lo, hi]
+
+
+def _list(name, values, check, **kwargs):
+    if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
+        raise TypeError(f"{name} must be a list, got {type(values).__name__} {values!r}")
+    values = list(values)
+    if not values:
+        raise ValueError(f"{name} must not be empty")
+    return [check(f"{name}[{i}]", v, **kwargs) for i, v in enumerate(values)]
+
+
+def _run(T, dt, x0=None, L=1.0, **kw):
+    """The simulation knobs, checked as simulate() checks them (no run, no allocation)."""
+    from .model import paper_model
+    from .simulation import X0_PAPER, RunSpec
+
+    RunSpec.build(paper_model(), T=T, dt=dt, x0=X0_PAPER if x0 is None else x0, L=L, **kw)
+
+
+def model(*, a, b, h0, m, g_r, r_x, r_y, fd_step) -> dict:
+    """Knobs of 00_model: the platform's geometry and the finite-difference step of the check."""
+    from .parameters import PlatformParameters
+
+    out = dict(a=V.positive("a", a), b=V.positive("b", b), h0=V.positive("h0", h0), m=V.positive("m", m),
+               g_r=V.positive("g_r", g_r), r_x=V.optional(V.positive, "r_x", r_x),
+               r_y=V.optional(V.positive, "r_y", r_y), fd_step=V.in_range("fd_step", fd_step, 0.0, 1e-2))
+    PlatformParameters(a=out["a"], b=out["b"], h0=out["h0"], m=out["m"], g_r=out["g_r"],
+                       **{k: out[k] for k in ("r_x", "r_y") if out[k] is not None})
+    return out
+
+
+def _simulation_knobs(model_name, T, dt, L, x0, window):
+    from .model import MODELS
+
+    out = dict(model_name=V.choice("model_name", model_name, tuple(MODELS)), T=V.positive("T", T),
+               dt=V.positive("dt", dt), L=V.positive("L", L), x0=V.array("x0", x0, (6,)).tolist())
+    out["window"] = _window(window, out["T"])
+    _run(out["T"], out["dt"], out["x0"], out["L"])
+    return out
+
+
+def observation(*, model_name, T, dt, L, x0, tol, window, t_zoom, p) -> dict:
+    """Knobs of 01_observation."""
+    out = _simulation_knobs(model_name, T, dt, L, x0, window)
+    out.update(tol=V.positive("tol", tol), t_zoom=V.in_range("t_zoom", t_zoom, 0.0, out["T"], closed=(False, True)),
+               p=V.in_range("p", p, 0.0, 1.0))
+    return out
+
+
+def identification(*, model_name, T, dt, L, x0, tau, window, t_zoom, taus) -> dict:
+    """Knobs of 02_identification."""
+    out = _simulation_knobs(model_name, T, dt, L, x0, window)
+    out["tau"] = V.optional(V.positive, "tau", tau)
+    if out["tau"] is not None:
+        _run(out["T"], out["dt"], out["x0"], out["L"], tau=out["tau"])
+    out["t_zoom"] = _window(t_zoom, out["T"], "t_zoom")
+    out["taus"] = _list("taus", taus, V.positive)
+    for i, t in enumerate(out["taus"]):
+        if not t > out["dt"]:
+            raise ValueError(f"taus[{i}] must be > dt = {out['dt']:g} (filter (12) needs Delta << tau), got {t!r}")
+    return out
+
+
+def minmax_control(*, structure, k0, mu, seed, n_starts, T, dt, record_every) -> dict:
+    """Knobs of 03_minmax_control."""
+    from .control import STRUCTURES
+
+    out = dict(structure=V.choice("structure", structure, tuple(STRUCTURES)), k0=V.nonnegative("k0", k0),
+               mu=V.positive("mu", mu), seed=V.integer("seed", seed, minimum=0),
+               n_starts=V.integer("n_starts", n_starts, minimum=1), T=V.positive("T", T), dt=V.positive("dt", dt),
+               record_every=V.integer("record_every", record_every, minimum=1))
+    if out["T"] <= 5.0:
+        raise ValueError(f"T must be > 5 (the residual is measured over the last 5 tau), got {out['T']!r}")
+    _run(out["T"], out["dt"], record_every=out["record_every"])
+    return out
+
+
+def discretization(*, dts, schemes, T, window, L, workers, progress) -> dict:
+    """Knobs of 04_discretization."""
+    from .simulation import LOOP_SCHEMES
+
+    out = dict(dts=_list("dts", dts, V.positive), schemes=_list("schemes", schemes, V.choice, options=LOOP_SCHEMES),
+               T=V.positive("T", T), L=V.positive("L", L), workers=V.integer("workers", workers, minimum=1),
+               progress=V.boolean("progress", progress))
+    if len(out["dts"]) < 2:
+        raise ValueError(f"dts must hold at least 2 steps (a slope is fitted), got {out['dts']!r}")
+    out["window"] = _window(window, out["T"])
+    for dt in out["dts"]:
+        _run(out["T"], dt, L=out["L"])
+    return out
+
+
+def robustness(*, scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0, seed, workers, progress,
+               sectionVI_mu=None) -> dict:
+    """Knobs of 05_robustness."""
+    from .simulation import LOOP_SCHEMES
+
+    out = dict(scheme=V.choice("scheme", scheme, LOOP_SCHEMES), dt=V.positive("dt", dt), T=V.positive("T", T),
+               eps_list=_list("eps_list", eps_list, V.positive), L_list=_list("L_list", L_list, V.positive),
+               n_samples=V.integer("n_samples", n_samples, minimum=1), mu=V.positive("mu", mu),
+               v0=V.positive("v0", v0), w0=V.positive("w0", w0), seed=V.integer("seed", seed, minimum=0),
+               workers=V.integer("workers", workers, minimum=1), progress=V.boolean("progress", progress))
+    if len(out["eps_list"]) < 2:
+        raise ValueError(f"eps_list must hold at least 2 amplitudes (a slope is fitted), got {out['eps_list']!r}")
+    if sectionVI_mu is not None:
+        out["sectionVI_mu"] = V.positive("sectionVI_mu", sectionVI_mu)
+    out["window"] = _window(window, out["T"])
+    _run(out["T"], out["dt"], scheme=out["scheme"])
+    return out
+
+
+def nonlinear(*, scales, T, dt, window, scheme, seed) -> dict:
+    """Knobs of 06_nonlinear."""
+    from .simulation import LOOP_SCHEMES
+
+    out = dict(scales=_list("scales", scales, V.positive), T=V.positive("T", T), dt=V.positive("dt", dt),
+               scheme=V.choice("scheme", scheme, LOOP_SCHEMES), seed=V.integer("seed", seed, minimum=0))
+    out["window"] = _window(window, out["T"])
+    _run(out["T"], out["dt"], scheme=out["scheme"])
+    return out
+
+
+def explore(*, L, dt, scheme, wind_scale, noise_eps, compensate, T) -> dict:
+    """Knobs of explore."""
+    from .simulation import LOOP_SCHEMES
+
+    out = dict(L=V.positive("L", L), dt=V.positive("dt", dt), scheme=V.choice("scheme", scheme, LOOP_SCHEMES),
+               wind_scale=V.nonnegative("wind_scale", wind_scale), noise_eps=V.nonnegative("noise_eps", noise_eps),
+               compensate=V.boolean("compensate", compensate), T=V.positive("T", T))
+    _run(out["T"], out["dt"], L=out["L"], scheme=out["scheme"], compensate=out["compensate"])
+    return out
