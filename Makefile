@@ -11,13 +11,11 @@ export PYTHONHASHSEED := 0
 .DEFAULT_GOAL := reproduce
 .PHONY: reproduce test unit nbval params bench lab lock strip record clean kernel
 
-# The environment is a stamp: rebuilt only when the lock (or the package metadata) changes.
-$(VENV)/.stamp: environment.lock pyproject.toml
-	$(PYTHON_BOOT) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade --require-hashes -r environment.lock
-	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
-	$(PY) -m ipykernel install --sys-prefix --name $(KERNEL) --display-name "Python (stewart)" >/dev/null
-	touch $@
+# The environment is a stamp: rebuilt only when the lock (or the package metadata) changes. uv (pinned
+# with its hash in requirements-bootstrap.txt) installs the hashed lock; a lock file serializes
+# concurrent set-ups; pip is the fallback where uv cannot run (STEWART_INSTALLER=pip forces it).
+$(VENV)/.stamp: environment.lock pyproject.toml requirements-bootstrap.txt tools/setup_venv.py
+	$(PYTHON_BOOT) tools/setup_venv.py --venv $(VENV)
 
 kernel: $(VENV)/.stamp
 

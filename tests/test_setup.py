@@ -1,0 +1,32 @@
+"""The environment set-up: concurrent builds are serialized, and a broken uv falls back to pip."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+import setup_venv  # noqa: E402
+
+
+def test_two_setups_at_once_both_succeed_and_build_once(tmp_path):
+    venv = tmp_path / ".venv"
+    cmd = [sys.executable, str(ROOT / "tools" / "setup_venv.py"), "--venv", str(venv)]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=900) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    built = [o[0] for o in outs if "built from environment.lock" in o[0]]
+    assert len(built) == 1  # the second waited on the lock and found the environment fresh
+    check = subprocess.run([str(venv / "bin" / "python"), "-c", "import numba, papermill, stewart; print('ok')"],
+                           capture_output=True, text=True)
+    assert check.stdout.strip() == "ok", check.stderr
+
+
+def test_uv_that_cannot_install_falls_back_to_pip_with_a_message(tmp_path, monkeypatch, capsys):
+    bad = tmp_path / "requirements-bootstrap.txt"
+    bad.write_text("uv==0.13.8 --hash=sha256:" + "0" * 64 + "\n")  # a hash no wheel has
+    monkeypatch.setattr(setup_venv, "BOOTSTRAP_LOCK", bad)
+    monkeypatch.setattr(setup_venv, "ROOT", tmp_path)
+    assert setup_venv._uv() is None
+    assert "installing with pip instead" in capsys.readouterr().err
