@@ -39,6 +39,10 @@ def kernel_manager_class():
     from traitlets import default
 
     class IPCKernelManager(KernelManager):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            _LIVE_KERNELS.add(self)
+
         @default("transport")
         def _transport_default(self):
             return "ipc"
@@ -50,6 +54,22 @@ def kernel_manager_class():
     return IPCKernelManager
 
 
+#: Kernel managers of the running notebooks: an interrupt of the batch interrupts their kernels.
+_LIVE_KERNELS: set = set()
+_INTERRUPTED = []
+
+
+def _on_interrupt(signum, frame):
+    """SIGINT/SIGTERM: interrupt the running cell now (not when it ends), and remember why it stopped."""
+    _INTERRUPTED.append(signum)
+    for km in list(_LIVE_KERNELS):
+        try:
+            if km.has_kernel:
+                km.interrupt_kernel()
+        except Exception:  # a kernel that is already gone needs no interrupt
+            pass
+
+
 class NotebookFailed(RuntimeError):
     """A notebook of a batch failed: the message says where and why, in three lines."""
 
@@ -59,20 +79,26 @@ def _describe_failure(exc, executed: Path, name: str) -> str:
     first = next((ln for ln in cell.splitlines() if ln.strip() and not ln.strip().startswith("#")), cell.strip())
     last = f"{getattr(exc, 'ename', type(exc).__name__)}: {getattr(exc, 'evalue', str(exc))}".strip()
     where = f"cell {getattr(exc, 'exec_count', '?')}: {first}" if cell else "before any cell"
+    try:
+        executed = executed.relative_to(paths.ROOT)
+    except ValueError:
+        pass
     return f"FAILED {name}: {where}\n  {last.splitlines()[-1] if last else ''}\n  executed copy: {executed}"
 
 
-def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | None = None) -> float:
+def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | None = None,
+            failed: Path | None = None) -> float:
     """Run ``src`` with papermill into ``dst`` (written only when it succeeds); returns the wall time.
 
-    On failure the partial copy is kept as ``<dst stem>.failed.ipynb`` and :class:`NotebookFailed`
-    says which cell failed and why.
+    On failure the partial copy is kept as ``failed`` (default ``<dst stem>.failed.ipynb``) and
+    :class:`NotebookFailed` says which cell failed and why.
     """
     import papermill as pm
 
     dst.parent.mkdir(parents=True, exist_ok=True)
     partial = dst.with_name(dst.stem + ".partial.ipynb")
-    failed = dst.with_name(dst.stem + ".failed.ipynb")
+    failed = failed or dst.with_name(dst.stem + ".failed.ipynb")
+    failed.parent.mkdir(parents=True, exist_ok=True)
     failed.unlink(missing_ok=True)
     saved = {k: os.environ.get(k) for k in (env or {})}
     os.environ.update(env or {})
@@ -80,12 +106,12 @@ def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | No
     try:
         pm.execute_notebook(str(src), str(partial), parameters=parameters or {}, kernel_name=KERNEL,
                             cwd=str(paths.NOTEBOOKS), progress_bar=False, log_output=False,
-                            kernel_manager_class=kernel_manager_class())
+                            kernel_manager_class=kernel_manager_class(), shutdown_kernel="immediate")
     except BaseException as exc:
         if partial.exists():
             os.replace(partial, failed)
-        if isinstance(exc, KeyboardInterrupt):
-            raise
+        if isinstance(exc, KeyboardInterrupt) or _INTERRUPTED:
+            raise KeyboardInterrupt from None
         raise NotebookFailed(_describe_failure(exc, failed, src.name)) from None
     finally:
         for k, v in saved.items():
@@ -93,6 +119,9 @@ def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | No
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+    if _INTERRUPTED:  # the signal came between two cells, or the cell ignored the interrupt
+        os.replace(partial, failed)
+        raise KeyboardInterrupt
     os.replace(partial, dst)
     return time.perf_counter() - t0
 
@@ -117,7 +146,11 @@ def _incomplete(done: list[str], missing: list[str], why: str) -> Path:
 
 
 def reproduce(notebooks: list[str]) -> int:
-    """Run every notebook with its defaults; move the outputs into place only if all succeed."""
+    """Run every notebook with its defaults; move the outputs into place only if all succeed.
+
+    The executed copies move into ``build/notebooks/`` with the outputs, so they always describe
+    what ``figures/`` and ``results/`` hold; a failed notebook's copy is ``<name>.failed.ipynb``.
+    """
     from .results import atomic_write, write_summary
 
     paths.check_writable(paths.RESULTS)
@@ -127,12 +160,13 @@ def reproduce(notebooks: list[str]) -> int:
     names = [Path(nb).stem for nb in notebooks]
     done: list[str] = []
     times: dict[str, float] = {}
-    # SIGTERM (a CI timeout, a kill) is handled like Ctrl-C: the same cleanup, the same report
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    # Ctrl-C and SIGTERM (a CI timeout, a kill) interrupt the running cell; then the same cleanup
+    previous = {sig: signal.signal(sig, _on_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         for nb, name in zip(notebooks, names):
             src = Path(nb).resolve()
-            times[name] = execute(src, paths.BUILD / "notebooks" / src.name, env={"STEWART_STAGE_DIR": str(stage)})
+            times[name] = execute(src, stage / "executed" / src.name, env={"STEWART_STAGE_DIR": str(stage)},
+                                  failed=paths.BUILD / "notebooks" / f"{name}.failed.ipynb")
             done.append(name)
             print(f"{src.name:32s} {times[name]:7.1f} s (wall)", flush=True)
     except (NotebookFailed, KeyboardInterrupt) as exc:
@@ -146,7 +180,9 @@ def reproduce(notebooks: list[str]) -> int:
               f"results/; see {f.relative_to(paths.ROOT)}", flush=True)
         return 130 if isinstance(exc, KeyboardInterrupt) else 1
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    _move_tree(stage / "executed", paths.BUILD / "notebooks")  # the executed copies of these outputs
     _move_tree(stage, paths.ROOT)
     shutil.rmtree(stage, ignore_errors=True)
     atomic_write(paths.RESULTS / "timings.json", json.dumps(
