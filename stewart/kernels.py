@@ -50,6 +50,7 @@ __all__ = [
     "NoiseSpec",
     "Records",
     "Metrics",
+    "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
     "constant",
     "cbrt",
     "sign",
@@ -61,7 +62,6 @@ __all__ = [
     "lowpass",
     "splitmix",
     "apply_maps",
-    "apply_scaled_maps",
     "Work",
     "work",
     "linear_plant",
@@ -76,9 +76,12 @@ __all__ = [
 ]
 
 _JIT = dict(cache=True, error_model="numpy")
-#: Runs advanced in lock-step by the ensemble kernel: two AVX-512 vectors of doubles, so the
-#: latency of one lane's cube root is hidden behind the others'.
-LANES = 16
+#: Runs advanced in lock-step by the ensemble kernel. The innermost loops run over them in AVX-512
+#: vectors; what is not vectorized (the triplets' index loads, loop control, the step's branches)
+#: is paid once per step for all lanes, so more lanes are cheaper per run: measured per run-step
+#: on this machine's kind, 16 lanes 50 ns, 32 43 ns, 64 33 ns, 128 28 ns; 64 keeps a block's
+#: arrays within L1/L2 and wastes little on ensembles of a few hundred runs.
+LANES = 64
 #: Rows of the loop's array V (NV x lanes): the state of a run (NSTATE rows, carried from call
 #: to call), then the work rows of a step: the measurements y(k) and y(k + 1), u, w, a row of
 #: ones, g, dx and the observers' known terms F_j (second, third).
@@ -123,10 +126,13 @@ WIND_AMP, WIND_OMEGA, WIND_PHASE, WIND_SIN, WIND_COS, WIND_CD, WIND_SD = range(7
 NoiseSpec = namedtuple("NoiseSpec", ["eps", "seed", "samples", "k0"])
 #: Recorded samples, arrays (n_records, width, lanes); n_records = 0 records nothing.
 Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "zt"])
-#: Metrics on the fly (per observer o = second, third; channel j; lane): ``last_bad`` the last
-#: step with |velocity error| > tol, ``vel_max``/``pos_max``/``id_max`` the max errors and
-#: ``id_sq`` the summed squared identification errors over steps ``klo..khi``; ``x_final``.
-Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "last_bad", "vel_max", "pos_max", "id_max", "id_sq"])
+#: Metrics on the fly, in one array ``M`` (NMET rows x lanes, flat): for each quantity q, observer
+#: o (0 second, 1 third) and channel j, row q * 6 + o * 3 + j holds MET_LAST_BAD the last step with
+#: |velocity error| > tol (-1: none), MET_VEL/MET_POS/MET_ID the max velocity, position and
+#: identification errors and MET_ID_SQ the summed squared identification errors over steps klo..khi.
+Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
+MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ = range(5)
+NMET = 30
 
 
 # --- compile-time constants -----------------------------------------------------------------------
@@ -167,7 +173,7 @@ _P0, _P1, _P2 = 1.87595182427177009643, -1.88497979543377169875, 1.6214297201053
 _P3, _P4 = -0.758397934778766047437, 0.145996192886612446982
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def cbrt(x):
     """Cube root of x >= 0 (finite, normal or zero), within 1 ulp of libm's.
 
@@ -194,7 +200,7 @@ def cbrt(x):
     return 0.0 if x == 0.0 else t
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def sign(e):
     """sign(e) with sign(0) = 0: the selection of Sgn the explicit schemes use."""
     return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
@@ -358,8 +364,8 @@ def lowpass(z, dt, tau, out):
                                              "dependent", "y", "y_next", "u", "w", "one", "g", "dx", "F_second",
                                              "F_third"))
 #: Scratch of a call: the implicit corrections' predictors and results (sizes 2, 2, 3, 3) and
-#: work (2, 3, 3, 4), and the plant's failure flags (lanes,).
-Work = namedtuple("Work", ["pred2", "z2", "pred3", "z3", "c2", "h3", "c3", "h4", "fail"])
+#: work (2, 3, 3, 4), the plant's failure flags (lanes,) and a row of lanes for the triplets.
+Work = namedtuple("Work", ["pred2", "z2", "pred3", "z3", "c2", "h3", "c3", "h4", "fail", "T"])
 
 
 def work(lanes: int) -> Work:
@@ -372,10 +378,10 @@ def work(lanes: int) -> Work:
     """
     e = np.empty
     return Work(pred2=e(2), z2=e(2), pred3=e(3), z3=e(3), c2=e(2), h3=e(3), c3=e(3), h4=e(4),
-                fail=np.zeros(lanes, dtype=np.int64))
+                fail=np.zeros(lanes, dtype=np.int64), T=np.zeros(lanes))
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def splitmix(z):
     """One step of the splitmix64 generator (Steele, Lea & Flood 2014): a 64-bit mixing function."""
     z = z + numba.uint64(0x9E3779B97F4A7C15)
@@ -384,7 +390,7 @@ def splitmix(z):
     return z ^ (z >> numba.uint64(31))
 
 
-@numba.njit(**_JIT)
+@numba.njit(inline="always", **_JIT)
 def uniform_noise(seed, k, j, eps):
     """Noise of step k, channel j: uniform in [-eps, eps), from splitmix64 of (seed, 3 k + j).
 
@@ -407,28 +413,26 @@ def uniform_noise_block(seed, start, n, eps):
 
 
 @numba.njit(inline="always", **_JIT)
-def apply_maps(V, dst, src, val, lo, hi, lanes):
-    """V[d + l] += v * V[s + l] for the triplets lo..hi-1 and every lane l (offsets unsigned)."""
-    for n in range(lo, hi):
-        d = dst[n]
-        s = src[n]
-        v = val[n]
-        for l in range(lanes):
-            ul = numba.uint64(l)
-            V[d + ul] += v * V[s + ul]
+def apply_maps(V, dst, src, scl, val, lo, hi, scaled, lanes, T):
+    """V[d + l] += v * V[s + l] (times V[c + l] when ``scaled``) for the triplets lo..hi-1, every lane l.
 
-
-@numba.njit(inline="always", **_JIT)
-def apply_scaled_maps(V, dst, src, scl, val, lo, hi, lanes):
-    """V[d + l] += v * V[s + l] * V[c + l] for the triplets lo..hi-1 and every lane l."""
+    Several lanes go through the scratch T (all loads, then all stores), because the compiler
+    cannot prove that a triplet's destination and source rows differ and would not vectorize the
+    read-modify-write; one lane updates V directly.
+    """
     for n in range(lo, hi):
         d = dst[n]
         s = src[n]
         c = scl[n]
         v = val[n]
-        for l in range(lanes):
-            ul = numba.uint64(l)
-            V[d + ul] += v * V[s + ul] * V[c + ul]
+        if lanes == 1:
+            V[d] += (v * V[s] * V[c]) if scaled else (v * V[s])
+        else:
+            for l in range(lanes):
+                ul = numba.uint64(l)
+                T[l] = (v * V[s + ul] * V[c + ul]) if scaled else (v * V[s + ul])
+            for l in range(lanes):
+                V[d + numba.uint64(l)] += T[l]
 
 
 @numba.njit(**_JIT)
@@ -587,9 +591,9 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     n_eps, n_seed, n_samples, n_k0 = noise.eps, noise.seed, noise.samples, noise.k0
     rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt = rec.x, rec.u, rec.g, rec.w, rec.xs, rec.zs, rec.zeq, rec.xt, rec.zt
     recording = rx.shape[0] > 0
-    tracking, tol, klo, khi = met.on, met.tol, met.klo, met.khi
-    last_bad, vel_max, pos_max, id_max, id_sq = met.last_bad, met.vel_max, met.pos_max, met.id_max, met.id_sq
-    pred2, z2, pred3, z3, c2, h3, c3, h4, fail = wk.pred2, wk.z2, wk.pred3, wk.z3, wk.c2, wk.h3, wk.c3, wk.h4, wk.fail
+    tracking, tol, klo, khi, met_M = met.on, met.tol, met.klo, met.khi, met.M
+    pred2, z2, pred3, z3, c2, h3, c3, h4 = wk.pred2, wk.z2, wk.pred3, wk.z3, wk.c2, wk.h3, wk.c3, wk.h4
+    fail, T = wk.fail, wk.T
     sampled_wind = w_samples.shape[0] > 0
     sampled_noise = n_samples.shape[0] > 0
     uniform = n_eps.size > 0
@@ -645,11 +649,11 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                         V[(ROW_XT + p + 1) * lanes + l] = z3[1]
                         V[(ROW_ZT + j) * lanes + l] = z3[2]
             # divergence: a non-finite state, or one beyond BLOWUP
-            n_ok = 0
+            worst = 0.0  # 1 when some lane holds a state beyond BLOWUP, or NaN (the test fails for NaN)
             for i in range(18):
                 for l in range(lanes):
-                    n_ok += abs(V[i * lanes + l]) <= BLOWUP  # False for NaN too
-            if n_ok < 18 * lanes:
+                    worst = max(worst, 0.0 if abs(V[i * lanes + l]) <= BLOWUP else 1.0)
+            if worst > 0.0:
                 for l in range(lanes):
                     if status[0, l] != 0:
                         continue
@@ -696,10 +700,10 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
         for i in range(ROW_G, ROW_DX + 6):
             for l in range(lanes):
                 V[i * lanes + l] = 0.0
-        apply_maps(V, dst, src, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], lanes)
+        apply_maps(V, dst, src, scl, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], False, lanes, T)
         plant(pdata, V, lanes, fail)
-        apply_scaled_maps(V, dst, src, scl, val, bnd[MAP_WIND], bnd[MAP_WIND + 1], lanes)
-        apply_maps(V, dst, src, val, bnd[MAP_PLANT], bnd[MAP_PLANT + 1], lanes)
+        apply_maps(V, dst, src, scl, val, bnd[MAP_WIND], bnd[MAP_WIND + 1], True, lanes, T)
+        apply_maps(V, dst, src, scl, val, bnd[MAP_PLANT], bnd[MAP_PLANT + 1], False, lanes, T)
         if not implicit:  # the injection (11)
             for j in range(3):
                 for l in range(lanes):
@@ -725,23 +729,29 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                     rzt[(r * 3 + j) * lanes + l] = V[(ROW_ZT + j) * lanes + l]
                 rw[(r * 2 + 0) * lanes + l] = V[ROW_W * lanes + l]
                 rw[(r * 2 + 1) * lanes + l] = V[(ROW_W + 1) * lanes + l]
-        if tracking:
+        if tracking:  # one array, branch-free per lane, so the lanes vectorize
             inwin = klo <= k <= khi
             for o in range(2):
                 xh = ROW_XS if o == 0 else ROW_XT
                 zh = ROW_ZS if o == 0 else ROW_ZT
                 for j in range(3):
+                    q = o * 3 + j
                     for l in range(lanes):
                         ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                        if not (ev <= tol):
-                            last_bad[(o * 3 + j) * lanes + l] = k
-                        if inwin:
+                        i_last = (MET_LAST_BAD * 6 + q) * lanes + l
+                        met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
+                    if inwin:
+                        for l in range(lanes):
+                            ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
                             ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
                             ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
-                            vel_max[(o * 3 + j) * lanes + l] = max(vel_max[(o * 3 + j) * lanes + l], ev)
-                            pos_max[(o * 3 + j) * lanes + l] = max(pos_max[(o * 3 + j) * lanes + l], ep)
-                            id_max[(o * 3 + j) * lanes + l] = max(id_max[(o * 3 + j) * lanes + l], ez)
-                            id_sq[(o * 3 + j) * lanes + l] += ez * ez
+                            i_vel = (MET_VEL * 6 + q) * lanes + l
+                            i_pos = (MET_POS * 6 + q) * lanes + l
+                            i_id = (MET_ID * 6 + q) * lanes + l
+                            met_M[i_vel] = max(met_M[i_vel], ev)
+                            met_M[i_pos] = max(met_M[i_pos], ep)
+                            met_M[i_id] = max(met_M[i_id], ez)
+                            met_M[(MET_ID_SQ * 6 + q) * lanes + l] += ez * ez
         if k == nsteps or alive == 0:
             break
         # the plant steps by forward Euler; the observers' known terms F_j of step k (measured
@@ -752,11 +762,11 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
         for i in range(ROW_FS, ROW_FS + 3):
             for l in range(lanes):
                 V[i * lanes + l] = 0.0
-        apply_maps(V, dst, src, val, bnd[MAP_KNOWN], bnd[MAP_KNOWN + 1], lanes)
+        apply_maps(V, dst, src, scl, val, bnd[MAP_KNOWN], bnd[MAP_KNOWN + 1], False, lanes, T)
         for i in range(3):
             for l in range(lanes):
                 V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
-        apply_maps(V, dst, src, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], lanes)
+        apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
     return alive
 
 

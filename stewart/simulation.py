@@ -456,9 +456,7 @@ def noise_spec(noises) -> kernels.NoiseSpec:
 
 def no_metrics(lanes) -> kernels.Metrics:
     """Metrics switched off (a single run computes them afterwards from its records)."""
-    z = np.zeros(0)
-    return kernels.Metrics(on=False, tol=0.0, klo=0, khi=-1, last_bad=np.zeros(0, dtype=np.int64), vel_max=z,
-                           pos_max=z, id_max=z, id_sq=z)
+    return kernels.Metrics(on=False, tol=0.0, klo=0, khi=-1, M=np.zeros(0))
 
 
 def _trajectory(spec: RunSpec, inp: KernelInputs, label: str, params) -> Trajectory:

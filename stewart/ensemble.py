@@ -1,0 +1,334 @@
+"""Many closed loops at once: :func:`simulate_ensemble` advances N runs of Section VI in lock-step.
+
+The runs go through the same compiled body as :func:`stewart.simulation.simulate`
+(:func:`stewart.kernels.closed_loop`), in blocks of :data:`stewart.kernels.LANES` lanes whose
+innermost loops vectorize across runs, one block per worker thread (the kernel releases the GIL)
+or per task of any ``concurrent.futures`` executor (a dask cluster's included). Metrics are
+computed on the fly; memory is O(N) unless records are asked for. A lane of a block performs
+exactly the floating-point operations of a single run, so each run's numbers are those of
+``simulate()`` of the same run.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _validate as V
+from . import kernels
+from .disturbances import SinusoidalWind
+from .model import LinearModel, to_seconds
+from .simulation import RECORD_WIDTHS, RunSpec, initial_state, linear_maps, noise_spec, wind_state
+
+__all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "ball_samples"]
+
+
+@dataclass(frozen=True)
+class WindInV:
+    """Per-run winds in the set V of eq. (2): run i gets ``SinusoidalWind.in_V(v0, w0, seeds[i])``.
+
+    Only the seeds are stored; each block draws its runs' sinusoid parameters (a few numbers per
+    run) when it starts, and the kernel evaluates them step by step.
+
+    Parameters
+    ----------
+    v0, w0 : float
+        Bounds |v_i| <= v0, |w_i| <= w0.
+    seeds : array_like of int, shape (N,)
+    n_modes : int
+        Sinusoids per axis.
+    """
+
+    v0: float
+    w0: float
+    seeds: np.ndarray
+    n_modes: int = 4
+
+    def __post_init__(self):
+        object.__setattr__(self, "v0", V.positive("v0", self.v0))
+        object.__setattr__(self, "w0", V.positive("w0", self.w0))
+        seeds = np.asarray(self.seeds)
+        if seeds.ndim != 1 or seeds.size == 0 or not np.issubdtype(seeds.dtype, np.integer) or np.any(seeds < 0):
+            raise ValueError(f"seeds must be a non-empty 1-D array of integers >= 0, got {self.seeds!r}")
+        object.__setattr__(self, "seeds", seeds.astype(np.int64))
+        object.__setattr__(self, "n_modes", V.integer("n_modes", self.n_modes, minimum=1))
+
+    def __len__(self):
+        return self.seeds.size
+
+    def wind(self, i: int) -> SinusoidalWind:
+        return SinusoidalWind.in_V(v0=self.v0, w0=self.w0, seed=int(self.seeds[i]), n_modes=self.n_modes)
+
+
+def ball_samples(mu: float, n: int, seed: int = 0) -> np.ndarray:
+    """n initial conditions uniform in the ball |x0| <= mu of R^6, shape (n, 6), reproducible."""
+    from .studies import sample_ball
+
+    return sample_ball(V.positive("mu", mu), V.integer("n", n, minimum=1), seed=V.integer("seed", seed, minimum=0))
+
+
+@dataclass(frozen=True)
+class EnsembleResult:
+    """The metrics of every run of an ensemble (arrays over runs i = 0..N-1, channels j = 1..3).
+
+    The definitions are those of :func:`stewart.metrics.observer_report` on a run recorded at
+    every step; a diverged run has NaN metrics and final state.
+
+    Attributes
+    ----------
+    x_final : ndarray (N, 6)
+        Plant state at T.
+    convergence_t_second, convergence_t_third : ndarray (N, 3)
+        First time (normalized) after which the velocity error stays <= tol to the end; NaN when
+        the last sample still exceeds tol.
+    identification_second, identification_third : ndarray (N, 3)
+        Max |g - zhat| over the window (filtered injection (12), estimate (17)).
+    identification_rms_second, identification_rms_third : ndarray (N, 3)
+        RMS of |g - zhat| over the window.
+    max_velocity_error_second, max_velocity_error_third : ndarray (N, 3)
+        Max |x_2j - xhat_2j| over the window.
+    max_position_error_second, max_position_error_third : ndarray (N, 3)
+    diverged : ndarray (N,) bool
+    t_diverged : ndarray (N,)
+        Normalized time of the divergence (NaN for runs that did not diverge).
+    diverged_state : list of str
+        What diverged (``""`` for runs that did not).
+    x0 : ndarray (N, 6)
+    records : dict or None
+        With ``record_every``: ``t`` (n,) and arrays (N, n, width) named as in
+        :class:`~stewart.simulation.Trajectory`.
+    settings : dict
+        The shared run settings (T, dt, L, scheme, window, tol, ...) and the wall time.
+    """
+
+    x_final: np.ndarray
+    convergence_t_second: np.ndarray
+    convergence_t_third: np.ndarray
+    identification_second: np.ndarray
+    identification_third: np.ndarray
+    identification_rms_second: np.ndarray
+    identification_rms_third: np.ndarray
+    max_velocity_error_second: np.ndarray
+    max_velocity_error_third: np.ndarray
+    max_position_error_second: np.ndarray
+    max_position_error_third: np.ndarray
+    diverged: np.ndarray
+    t_diverged: np.ndarray
+    diverged_state: list
+    x0: np.ndarray
+    records: dict | None = None
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.x0.shape[0]
+
+    @property
+    def t_diverged_seconds(self) -> np.ndarray:
+        return to_seconds(self.t_diverged, self.settings.get("params"))
+
+
+_FIELDS = ("x", "u", "g", "w", "xhat_second", "z_second", "zeq_second", "xhat_third", "z_third")
+
+
+def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every):
+    """Run one block of <= LANES runs through the lanes kernel; returns its raw outputs."""
+    L = kernels.LANES
+    n = len(x0s)
+    pad = L - n  # the last block is padded with copies of its last run, then dropped
+    x0s = list(x0s) + [x0s[-1]] * pad
+    winds = list(winds) + [winds[-1]] * pad
+    Vv = initial_state(x0s)
+    M = np.zeros(kernels.NMET * L)
+    M[kernels.MET_LAST_BAD * 6 * L:(kernels.MET_LAST_BAD + 1) * 6 * L] = -1.0
+    met = kernels.Metrics(on=True, tol=float(tol), klo=int(klo), khi=int(khi), M=M)
+    n_rec = (spec.nsteps // every + 1) if every else 0
+    rec = kernels.Records(*(np.empty(n_rec * w * L) for w in RECORD_WIDTHS))
+    cfg = spec.config()._replace(every=every or spec.nsteps + 1)
+    status = np.zeros((3, L), dtype=np.int64)
+    kernels.run_linear_lanes(Vv, 0, spec.nsteps + 1, cfg, linear_maps(spec.model, spec.K, feedback=spec.feedback,
+                                                                     compensate=spec.compensate, lanes=L),
+                             wind_state(winds, spec.dt), noise_spec([None] * L), rec, met, status, kernels.work(L), 0)
+    keep = slice(0, n)
+    out = {"V": Vv.reshape(kernels.NV, L)[:, keep].copy(), "M": M.reshape(kernels.NMET, L)[:, keep].copy(),
+           "status": status[:, keep].copy()}
+    if n_rec:
+        out["records"] = [r.reshape(n_rec, w, L)[:, :, keep].transpose(2, 0, 1).copy()
+                          for r, w in zip(rec, RECORD_WIDTHS)]
+    return out
+
+
+def _chunk(spec: RunSpec, x0s, winds, tol, klo, khi, every):
+    """Blocks of one chunk of runs, in order (a task of an executor: module-level, picklable)."""
+    L = kernels.LANES
+    return [_block(spec, x0s[i:i + L], winds[i:i + L], tol, klo, khi, every) for i in range(0, len(x0s), L)]
+
+
+def _window_steps(window, dt, nsteps):
+    """The steps k with window[0] <= k dt <= window[1], exactly as metrics.window_errors selects samples."""
+    lo, hi = window
+    klo = max(0, math.ceil(lo / dt) - 1)
+    while klo * dt < lo:
+        klo += 1
+    khi = min(nsteps, math.floor(hi / dt) + 1)
+    while khi * dt > hi:
+        khi -= 1
+    if klo > khi:
+        raise ValueError(f"window {tuple(window)} contains no step of the grid k dt, dt = {dt:g}")
+    return klo, khi
+
+
+def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compensate=True, scheme="euler", K=None,
+                      wind=None, tol=1e-2, window=None, workers=None, record_every=None, feedback="third",
+                      executor=None, chunk_runs=None) -> EnsembleResult:
+    """N closed loops of :func:`~stewart.simulation.simulate` at once, with their metrics.
+
+    Parameters
+    ----------
+    model : LinearModel
+    x0 : array_like, shape (N, 6)
+        One initial state per run.
+    T, dt, L, compensate, scheme, K, feedback
+        As in :func:`~stewart.simulation.simulate`, shared by every run.
+    wind : None, SinusoidalWind, sequence of N SinusoidalWind, or WindInV
+        None: Section VI's wind in every run; one wind for all; one per run; or per-run winds in
+        the set V drawn from seeds (:class:`WindInV`). Every wind is evaluated in the loop.
+    tol : float
+        Velocity-error tolerance of the convergence times.
+    window : (float, float), optional
+        Window of the steady errors; the second half of the horizon by default.
+    workers : int, optional
+        Threads (one block of runs each at a time); the machine's cores by default.
+    record_every : int, optional
+        Also record every ``record_every``-th step of every run (memory N x T/(dt record_every)).
+    executor : concurrent.futures.Executor, optional
+        Run chunks of the ensemble as tasks of this executor instead (for example
+        ``distributed.Client(...).get_executor()``); ``workers`` is then ignored.
+    chunk_runs : int, optional
+        Runs per task, rounded up to a multiple of LANES; with an executor, about N / 4 by default.
+
+    Returns
+    -------
+    EnsembleResult
+
+    Notes
+    -----
+    A diverging run (a state beyond 1e6 or not finite) is flagged in ``diverged`` with its time,
+    and the others go on. Each run's numbers are those of ``simulate()`` of the same run followed
+    by :func:`stewart.metrics.observer_report` with ``record_every=1``: a lane performs exactly the
+    floating-point operations of a single run.
+
+    Examples
+    --------
+    >>> from stewart.model import paper_model
+    >>> res = simulate_ensemble(paper_model(), [[0.1, 0, 0, 0, 0, 0], [0, 0, 0.1, 0, 0, 0]], T=4.0, dt=1e-3)
+    >>> res.x_final.shape, bool(res.diverged.any())
+    ((2, 6), False)
+    """
+    t0 = time.perf_counter()
+    x0 = V.array("x0", x0, (None, 6))
+    N = x0.shape[0]
+    if N == 0:
+        raise ValueError("x0 must hold at least one run, got shape (0, 6)")
+    # the shared settings, checked as simulate() checks them (the ensemble's memory is checked below)
+    spec = RunSpec.build(model, T=T, dt=dt, x0=x0[0], L=L, compensate=compensate, scheme=scheme, K=K,
+                         feedback=feedback, memory_budget_bytes=1 << 62)
+    tol = V.positive("tol", tol)
+    window = (0.5 * spec.T, spec.T) if window is None else V.interval("window", window)
+    if window[0] < 0 or window[1] > spec.T:
+        raise ValueError(f"window must lie in [0, T] = [0, {spec.T:g}], got {tuple(window)}")
+    klo, khi = _window_steps(window, spec.dt, spec.nsteps)
+    every = None if record_every is None else V.integer("record_every", record_every, minimum=1)
+    if every is not None:
+        need = N * (spec.nsteps // every + 1) * sum(RECORD_WIDTHS) * 8
+        from .simulation import memory_budget
+
+        if need > memory_budget():
+            raise ValueError(f"record_every={every} would record {need / 1e9:.3g} GB for {N} runs, more than the "
+                             f"memory budget of {memory_budget() / 1e9:.3g} GB: use a larger record_every")
+    winds = _winds(wind, N)
+    workers = (os.cpu_count() or 1) if workers is None else V.integer("workers", workers, minimum=1)
+    LN = kernels.LANES
+    if chunk_runs is None:  # an executor gets about 4 tasks, threads one block each at a time
+        chunk = max(LN, math.ceil(N / (4 * LN)) * LN) if executor is not None else LN
+    else:
+        chunk = math.ceil(V.integer("chunk_runs", chunk_runs, minimum=1) / LN) * LN
+    starts = list(range(0, N, chunk))
+    args = [(spec, [x0[i] for i in range(s, min(s + chunk, N))], winds[s:s + chunk], tol, klo, khi, every)
+            for s in starts]
+    if executor is not None:
+        futures = [executor.submit(_chunk, *a) for a in args]
+        blocks = [b for f in futures for b in f.result()]
+    elif workers == 1 or len(args) == 1:
+        blocks = [b for a in args for b in _chunk(*a)]
+    else:
+        with cf.ThreadPoolExecutor(max_workers=workers) as pool:
+            blocks = [b for chunk_blocks in pool.map(lambda a: _chunk(*a), args) for b in chunk_blocks]
+    return _assemble(blocks, spec, x0, tol, window, every, workers if executor is None else None,
+                     time.perf_counter() - t0)
+
+
+def _winds(wind, N):
+    if wind is None:
+        return [SinusoidalWind.paper()] * N
+    if isinstance(wind, SinusoidalWind):
+        return [wind] * N
+    if isinstance(wind, WindInV):
+        if len(wind) != N:
+            raise ValueError(f"wind must give one seed per run: {len(wind)} seeds for {N} runs")
+        return [wind.wind(i) for i in range(N)]
+    if isinstance(wind, (list, tuple)) and all(isinstance(w, SinusoidalWind) for w in wind):
+        if len(wind) != N:
+            raise ValueError(f"wind must give one SinusoidalWind per run: {len(wind)} winds for {N} runs")
+        return list(wind)
+    raise TypeError(f"wind must be None, a SinusoidalWind, a sequence of them, or a WindInV, got "
+                    f"{type(wind).__name__}")
+
+
+def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
+    R = kernels.STATE_ROWS
+    Vall = np.concatenate([b["V"] for b in blocks], axis=1)
+    M = np.concatenate([b["M"] for b in blocks], axis=1)
+    status = np.concatenate([b["status"] for b in blocks], axis=1)
+    N = x0.shape[0]
+    diverged = status[0] != 0
+    dt, nsteps = spec.dt, spec.nsteps
+    n_win = _window_steps(window, dt, nsteps)
+    n_in = n_win[1] - n_win[0] + 1
+
+    def q(row):  # (2 observers, 3 channels, N) -> second, third arrays (N, 3)
+        a = M[row * 6:(row + 1) * 6].reshape(2, 3, N).transpose(0, 2, 1).copy()
+        a[:, diverged] = np.nan
+        return a[0], a[1]
+
+    last = M[kernels.MET_LAST_BAD * 6:(kernels.MET_LAST_BAD + 1) * 6].reshape(2, 3, N).transpose(0, 2, 1)
+    conv = np.where(last < 0, 0.0, (last + 1) * dt)
+    conv = np.where(last >= nsteps, np.nan, conv)
+    conv[:, diverged] = np.nan
+    vel, pos, ide, sq = (q(r) for r in (kernels.MET_VEL, kernels.MET_POS, kernels.MET_ID, kernels.MET_ID_SQ))
+    x_final = Vall[R["x"]:R["x"] + 6].T.copy()
+    x_final[diverged] = np.nan
+    t_div = np.where(diverged, status[1] * dt, np.nan)
+    records = None
+    if every:
+        parts = [b["records"] for b in blocks]
+        records = {"t": np.arange(0, nsteps + 1, every) * dt}
+        for i, name in enumerate(_FIELDS):
+            records[name] = np.concatenate([p[i] for p in parts], axis=0)
+    settings = dict(spec.settings(), tol=tol, window=tuple(window), n_runs=N, lanes=kernels.LANES, workers=workers,
+                    wall_seconds=wall)
+    settings.pop("x0", None)
+    return EnsembleResult(
+        x_final=x_final, convergence_t_second=conv[0], convergence_t_third=conv[1],
+        identification_second=ide[0], identification_third=ide[1],
+        identification_rms_second=np.sqrt(sq[0] / n_in), identification_rms_third=np.sqrt(sq[1] / n_in),
+        max_velocity_error_second=vel[0], max_velocity_error_third=vel[1],
+        max_position_error_second=pos[0], max_position_error_third=pos[1],
+        diverged=diverged, t_diverged=t_div,
+        diverged_state=[kernels.STATUS[int(c)] if c else "" for c in status[0]], x0=x0.copy(), records=records,
+        settings=settings)
+

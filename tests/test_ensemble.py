@@ -1,0 +1,130 @@
+"""simulate_ensemble against per-run simulate() + metrics.observer_report, divergence, executors."""
+import numpy as np
+import pytest
+
+from stewart import ensemble, kernels, metrics, model, simulation
+from stewart.disturbances import SinusoidalWind
+
+PAPER = model.paper_model()
+DERIVED = model.derived_model()
+
+
+def _reference(mdl, x0, wind, window, tol=1e-2, **kw):
+    tr = simulation.simulate(mdl, x0=x0, wind=wind, **kw)
+    return tr, metrics.observer_report(tr, tol, window)
+
+
+@pytest.mark.parametrize("scheme, feedback, compensate", [("euler", "third", True), ("implicit", "third", True),
+                                                          ("euler", "second", False)])
+def test_every_run_equals_simulate_then_observer_report(scheme, feedback, compensate):
+    T, dt, window = 6.0, 1e-3, (3.0, 6.0)
+    x0 = ensemble.ball_samples(0.9, 5, seed=3)
+    winds = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(5) + 10)
+    res = ensemble.simulate_ensemble(PAPER, x0, T=T, dt=dt, scheme=scheme, feedback=feedback, compensate=compensate,
+                                     wind=winds, window=window)
+    assert not res.diverged.any()
+    for i in range(5):
+        tr, rep = _reference(PAPER, x0[i], winds.wind(i), window, T=T, dt=dt, scheme=scheme, feedback=feedback,
+                             compensate=compensate)
+        np.testing.assert_allclose(res.x_final[i], tr.x[-1], rtol=0, atol=1e-9)
+        for o, name in (("second", "second"), ("third", "third")):
+            ct = rep[o]["convergence_t"]
+            got = getattr(res, f"convergence_t_{name}")[i]
+            both_nan = np.isnan(ct) & np.isnan(got)
+            assert np.all(both_nan | (np.abs(np.nan_to_num(got) - np.nan_to_num(ct)) <= dt * (1 + 1e-9))), (ct, got)
+            np.testing.assert_allclose(getattr(res, f"identification_{name}")[i], rep[o]["perturbation"]["max"],
+                                       rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(getattr(res, f"identification_rms_{name}")[i], rep[o]["perturbation"]["rms"],
+                                       rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(getattr(res, f"max_velocity_error_{name}")[i], rep[o]["velocity"]["max"],
+                                       rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(getattr(res, f"max_position_error_{name}")[i], rep[o]["position"]["max"],
+                                       rtol=1e-9, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def derived_gains():
+    from stewart import control
+
+    return control.optimize_gains(DERIVED, "Q_tilde", seed=0, n_starts=1).K
+
+
+def test_a_lane_is_bit_identical_to_a_single_run_and_blocks_are_padded(derived_gains):
+    n = kernels.LANES + 3  # two blocks, the second padded
+    x0 = ensemble.ball_samples(0.5, n, seed=0)
+    res = ensemble.simulate_ensemble(DERIVED, x0, T=2.0, dt=1e-3, K=derived_gains, workers=2)
+    for i in (0, kernels.LANES - 1, kernels.LANES, n - 1):
+        tr = simulation.simulate(DERIVED, T=2.0, dt=1e-3, x0=x0[i], K=derived_gains)
+        np.testing.assert_array_equal(res.x_final[i], tr.x[-1])
+    serial = ensemble.simulate_ensemble(DERIVED, x0, T=2.0, dt=1e-3, K=derived_gains, workers=1)
+    np.testing.assert_array_equal(serial.x_final, res.x_final)
+    np.testing.assert_array_equal(serial.identification_third, res.identification_third)
+
+
+def test_diverging_runs_are_flagged_with_their_time_and_do_not_stop_the_others():
+    x0 = np.zeros((4, 6))
+    x0[0, 0] = 0.1
+    x0[1, 1] = 1e5  # diverges (plant state beyond 1e6)
+    x0[2, 1] = 3e5  # diverges sooner
+    x0[3, 2] = 0.1
+    res = ensemble.simulate_ensemble(PAPER, x0, T=3.0, dt=1e-3)
+    assert res.diverged.tolist() == [False, True, True, False]
+    for i in (1, 2):
+        with pytest.raises(simulation.SimulationDiverged) as info:
+            simulation.simulate(PAPER, T=3.0, dt=1e-3, x0=x0[i])
+        assert res.t_diverged[i] == pytest.approx(info.value.t, abs=1e-12)
+        assert res.diverged_state[i] == info.value.state
+        assert np.all(np.isnan(res.x_final[i])) and np.all(np.isnan(res.identification_third[i]))
+    assert res.t_diverged[2] < res.t_diverged[1]
+    for i in (0, 3):
+        tr = simulation.simulate(PAPER, T=3.0, dt=1e-3, x0=x0[i])
+        np.testing.assert_array_equal(res.x_final[i], tr.x[-1])
+        assert np.isnan(res.t_diverged[i]) and res.diverged_state[i] == ""
+
+
+def test_records_when_asked_equal_the_trajectory():
+    x0 = ensemble.ball_samples(0.5, 3, seed=2)
+    res = ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3, record_every=10)
+    tr = simulation.simulate(PAPER, T=1.0, dt=1e-3, x0=x0[2], record_every=10)
+    np.testing.assert_array_equal(res.records["t"], tr.t)
+    for name in ("x", "xhat_third", "z_third", "g", "u", "w", "z_second", "zeq_second", "xhat_second"):
+        np.testing.assert_array_equal(res.records[name][2], getattr(tr, name), err_msg=name)
+    assert ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3).records is None
+
+
+def test_one_wind_for_all_and_sequences_of_winds():
+    x0 = np.tile(simulation.X0_PAPER, (2, 1))
+    w = SinusoidalWind.paper().scaled(0.5)
+    a = ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3, wind=w)
+    b = ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3, wind=[w, w])
+    np.testing.assert_array_equal(a.x_final, b.x_final)
+    np.testing.assert_array_equal(a.x_final[0], a.x_final[1])
+
+
+@pytest.mark.parametrize("kw, error, match", [
+    (dict(x0=np.zeros((3, 5))), ValueError, r"x0 must have shape \(n, 6\)"),
+    (dict(x0=np.zeros((0, 6))), ValueError, "at least one run"),
+    (dict(wind=[SinusoidalWind.paper()]), ValueError, "one SinusoidalWind per run"),
+    (dict(wind="gusty"), TypeError, "wind must be None, a SinusoidalWind"),
+    (dict(window=(0.0, 9.0)), ValueError, "window must lie in"),
+    (dict(tol=0.0), ValueError, "tol must be a finite number > 0"),
+    (dict(workers=0), ValueError, "workers must be an integer >= 1"),
+    (dict(dt="0.1"), TypeError, "dt must be a real number"),
+])
+def test_bad_input_is_refused_before_work(kw, error, match):
+    args = dict(x0=np.zeros((2, 6)), T=2.0, dt=1e-3)
+    args.update(kw)
+    with pytest.raises(error, match=match):
+        ensemble.simulate_ensemble(PAPER, **args)
+
+
+def test_dask_cluster_runs_the_ensemble_in_chunks():
+    distributed = pytest.importorskip("distributed")
+    x0 = ensemble.ball_samples(0.5, kernels.LANES + 5, seed=4)
+    local = ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3, workers=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            distributed.Client(cl) as client:
+        remote = ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3, executor=client.get_executor(),
+                                            chunk_runs=kernels.LANES)
+    np.testing.assert_array_equal(local.x_final, remote.x_final)
+    np.testing.assert_array_equal(local.convergence_t_third, remote.convergence_t_third)
