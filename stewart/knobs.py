@@ -121,22 +121,23 @@ def discretization(*, dts, schemes, T, window, L, workers, progress) -> dict:
     return out
 
 
-def robustness(*, scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0, seed, workers, progress,
-               sectionVI_mu=None) -> dict:
+def robustness(*, scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0, mc_T, mc_dt, vi_mu, vi_samples,
+               seed, workers, progress) -> dict:
     """Knobs of 05_robustness."""
     from .simulation import LOOP_SCHEMES
 
     out = dict(scheme=V.choice("scheme", scheme, LOOP_SCHEMES), dt=V.positive("dt", dt), T=V.positive("T", T),
                eps_list=_list("eps_list", eps_list, V.positive), L_list=_list("L_list", L_list, V.positive),
                n_samples=V.integer("n_samples", n_samples, minimum=1), mu=V.positive("mu", mu),
-               v0=V.positive("v0", v0), w0=V.positive("w0", w0), seed=V.integer("seed", seed, minimum=0),
+               v0=V.positive("v0", v0), w0=V.positive("w0", w0), mc_T=V.positive("mc_T", mc_T),
+               mc_dt=V.positive("mc_dt", mc_dt), vi_mu=V.positive("vi_mu", vi_mu),
+               vi_samples=V.integer("vi_samples", vi_samples, minimum=1), seed=V.integer("seed", seed, minimum=0),
                workers=V.integer("workers", workers, minimum=1), progress=V.boolean("progress", progress))
     if len(out["eps_list"]) < 2:
         raise ValueError(f"eps_list must hold at least 2 amplitudes (a slope is fitted), got {out['eps_list']!r}")
-    if sectionVI_mu is not None:
-        out["sectionVI_mu"] = V.positive("sectionVI_mu", sectionVI_mu)
     out["window"] = _window(window, out["T"])
     _run(out["T"], out["dt"], scheme=out["scheme"])
+    _run(out["mc_T"], out["mc_dt"])
     return out
 
 

@@ -145,14 +145,19 @@ def _incomplete(done: list[str], missing: list[str], why: str) -> Path:
     return atomic_write(f, text)
 
 
-def reproduce(notebooks: list[str]) -> int:
+def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
     """Run every notebook with its defaults; move the outputs into place only if all succeed.
 
-    The executed copies move into ``build/notebooks/`` with the outputs, so they always describe
-    what ``figures/`` and ``results/`` hold; a failed notebook's copy is ``<name>.failed.ipynb``.
+    Notebooks are independent, so ``jobs`` of them (the machine's cores by default, or
+    ``STEWART_JOBS``) run at once, each in its own kernel. The executed copies move into
+    ``build/notebooks/`` with the outputs, so they always describe what ``figures/`` and
+    ``results/`` hold; a failed notebook's copy is ``<name>.failed.ipynb``.
     """
+    import concurrent.futures as cf
+
     from .results import atomic_write, write_summary
 
+    jobs = jobs or int(os.environ.get("STEWART_JOBS", 0)) or os.cpu_count() or 1
     paths.check_writable(paths.RESULTS)
     paths.check_writable(paths.FIGURES)
     paths.STAGING.mkdir(parents=True, exist_ok=True)
@@ -160,18 +165,30 @@ def reproduce(notebooks: list[str]) -> int:
     names = [Path(nb).stem for nb in notebooks]
     done: list[str] = []
     times: dict[str, float] = {}
-    # Ctrl-C and SIGTERM (a CI timeout, a kill) interrupt the running cell; then the same cleanup
+    saved_stage = os.environ.get("STEWART_STAGE_DIR")
+    os.environ["STEWART_STAGE_DIR"] = str(stage)  # every kernel inherits it
+
+    def one(nb):
+        src = Path(nb).resolve()
+        return src, execute(src, stage / "executed" / src.name,
+                            failed=paths.BUILD / "notebooks" / f"{src.stem}.failed.ipynb")
+
+    # Ctrl-C and SIGTERM (a CI timeout, a kill) interrupt the running cells; then the same cleanup
     previous = {sig: signal.signal(sig, _on_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    pool = cf.ThreadPoolExecutor(max_workers=jobs)
     try:
-        for nb, name in zip(notebooks, names):
-            src = Path(nb).resolve()
-            times[name] = execute(src, stage / "executed" / src.name, env={"STEWART_STAGE_DIR": str(stage)},
-                                  failed=paths.BUILD / "notebooks" / f"{name}.failed.ipynb")
-            done.append(name)
-            print(f"{src.name:32s} {times[name]:7.1f} s (wall)", flush=True)
+        futures = {pool.submit(one, nb): nb for nb in notebooks}
+        for f in cf.as_completed(futures):
+            src, seconds = f.result()
+            times[src.stem] = seconds
+            done.append(src.stem)
+            print(f"{src.name:32s} {seconds:7.1f} s (wall)", flush=True)
     except (NotebookFailed, KeyboardInterrupt) as exc:
+        _on_interrupt(None, None)  # stop the other notebooks' cells too
+        pool.shutdown(wait=True, cancel_futures=True)
         missing = [n for n in names if n not in done]
-        why = str(exc).splitlines()[0] if isinstance(exc, NotebookFailed) else f"interrupted during {missing[0]}"
+        why = str(exc).splitlines()[0] if isinstance(exc, NotebookFailed) else \
+            f"interrupted during {', '.join(missing[:jobs])}"
         if isinstance(exc, NotebookFailed):
             print(exc, file=sys.stderr)
         f = _incomplete(done, missing, why)
@@ -180,16 +197,23 @@ def reproduce(notebooks: list[str]) -> int:
               f"results/; see {f.relative_to(paths.ROOT)}", flush=True)
         return 130 if isinstance(exc, KeyboardInterrupt) else 1
     finally:
+        pool.shutdown(wait=True)
+        _INTERRUPTED.clear()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if saved_stage is None:
+            os.environ.pop("STEWART_STAGE_DIR", None)
+        else:
+            os.environ["STEWART_STAGE_DIR"] = saved_stage
     _move_tree(stage / "executed", paths.BUILD / "notebooks")  # the executed copies of these outputs
     _move_tree(stage, paths.ROOT)
     shutil.rmtree(stage, ignore_errors=True)
     atomic_write(paths.RESULTS / "timings.json", json.dumps(
-        {"date": datetime.datetime.now().isoformat(timespec="seconds"), "wall_seconds": times}, indent=1) + "\n")
+        {"date": datetime.datetime.now().isoformat(timespec="seconds"), "jobs": jobs,
+         "wall_seconds": {n: times[n] for n in names}}, indent=1) + "\n")
     summary = write_summary()
     paths.incomplete_file().unlink(missing_ok=True)
-    print(f"summary: {summary.relative_to(paths.ROOT)}   total {sum(times.values()):.1f} s (wall)", flush=True)
+    print(f"summary: {summary.relative_to(paths.ROOT)}   {len(names)} notebooks, {jobs} at a time", flush=True)
     return 0
 
 

@@ -164,25 +164,35 @@ def fig5_compensation(runs: dict):
 
 @_styled
 def error_vs_dt(points, theory):
-    """Log-log steady errors against dt per scheme, with reference slopes, and chattering."""
-    schemes = sorted({p["scheme"] for p in points})
+    """Log-log steady errors against dt per scheme, with reference slopes, and chattering.
+
+    Parameters
+    ----------
+    points : list of stewart.studies.ErrorPoint
+    theory : dict
+        ``{scheme: {Errors field: expected order}}`` (:data:`stewart.studies.THEORY`).
+    """
+    from .studies import LABELS
+
+    schemes = sorted({p.scheme for p in points})
     fig, axes = plt.subplots(1, len(schemes) + 1, figsize=(4.2 * (len(schemes) + 1), 3.8), constrained_layout=True)
     for ax, scheme in zip(axes, schemes):
-        pts = sorted((p for p in points if p["scheme"] == scheme), key=lambda p: p["dt"])
-        dts = np.array([p["dt"] for p in pts])
+        pts = sorted((p for p in points if p.scheme == scheme), key=lambda p: p.dt)
+        dts = np.array([p.dt for p in pts])
         for k, (q, order) in enumerate(theory[scheme].items()):
-            e = np.array([p["errors"][q] for p in pts])
-            ax.loglog(dts, e, "o-", color=f"C{k}", label=q)
+            e = np.array([getattr(p.errors, q) for p in pts])
+            ax.loglog(dts, e, "o-", color=f"C{k}", label=LABELS[q])
             ax.loglog(dts, e[-1] * (dts / dts[-1]) ** order, ":", color=f"C{k}", lw=0.8)
         ax.set_title(f"{scheme}: steady errors (dotted: dt^order)")
         ax.set_xlabel("dt (normalized)")
     axes[0].legend(fontsize=7)
     ax = axes[-1]
     for k, scheme in enumerate(schemes):
-        pts = sorted((p for p in points if p["scheme"] == scheme), key=lambda p: p["dt"])
-        dts = np.array([p["dt"] for p in pts])
-        for j, q in enumerate(("3rd order (17)", "raw injection")):
-            ax.loglog(dts, [p["chattering"][q] for p in pts], ["o-", "s--"][j], color=f"C{k}", label=f"{scheme}: {q}")
+        pts = sorted((p for p in points if p.scheme == scheme), key=lambda p: p.dt)
+        dts = np.array([p.dt for p in pts])
+        for j, (q, label) in enumerate((("third", "3rd order (17)"), ("raw", "raw injection"))):
+            ax.loglog(dts, [getattr(p.chattering, q) for p in pts], ["o-", "s--"][j], color=f"C{k}",
+                      label=f"{scheme}: {label}")
     ax.set_title("chattering amplitude of the estimates")
     ax.set_xlabel("dt (normalized)")
     ax.legend(fontsize=7)
@@ -191,12 +201,21 @@ def error_vs_dt(points, theory):
 
 @_styled
 def noise_scaling(points, theory):
-    """Steady errors against the noise amplitude, with the eps^order references."""
-    eps = np.array([p["noise_eps"] for p in points])
+    """Steady errors against the noise amplitude, with the eps^order references.
+
+    Parameters
+    ----------
+    points : list of stewart.studies.ErrorPoint
+    theory : dict
+        ``{Errors field: expected order in eps}``.
+    """
+    from .studies import LABELS
+
+    eps = np.array([p.noise_eps for p in points])
     fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)
     for k, (q, order) in enumerate(theory.items()):
-        e = np.array([p["errors"][q] for p in points])
-        ax.loglog(eps, e, "o-", color=f"C{k}", label=q)
+        e = np.array([getattr(p.errors, q) for p in points])
+        ax.loglog(eps, e, "o-", color=f"C{k}", label=LABELS[q])
         ax.loglog(eps, e[-1] * (eps / eps[-1]) ** order, ":", color=f"C{k}", lw=0.8)
     ax.set_xlabel("noise amplitude eps on y")
     ax.set_ylabel("steady error (max over window)")
@@ -207,19 +226,19 @@ def noise_scaling(points, theory):
 
 @_styled
 def gain_scale(rows):
-    """Convergence time and steady errors against the gain scale L."""
-    L = np.array([r["L"] for r in rows])
+    """Convergence time and steady errors against the gain scale L (rows: stewart.studies.GainScaleRow)."""
+    L = np.array([r.L for r in rows])
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5), constrained_layout=True)
-    axes[0].semilogx(L, [r["conv. tau 2nd"] for r in rows], "o-", label="2nd order (7)")
-    axes[0].semilogx(L, [r["conv. tau 3rd"] for r in rows], "s-", label="3rd order (14)")
+    axes[0].semilogx(L, [r.convergence_t_second for r in rows], "o-", label="2nd order (7)")
+    axes[0].semilogx(L, [r.convergence_t_third for r in rows], "s-", label="3rd order (14)")
     axes[0].set_xlabel("L")
     axes[0].set_ylabel("convergence time (normalized)")
     axes[0].legend()
-    axes[1].loglog(L, [r["vel. err 2nd"] for r in rows], "o-", label="velocity, 2nd order")
-    axes[1].loglog(L, [r["id. err 3rd"] for r in rows], "s-", label="identification, 3rd order")
+    axes[1].loglog(L, [r.velocity_error_second for r in rows], "o-", label="velocity, 2nd order")
+    axes[1].loglog(L, [r.identification_error_third for r in rows], "s-", label="identification, 3rd order")
     for r in rows:
-        if r["Theorem 1 holds (channels)"] == 3:
-            axes[1].axvline(r["L"], color="k", ls=":", lw=0.8, label="Theorem 1 holds from here")
+        if r.theorem1_channels == 3:
+            axes[1].axvline(r.L, color="k", ls=":", lw=0.8, label="Theorem 1 holds from here")
             break
     axes[1].set_xlabel("L")
     axes[1].legend(fontsize=7)
@@ -227,17 +246,28 @@ def gain_scale(rows):
 
 
 @_styled
-def monte_carlo(samples, keys):
-    """Histograms of the Monte Carlo quantities (log scale for the error-like ones)."""
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.0), constrained_layout=True)
-    for ax, k in zip(axes, keys):
-        v = np.array([s[k] for s in samples], float)
-        if k.startswith("convergence"):
-            ax.hist(v, bins=12)
-        else:
-            ax.hist(np.log10(v), bins=12)
-            k = f"log10 {k}"
-        ax.set_title(k, fontsize=8)
+def monte_carlo(*summaries, labels=None):
+    """Monte Carlo outcomes: identification error against |x1(0)|, success in colour, per summary.
+
+    Parameters
+    ----------
+    summaries : stewart.studies.MonteCarloSummary
+    labels : sequence of str, optional
+        One title per summary.
+    """
+    fig, axes = plt.subplots(1, len(summaries), figsize=(4.6 * len(summaries), 3.6), constrained_layout=True,
+                             squeeze=False)
+    for ax, summ, label in zip(axes[0], summaries, labels or [""] * len(summaries)):
+        res = summ.ensemble
+        ident = np.nanmax(res.identification_third, axis=1)
+        x1 = np.abs(res.x0[:, 0])
+        ok = summ.success
+        ax.semilogy(x1[ok], ident[ok], ".", ms=2, color="C0", alpha=0.5, label=f"succeeds ({ok.sum()})")
+        ax.semilogy(x1[~ok], ident[~ok], "x", ms=4, color="C3", label=f"fails ({(~ok).sum()})")
+        ax.set_xlabel("|x1(0)| (initial alpha deviation)")
+        ax.set_ylabel("identification error of (17), window max")
+        ax.set_title(f"{label}: {summ.n_success}/{summ.n} succeed", fontsize=8)
+        ax.legend(fontsize=7)
     return fig
 
 
@@ -298,19 +328,24 @@ def explore_figure(traj, fig=None):
 
 @_styled
 def nonlinear_validity(points):
-    """Gap between nonlinear and linear plants, identification error and final deviation vs the scale."""
-    ok = [p for p in points if not p["diverged"]]
-    s = np.array([p["scale"] for p in ok])
+    """Gap between nonlinear and linear plants, identification error and final deviation vs the scale.
+
+    Parameters
+    ----------
+    points : list of stewart.studies.NonlinearPoint
+    """
+    ok = [p for p in points if not p.diverged]
+    s = np.array([p.scale for p in ok])
     fig, ax = plt.subplots(figsize=(6.0, 3.8), constrained_layout=True)
-    ax.loglog(s, [p["gap"] for p in ok], "o-", label="max |x_nonlinear - x_linear|")
-    ax.loglog(s, [p["identification_third"] for p in ok], "s-", label="identification error (17)")
-    ax.loglog(s, [p["final_deviation"] for p in ok], "^-", label="final deviation |x(T)|")
+    ax.loglog(s, [p.gap for p in ok], "o-", label="max |x_nonlinear - x_linear|")
+    ax.loglog(s, [p.identification_third for p in ok], "s-", label="identification error (17)")
+    ax.loglog(s, [p.final_deviation for p in ok], "^-", label="final deviation |x(T)|")
     if len(s) >= 2:
-        ax.loglog(s, ok[0]["gap"] * (s / s[0]) ** 2, "k:", lw=0.8, label="scale^2")
+        ax.loglog(s, ok[0].gap * (s / s[0]) ** 2, "k:", lw=0.8, label="scale^2")
     for p in points:
-        if p["diverged"]:
-            ax.axvline(p["scale"], color="C3", ls="--", lw=0.8)
-            ax.text(p["scale"], ax.get_ylim()[1], " diverges", color="C3", fontsize=7, va="top")
+        if p.diverged:
+            ax.axvline(p.scale, color="C3", ls="--", lw=0.8)
+            ax.text(p.scale, ax.get_ylim()[1], " diverges", color="C3", fontsize=7, va="top")
             break
     ax.set_xlabel("initial deviation (multiple of Section VI's x0)")
     ax.legend(fontsize=7)

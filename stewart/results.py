@@ -1,6 +1,7 @@
 """A notebook run's outputs (staged, then committed), its JSON results and the summary table."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -65,8 +66,10 @@ class Claim:
 
 
 def _clean(obj):
-    if isinstance(obj, Claim):
-        return obj.as_dict()
+    if hasattr(obj, "as_dict") and callable(obj.as_dict):
+        return _clean(obj.as_dict())
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return _clean(dataclasses.asdict(obj))
     if isinstance(obj, dict):
         return {str(k): _clean(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -7,6 +7,7 @@ leave the previous reproduction byte-identical, a non-default run writes under b
 """
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -161,11 +162,11 @@ def test_reproduce_is_all_or_nothing_on_a_late_failure(project):
     assert lines[0] == "FAILED toy_b.ipynb: cell 4: time.sleep(sleep)"
     assert lines[1].strip() == "ValueError: late failure, on purpose"
     assert lines[2].strip() == "executed copy: build/notebooks/toy_b.failed.ipynb"
-    assert out.splitlines()[-1].startswith("INCOMPLETE: 1 of 2 notebooks reproduced")
+    assert re.match(r"INCOMPLETE: [01] of 2 notebooks reproduced; nothing moved", out.splitlines()[-1])
     after = _tree(project)
     incomplete = after.pop("results/INCOMPLETE").decode()
     assert after == good  # byte-identical: the new toy_a was not moved in either
-    assert "not reproduced: toy_b" in incomplete
+    assert re.search(r"not reproduced: (toy_a, )?toy_b\n", incomplete)
     assert (project / "build" / "notebooks" / "toy_b.failed.ipynb").exists()
 
 
@@ -185,7 +186,7 @@ def test_reproduce_interrupted_changes_nothing_but_says_so(project):
     p.send_signal(signal.SIGTERM)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
-    assert out.splitlines()[-1].startswith("INCOMPLETE: 1 of 2 notebooks reproduced")
+    assert out.splitlines()[-1].startswith("INCOMPLETE: 1 of 2 notebooks reproduced")  # toy_a was done
     after = _tree(project)
     assert "interrupted during toy_b" in after.pop("results/INCOMPLETE").decode()
     assert after == good

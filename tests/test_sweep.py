@@ -10,7 +10,7 @@ from stewart.sweep import grid, sweep
 
 def _point(dt, scheme):
     r = studies.error_point(dt, scheme, T=4.0, window=(2.0, 4.0))
-    return r["errors"]["identification, 3rd order (17)"], r["final_deviation"]
+    return r.errors.identification_third, r.final_deviation
 
 
 POINTS = grid(dt=[4e-4, 2e-4], scheme=["euler", "implicit"])
