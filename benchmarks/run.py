@@ -1,12 +1,15 @@
-"""``make bench``: ns per Euler step of the whole closed loop, as ratios measured in one run.
+"""``make bench``: the closed loop per step against C baselines, the ensemble against C on all cores.
 
-* the compiled engine (stewart.simulation._closed_loop, Numba) and ``simulate()`` end to end;
-* the same loop in plain C (benchmarks/closed_loop.c, gcc -O2, called through ctypes);
-* ``scipy.integrate.solve_ivp`` (RK45, max_step = dt) on the same closed loop (short horizon);
-* Levant's differentiator: ``differentiate`` against a per-sample Python loop;
-* the first-call compile time, in a fresh process with an empty Numba cache.
+Every number is a minimum over repeats interleaved in one run, and only the ratios within a run
+mean anything on a noisy machine.
 
-Timings are minima over repeats; only ratios within this run are meaningful on a noisy machine.
+* the fastest C written for eq. (31)'s closed loop (``fast_paper.c``: the engine's algorithm with
+  the model's structure written out, no pow), at ``-O2 -march=native`` and ``-O3 -march=native``;
+  the old literal translation (``closed_loop.c``: dense, ``pow``, precomputed wind) as a second line;
+* the same loop with dense matrices (``dense.c``) for the derived, coupled model;
+* ``simulate()`` end to end on both, recording every step like the C loops (fresh arrays each call);
+* ``simulate_ensemble``: 1,000 runs of T = 35 against the fastest C loop on all cores;
+* ``solve_ivp``, Levant's differentiator against per-sample Python loops, and the first-call time.
 """
 from __future__ import annotations
 
@@ -21,75 +24,108 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart import paths
-from stewart.control import paper_gains
-from stewart.model import paper_model
+from stewart import control, ensemble, kernels, paths
+from stewart.model import derived_model, paper_model
 from stewart.observers import differentiate, nonrecursive_gains, second_order_gains, third_order_gains
-from stewart.simulation import X0_PAPER, _closed_loop, _prepare, simulate
+from stewart.simulation import RECORD_WIDTHS, X0_PAPER, simulate
 
 HERE = Path(__file__).resolve().parent
+P = ctypes.POINTER(ctypes.c_double)
 
 
-def _best(f, repeat=5):
-    f()
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        f()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def _args(T, dt):
-    """The engine's positional arguments for Section VI's run, prepared by simulate's own _prepare."""
-    m = paper_model()
-    a = _prepare(m, T, dt, X0_PAPER, 1.0, "euler", 1, None, None, None, "third", None, None, None)
-    n = a["nsteps"]
-    rec = [np.empty((n + 1, k)) for k in (6, 3, 3, 6, 3, 3, 6, 3)]
-    core = (np.ascontiguousarray(m.A), np.ascontiguousarray(m.B), np.ascontiguousarray(m.Gw),
-            np.ascontiguousarray(m.Gwx), a["K"], np.linalg.pinv(m.channel_input()), a["x0"], a["w"], a["dt"], n, 1,
-            a["ks"], a["kt"], a["tau"], True, True)
-    return core, rec, n
-
-
-EXTRA = (False, np.zeros((1, 3)), np.eye(2), np.eye(3))  # explicit Euler, no noise
-
-
-def _build_c():
-    out = paths.BUILD / "bench" / "closed_loop.so"
+def _lib(name: str, flags: list[str]):
+    out = paths.BUILD / "bench" / f"{name}{'_'.join(f.strip('-') for f in flags)}.so"
+    src = HERE / f"{name}.c"
     out.parent.mkdir(parents=True, exist_ok=True)
-    src = HERE / "closed_loop.c"
     if not out.exists() or out.stat().st_mtime < src.stat().st_mtime:
-        subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-o", str(out), str(src), "-lm"], check=True)
+        subprocess.run(["gcc", *flags, "-shared", "-fPIC", "-o", str(out), str(src), "-lm"], check=True)
     lib = ctypes.CDLL(str(out))
-    lib.closed_loop.restype = ctypes.c_int
+    lib.closed_loop.restype = ctypes.c_long
     return lib
 
 
-def _c_call(lib, core, rec):
-    P = ctypes.POINTER(ctypes.c_double)
+def _ptr(a):
+    return a.ctypes.data_as(P)
 
-    def ptr(a):
-        return np.ascontiguousarray(a, dtype=float).ctypes.data_as(P)
 
-    (A, B, Gw, Gwx, K, Bp, x0, w, dt, n, every, ks, kt, tau, comp, fb) = core
-    keep = [np.ascontiguousarray(a, dtype=float) for a in (A, B, Gw, Gwx, K, Bp, x0, w, ks, kt)]
-    where = np.zeros(2, dtype=np.int64)
-    ptrs = [ptr(a) for a in keep]
-    recp = [ptr(r) for r in rec]
+def _records(n_rec):
+    return [np.empty((n_rec, w)) for w in RECORD_WIDTHS]
+
+
+def _fast_params(m, K, dt):
+    ks, kt = second_order_gains(1.0), third_order_gains(1.0)
+    Bp = np.linalg.pinv(m.channel_input())
+    return np.array([m.A[1, 0], m.A[3, 2], m.A[5, 4], m.B[1, 0], m.B[3, 1], m.B[5, 2], K[0, 1], K[1, 3], K[2, 1],
+                     K[2, 3], K[2, 5], Bp[0, 0], Bp[1, 1], Bp[2, 2], m.Gwx[0, 1, 0], m.Gwx[1, 3, 4], m.Gw[3, 1],
+                     m.Gwx[1, 5, 2], ks[0], ks[1], kt[0], kt[1], kt[2], math.sqrt(dt), 0.1, 0.5, 1.0, 0.0])
+
+
+def _fast_call(lib, prm, dt, n, every):
+    x0 = np.array(X0_PAPER)
+    xf = np.empty(6)
 
     def call():
-        return lib.closed_loop(*ptrs[:8], ctypes.c_double(dt), ctypes.c_long(n), ctypes.c_long(every),
-                               ptrs[8], ptrs[9], ctypes.c_double(tau), ctypes.c_int(comp), ctypes.c_int(fb),
-                               *recp, where.ctypes.data_as(ctypes.POINTER(ctypes.c_long)))
+        rec = _records(n // every + 1 if every else 0)
+        k = lib.closed_loop(_ptr(prm), _ptr(x0), ctypes.c_double(dt), ctypes.c_long(n), ctypes.c_long(every),
+                            *(_ptr(r) for r in rec), _ptr(xf))
+        assert k == 0, f"the C loop diverged at step {k}"
+        return xf.copy()
     return call
+
+
+def _dense_call(lib, m, K, dt, n, every):
+    ks, kt = second_order_gains(1.0), third_order_gains(1.0)
+    arrs = [np.ascontiguousarray(a, dtype=float) for a in
+            (m.A, m.B, m.Gw, m.Gwx, K, np.linalg.pinv(m.channel_input()),
+             np.r_[ks, kt, math.sqrt(dt), 0.1, 0.5, 1.0, 0.0], np.array(X0_PAPER))]
+    xf = np.empty(6)
+
+    def call():
+        rec = _records(n // every + 1 if every else 0)
+        k = lib.closed_loop(*(_ptr(a) for a in arrs), ctypes.c_double(dt), ctypes.c_long(n), ctypes.c_long(every),
+                            *(_ptr(r) for r in rec), _ptr(xf))
+        assert k == 0, f"the C loop diverged at step {k}"
+        return xf.copy()
+    return call
+
+
+def _literal_call(lib, m, dt, n):
+    """The old literal C translation: dense, pow, the wind as a precomputed array."""
+    K = control.paper_gains()
+    ks, kt = second_order_gains(1.0), third_order_gains(1.0)
+    t = np.arange(n + 1) * dt
+    w = np.stack([0.1 + 0.5 * np.sin(t)] * 2, axis=1)
+    arrs = [np.ascontiguousarray(a, dtype=float) for a in (m.A, m.B, m.Gw, m.Gwx, K,
+                                                           np.linalg.pinv(m.channel_input()), np.array(X0_PAPER), w)]
+    where = np.zeros(2, dtype=np.int64)
+
+    def call():
+        rec = [np.empty((n + 1, k)) for k in (6, 3, 3, 6, 3, 3, 6, 3)]
+        lib.closed_loop(*(_ptr(a) for a in arrs), ctypes.c_double(dt), ctypes.c_long(n), ctypes.c_long(1),
+                        _ptr(np.ascontiguousarray(ks)), _ptr(np.ascontiguousarray(kt)), ctypes.c_double(math.sqrt(dt)),
+                        ctypes.c_int(1), ctypes.c_int(1), *(_ptr(r) for r in rec),
+                        where.ctypes.data_as(ctypes.POINTER(ctypes.c_long)))
+    return call
+
+
+def _race(cands: dict, repeat: int) -> dict:
+    """Minimum wall time of each candidate over ``repeat`` interleaved rounds (after one warm-up)."""
+    for f in cands.values():
+        f()
+    best = {k: math.inf for k in cands}
+    for _ in range(repeat):
+        for k, f in cands.items():
+            t0 = time.perf_counter()
+            f()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
 
 
 def _ivp_ns_per_step(T, dt):
     from scipy.integrate import solve_ivp
 
     m = paper_model()
-    A, B, K = m.A, m.B, paper_gains()
+    A, B, K = m.A, m.B, control.paper_gains()
     Bp = np.linalg.pinv(m.channel_input())
     a2, a1 = second_order_gains(1.0)
     k1, k2, k3 = third_order_gains(1.0)
@@ -108,23 +144,45 @@ def _ivp_ns_per_step(T, dt):
         ds[:6] = A @ x + B @ u + g
         es, et = y - xs[::2], y - xt[::2]
         zeq = a1 * np.sign(es)
-        Fs = A[1::2, ::2] @ y + A[1::2, 1::2] @ xs[1::2] + B[1::2] @ u
-        Ft = A[1::2, ::2] @ y + A[1::2, 1::2] @ xt[1::2] + B[1::2] @ u
+        F = A[1::2, ::2] @ y + B[1::2] @ u
         ds[6:12:2] = xs[1::2] + a2 * sp(es, 0.5)
-        ds[7:12:2] = Fs + zeq
+        ds[7:12:2] = F + A[1::2, 1::2] @ xs[1::2] + zeq
         ds[12:18:2] = xt[1::2] + k1 * sp(et, 2 / 3)
-        ds[13:18:2] = Ft + k2 * sp(et, 1 / 3) + zt
+        ds[13:18:2] = F + A[1::2, 1::2] @ xt[1::2] + k2 * sp(et, 1 / 3) + zt
         ds[18:21] = (zeq - zf) / tau
         ds[21:24] = k3 * np.sign(et)
         return ds
 
     s0 = np.zeros(24)
-    s0[:6] = [0.15, -0.4, 0.2, 0.5, 0.35, 0.55]
+    s0[:6] = X0_PAPER
     s0[6:12:2] = s0[0:6:2]
     s0[12:18:2] = s0[0:6:2]
     t0 = time.perf_counter()
     solve_ivp(rhs, (0, T), s0, max_step=dt, rtol=1e-6, atol=1e-9)
     return (time.perf_counter() - t0) / (T / dt) * 1e9
+
+
+def _differentiator_line():
+    y = np.sin(np.arange(0, 5, 1e-4))
+    t_d = _race({"d": lambda: differentiate(y, 1e-4, order=2)}, 5)["d"]
+    k0, k1, k2 = (float(v) for v in nonrecursive_gains((2.0, 1.5, 1.1)))
+
+    def py_loop(y, dt):  # the same explicit Euler, plain floats
+        z0, z1, z2 = float(y[0]), 0.0, 0.0
+        out = []
+        for yj in y.tolist():
+            out.append((z0, z1, z2))
+            e = yj - z0
+            s = 1.0 if e > 0 else (-1.0 if e < 0 else 0.0)
+            ae = abs(e)
+            z0, z1, z2 = (z0 + dt * (z1 + k0 * ae ** (2 / 3) * s), z1 + dt * (z2 + k1 * ae ** (1 / 3) * s),
+                          z2 + dt * k2 * s)
+        return out
+
+    m = 5000
+    t_py = _race({"p": lambda: py_loop(y[:m], 1e-4)}, 2)["p"] * y.size / m
+    return (f"differentiate (order 2, {y.size} samples): {t_d / y.size * 1e9:.1f} ns/sample; a per-sample Python "
+            f"loop: {t_py / y.size * 1e9:.0f} ns/sample ({t_py / t_d:.0f}x slower)")
 
 
 def _compile_time():
@@ -141,61 +199,73 @@ def _compile_time():
 
 def main():
     T, dt = 35.0, 1e-4
-    core, rec, n = _args(T, dt)
-    t_numba = _best(lambda: _closed_loop(*core, *rec, *EXTRA))
-    lib = _build_c()
-    c_call = _c_call(lib, core, rec)
-    t_c = _best(c_call)
-    # the two implementations agree
-    rec_n = [r.copy() for r in rec]
-    _closed_loop(*core, *rec_n, *EXTRA)
-    c_call()
-    agree = max(float(np.max(np.abs(a - b))) for a, b in zip(rec_n, rec))
-    t_sim = _best(lambda: simulate(paper_model(), T=T, dt=dt), repeat=3)
+    n = int(round(T / dt))
+    steps = n + 1
+    ns = lambda s: s / steps * 1e9  # noqa: E731
+    m, D = paper_model(), derived_model()
+    Kp = control.paper_gains()
+    KD = control.optimize_gains(D, "Q_tilde", seed=0, n_starts=2).K
+    prm = _fast_params(m, Kp, dt)
+    fast = {f: _lib("fast_paper", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
+    dense = {f: _lib("dense", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
+    literal = _lib("closed_loop", ["-O2"])
+
+    print(f"closed loop of Section VI, {steps} steps (T = {T}, dt = {dt}), plant + both observers + filter + control;")
+    print("end to end = fresh record arrays, every step recorded, as simulate() does by default")
+    cands = {
+        "C fast -O2 -march=native": _fast_call(fast["O2"], prm, dt, n, 1),
+        "C fast -O3 -march=native": _fast_call(fast["O3"], prm, dt, n, 1),
+        "C fast, no records (-O3)": _fast_call(fast["O3"], prm, dt, n, 0),
+        "C literal translation (-O2, pow)": _literal_call(literal, m, dt, n),
+        "simulate() end to end": lambda: simulate(m, T=T, dt=dt),
+        "compiled loop, no records": lambda: simulate(m, T=T, dt=dt, record_every=n),
+    }
+    t = _race(cands, 5)
+    c_best = min(t["C fast -O2 -march=native"], t["C fast -O3 -march=native"])
+    lit = t["C literal translation (-O2, pow)"]
+    print("eq. (31), the paper's model:")
+    for k, v in t.items():
+        extra = ""
+        if not k.startswith("C fast") or k.endswith("(-O3)"):
+            extra = f"   {v / c_best:.2f}x fastest C, {v / lit:.2f}x literal C"
+        print(f"  {k:36s} {ns(v):7.1f} ns/step{extra}")
+    ratio_paper = t["simulate() end to end"] / c_best
+    print(f"  -> simulate() / fastest C: {ratio_paper:.2f} (target <= 1.1); compute only (no records): "
+          f"{t['compiled loop, no records'] / t['C fast, no records (-O3)']:.2f}")
+    xc = _fast_call(fast["O3"], prm, dt, n, 0)()
+    xs = simulate(m, T=T, dt=dt, record_every=n).x[-1]
+    print(f"  max |x(T) C - x(T) simulate()|: {np.abs(xc - xs).max():.1e} (gcc may contract to FMA; chattering "
+          "amplifies ulps)")
+
+    cands = {
+        "C dense -O2 -march=native": _dense_call(dense["O2"], D, KD, dt, n, 1),
+        "C dense -O3 -march=native": _dense_call(dense["O3"], D, KD, dt, n, 1),
+        "simulate() end to end": lambda: simulate(D, T=T, dt=dt, K=KD),
+    }
+    t = _race(cands, 5)
+    c_dense = min(t["C dense -O2 -march=native"], t["C dense -O3 -march=native"])
+    print("derived (coupled) model, optimal Q~ gains:")
+    for k, v in t.items():
+        print(f"  {k:36s} {ns(v):7.1f} ns/step   {v / c_dense:.2f}x dense C")
+    print(f"  -> simulate() / dense C: {t['simulate() end to end'] / c_dense:.2f} (target <= 1.1)")
+
+    N = 1000
+    cores = os.cpu_count() or 1
+    x0 = ensemble.ball_samples(1.0, N, seed=0)
+    wind = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(N))
+    c_compute = _race({"c": _fast_call(fast["O3"], prm, dt, n, 0)}, 3)["c"]
+    t_ens = _race({"e": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind)}, 1)["e"]
+    c_all = c_compute * N / cores
+    print(f"ensemble: {N} runs of T = {T} at dt = {dt}, winds in V, metrics on the fly, {kernels.LANES} lanes, "
+          f"{cores} threads")
+    print(f"  simulate_ensemble                    {t_ens:7.2f} s   {N / t_ens:7.1f} runs/s   "
+          f"{t_ens / (N * steps) * 1e9 * cores:.1f} ns per run-step per core")
+    print(f"  fastest C loop (no records) x {N} / {cores} cores {c_all:5.2f} s   {N / c_all:7.1f} runs/s")
+    print(f"  -> ensemble / fastest C on all cores: {t_ens / c_all:.2f} (target <= 1.0)")
+
     ivp = _ivp_ns_per_step(0.05, dt)
-    ns = lambda t: t / (n + 1) * 1e9  # noqa: E731
-    print(f"closed loop, {n} Euler steps (T = {T}, dt = {dt}), whole loop: plant + both observers + filter + control")
-    print(f"  C baseline (gcc -O2)           {ns(t_c):8.1f} ns/step   1.00x")
-    print(f"  compiled engine (Numba)        {ns(t_numba):8.1f} ns/step   {t_numba / t_c:.2f}x C   (target <= 1.5x)")
-    print(f"  simulate() end to end          {ns(t_sim):8.1f} ns/step   {t_sim / t_c:.2f}x C")
-    print(f"  solve_ivp (RK45, max_step=dt)  {ivp:8.0f} ns/step   {ivp / ns(t_c):.0f}x C   (short horizon 0.05)")
-    print(f"  max |Numba - C| over all recorded arrays: {agree:.2e}")
-    # differentiator vs a per-sample Python loop
-    y = np.sin(np.arange(0, 5, 1e-4))
-    t_d = _best(lambda: differentiate(y, 1e-4, order=2))
-    k = nonrecursive_gains((2.0, 1.5, 1.1))
-
-    k0, k1, k2 = (float(v) for v in k)
-
-    def py_loop(y, dt):  # the same explicit Euler, plain floats
-        z0, z1, z2 = float(y[0]), 0.0, 0.0
-        out = []
-        for yj in y.tolist():
-            out.append((z0, z1, z2))
-            e = yj - z0
-            s = 1.0 if e > 0 else (-1.0 if e < 0 else 0.0)
-            ae = abs(e)
-            z0, z1, z2 = (z0 + dt * (z1 + k0 * ae ** (2 / 3) * s), z1 + dt * (z2 + k1 * ae ** (1 / 3) * s),
-                          z2 + dt * k2 * s)
-        return out
-
-    def np_loop(y, dt):  # the same, one NumPy vector update per sample
-        z = np.array([y[0], 0.0, 0.0])
-        kk = np.asarray(k)
-        pw = np.array([2 / 3, 1 / 3, 0.0])
-        out = np.empty((y.size, 3))
-        for j in range(y.size):
-            out[j] = z
-            e = y[j] - z[0]
-            z = z + dt * (np.append(z[1:], 0.0) + kk * np.abs(e) ** pw * np.sign(e))
-        return out
-
-    m = 5000
-    t_py = _best(lambda: py_loop(y[:m], 1e-4), repeat=2) * y.size / m
-    t_np = _best(lambda: np_loop(y[:m], 1e-4), repeat=2) * y.size / m
-    print(f"differentiate (order 2, {y.size} samples): {t_d / y.size * 1e9:.1f} ns/sample; per-sample Python "
-          f"loops: plain floats {t_py / y.size * 1e9:.0f} ns/sample ({t_py / t_d:.0f}x slower), "
-          f"NumPy per sample {t_np / y.size * 1e9:.0f} ns/sample ({t_np / t_d:.0f}x slower)")
+    print(f"solve_ivp (RK45, max_step=dt): {ivp:.0f} ns/step, {ivp / ns(c_best):.0f}x the fastest C (horizon 0.05)")
+    print(_differentiator_line())
     cold, warm = _compile_time()
     print(f"first call in a fresh process: import {cold[0]:.2f} s, compile + run {cold[1]:.2f} s (empty Numba cache); "
           f"with the cache warm: {warm[1]:.3f} s")

@@ -15,7 +15,6 @@ import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-import sympy as sp
 
 from .parameters import PlatformParameters
 
@@ -187,6 +186,8 @@ def _derived_functions():
     S = sym.SYMBOLS
     args = (S["a"], S["b"], S["h0"], S["m"], S["g_r"], S["r_x"], S["r_y"], S["r_z"])
     mats = (lin["A"], lin["B"], lin["Gw"], lin["Gwx"][0], lin["Gwx"][1])
+    import sympy as sp  # imported on use: `import stewart.simulation` stays fast
+
     return tuple(sp.lambdify(args, M, modules="numpy") for M in mats)
 
 
