@@ -26,8 +26,10 @@ reproduce: $(VENV)/.stamp
 ## make test: unit tests, notebooks under nbval, then one non-default papermill run of each
 test: unit nbval params
 
+# the unit tests, then every docstring example as a doctest
 unit: $(VENV)/.stamp
 	$(PY) -m pytest tests -q
+	$(PY) -m pytest --doctest-modules stewart -q -p no:cacheprovider
 
 # nbval runs the clean source notebooks; their outputs go to build/nbval, never to figures/ or results/
 nbval: $(VENV)/.stamp

@@ -31,9 +31,16 @@ def _show(value) -> str:
 
 
 def real(name: str, value) -> float:
-    """A finite real number (bool excluded) as a float."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {_show(value)}")
+    """A finite real number (bool excluded) as a float.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    """
+    _type_real(name, value)
     v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"{name} must be a finite number, got {_show(value)}")
@@ -41,7 +48,15 @@ def real(name: str, value) -> float:
 
 
 def positive(name: str, value) -> float:
-    """A finite number > 0."""
+    """A finite number > 0.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    """
     _type_real(name, value)
     v = float(value)
     if not (math.isfinite(v) and v > 0):
@@ -50,7 +65,15 @@ def positive(name: str, value) -> float:
 
 
 def nonnegative(name: str, value) -> float:
-    """A finite number >= 0."""
+    """A finite number >= 0.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    """
     _type_real(name, value)
     v = float(value)
     if not (math.isfinite(v) and v >= 0):
@@ -63,6 +86,17 @@ def in_range(name: str, value, low: float, high: float, *, closed: tuple[bool, b
 
     >>> in_range("p", 0.1, 0.0, 1.0)
     0.1
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    low, high : float
+        The interval's ends.
+    closed : (bool, bool)
+        Whether each end is included.
     """
     _type_real(name, value)
     v = float(value)
@@ -75,7 +109,17 @@ def in_range(name: str, value, low: float, high: float, *, closed: tuple[bool, b
 
 
 def integer(name: str, value, minimum: int | None = None, maximum: int | None = None) -> int:
-    """An integer (an int, or an integral NumPy integer; not a bool or a float) within bounds."""
+    """An integer (an int, or an integral NumPy integer; not a bool or a float) within bounds.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    minimum, maximum : int, optional
+        Bounds, inclusive.
+    """
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer, got {type(value).__name__} {_show(value)}")
     v = int(value)
@@ -91,14 +135,32 @@ def integer(name: str, value, minimum: int | None = None, maximum: int | None = 
 
 
 def boolean(name: str, value) -> bool:
-    """True or False (a NumPy bool too)."""
+    """True or False (a NumPy bool too).
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    """
     if not isinstance(value, (bool, np.bool_)):
         raise TypeError(f"{name} must be True or False, got {type(value).__name__} {_show(value)}")
     return bool(value)
 
 
 def choice(name: str, value, options: Sequence):
-    """One of ``options``."""
+    """One of ``options``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    options : sequence
+        The allowed values.
+    """
     if not isinstance(value, str) and all(isinstance(o, str) for o in options):
         raise TypeError(f"{name} must be one of {tuple(options)}, got {type(value).__name__} {_show(value)}")
     if value not in options:
@@ -111,6 +173,17 @@ def array(name: str, value, shape: tuple, *, positive: bool = False) -> np.ndarr
 
     >>> array("x0", [1, 2, 3, 4, 5, 6], (6,)).dtype
     dtype('float64')
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    shape : tuple
+        The required shape; None matches any length.
+    positive : bool
+        Require every entry > 0.
     """
     if isinstance(value, (str, bytes)) or value is None:
         raise TypeError(f"{name} must be an array of numbers with shape {_fmt_shape(shape)}, "
@@ -130,7 +203,15 @@ def array(name: str, value, shape: tuple, *, positive: bool = False) -> np.ndarr
 
 
 def interval(name: str, value) -> tuple[float, float]:
-    """A pair (start, end) of finite numbers with start < end."""
+    """A pair (start, end) of finite numbers with start < end.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    """
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) and not isinstance(value, np.ndarray):
         raise TypeError(f"{name} must be a pair (start, end), got {type(value).__name__} {_show(value)}")
     if len(value) != 2:
@@ -142,7 +223,17 @@ def interval(name: str, value) -> tuple[float, float]:
 
 
 def optional(check, name: str, value, *args, **kwargs):
-    """``None``, or ``check(name, value, ...)``."""
+    """``None``, or ``check(name, value, ...)``.
+
+    Parameters
+    ----------
+    check : callable
+        The check to apply when ``value`` is not None.
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    """
     return None if value is None else check(name, value, *args, **kwargs)
 
 

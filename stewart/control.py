@@ -6,11 +6,14 @@ J(K) = max_{|x0| <= mu} int_0^inf x'Gx dt = mu^2 nu_max(P), with A1' P + P A1 = 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy import linalg, optimize
 
+from . import _validate as check
 from .model import LinearModel
 
 __all__ = [
@@ -20,6 +23,8 @@ __all__ = [
     "nu_max",
     "cost",
     "nu_max_gradient",
+    "NuMaxGradient",
+    "ThetaFit",
     "STRUCTURES",
     "structure_matrix",
     "gains_from_theta",
@@ -54,9 +59,7 @@ def paper_gains() -> np.ndarray:
 
 
 def _check_G(G, n=6):
-    G = np.eye(n) if G is None else np.asarray(G, dtype=float)
-    if G.shape != (n, n) or not np.all(np.isfinite(G)):
-        raise ValueError(f"G must be a finite {n}x{n} matrix, got shape {G.shape}")
+    G = np.eye(n) if G is None else check.array("G", G, (n, n))
     if not np.allclose(G, G.T, atol=1e-12):
         raise ValueError("G must be symmetric (G = G' >= 0, eq. (21))")
     if np.linalg.eigvalsh(G).min() < -1e-12:
@@ -65,26 +68,26 @@ def _check_G(G, n=6):
 
 
 def _check_K(K):
-    K = np.asarray(K, dtype=float)
-    if K.shape != (3, 6) or not np.all(np.isfinite(K)):
-        raise ValueError(f"K must be a finite 3x6 matrix, got shape {K.shape}")
-    return K
-
-
-def _check_k0(k0):
-    if not (math.isfinite(k0) and k0 >= 0):
-        raise ValueError(f"k0 must be a finite number >= 0, got {k0!r}")
-    return float(k0)
+    return check.array("K", K, (3, 6))
 
 
 def lyapunov_P(A1, G=None) -> np.ndarray:
-    """Solution P of A1' P + P A1 = -G (eq. (25)), by ``scipy.linalg.solve_continuous_lyapunov``."""
+    """Solution P of A1' P + P A1 = -G (eq. (25)), by ``scipy.linalg.solve_continuous_lyapunov``.
+
+    Parameters
+    ----------
+    A1 : array_like (n, n)
+        The closed-loop matrix A + B K (Hurwitz).
+    G : array_like (n, n), optional
+        Weight of eq. (21); identity by default.
+    """
     G = _check_G(G, A1.shape[0])
     P = linalg.solve_continuous_lyapunov(A1.T, -G)
     return 0.5 * (P + P.T)
 
 
-def _closed_loop(model, K, k0):
+def _spectrum(model, K):
+    """A1 = A + B K, its eigenvalues and its spectral abscissa."""
     A1 = model.A + model.B @ K
     ev = np.linalg.eigvals(A1)
     return A1, ev, float(ev.real.max())
@@ -109,8 +112,8 @@ def nu_max(model: LinearModel, K, *, G=None, k0: float = 0.0) -> float:
         the criterion (21) would be infinite).
     """
     K = _check_K(K)
-    k0 = _check_k0(k0)
-    A1, ev, abscissa = _closed_loop(model, K, k0)
+    k0 = check.nonnegative("k0", k0)
+    A1, ev, abscissa = _spectrum(model, K)
     if not abscissa < 0 or abscissa > -k0:
         raise ValueError(f"K is not in Q: max Re(lambda(A + B K)) = {abscissa:.6g}, required <= -k0 = {-k0:g} "
                          "(and < 0)")
@@ -118,31 +121,61 @@ def nu_max(model: LinearModel, K, *, G=None, k0: float = 0.0) -> float:
 
 
 def cost(model: LinearModel, K, *, mu: float = 1.0, G=None, k0: float = 0.0) -> float:
-    """J(K) = mu^2 nu_max (eqs. (26)-(29)); ``mu`` > 0 is the radius of the ball of initial conditions."""
-    if not (math.isfinite(mu) and mu > 0):
-        raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+    """J(K) = mu^2 nu_max (eqs. (26)-(29)); ``mu`` > 0 is the radius of the ball of initial conditions.
+
+    Parameters
+    ----------
+    model : LinearModel
+    K : array_like (3, 6)
+        Gains of u0 = K x.
+    mu : float
+        Radius of the ball of initial conditions.
+    G : array_like (6, 6), optional
+        Weight of eq. (21).
+    k0 : float
+        Stability margin of Q.
+    """
+    mu = check.positive("mu", mu)
     return mu**2 * nu_max(model, K, G=G, k0=k0)
 
 
-def nu_max_gradient(model: LinearModel, K, *, G=None):
+class NuMaxGradient(NamedTuple):
+    """:func:`nu_max_gradient`'s result (a tuple, so ``nu, grad, gap = ...`` still unpacks)."""
+
+    #: The largest eigenvalue of P.
+    nu_max: float
+    #: d nu_max / d K, shape (3, 6).
+    gradient: np.ndarray
+    #: Gap between the two largest eigenvalues of P (0 where they cross: the gradient is then one
+    #: element of the Clarke subdifferential).
+    gap: float
+
+
+def nu_max_gradient(model: LinearModel, K, *, G=None) -> NuMaxGradient:
     """nu_max and its exact gradient with respect to K.
 
     With v the unit top eigenvector of P and Y the solution of the adjoint Lyapunov equation
     A1 Y + Y A1' = -v v', d nu_max / dK = 2 B' P Y. Valid where the top eigenvalue is simple; at a
     crossing it is one element of the Clarke subdifferential.
 
+    Parameters
+    ----------
+    model : LinearModel
+    K : array_like (3, 6)
+    G : array_like (6, 6), optional
+        Weight of eq. (21); identity by default.
+
     Returns
     -------
-    (float, ndarray (3, 6), float)
-        nu_max, the gradient, and the gap between the two largest eigenvalues of P (0 at a crossing).
+    NuMaxGradient
     """
     K = _check_K(K)
     A1 = model.A + model.B @ K
     P = lyapunov_P(A1, G)
-    w, V = np.linalg.eigh(P)
-    v = V[:, -1]
+    w, vecs = np.linalg.eigh(P)
+    v = vecs[:, -1]
     Y = linalg.solve_continuous_lyapunov(A1, -np.outer(v, v))
-    return float(w[-1]), 2.0 * model.B.T @ P @ Y, float(w[-1] - w[-2])
+    return NuMaxGradient(float(w[-1]), 2.0 * model.B.T @ P @ Y, float(w[-1] - w[-2]))
 
 
 # --- gain structures -------------------------------------------------------------------------
@@ -180,13 +213,30 @@ STRUCTURES = {
 
 
 def structure_matrix(structure: str) -> np.ndarray:
-    """Basis (p, 3, 6) of a structure: K = sum_i theta_i basis[i]."""
-    if structure not in STRUCTURES:
-        raise ValueError(f"structure must be one of {tuple(STRUCTURES)}, got {structure!r}")
+    """Basis (p, 3, 6) of a structure: K = sum_i theta_i basis[i].
+
+    Parameters
+    ----------
+    structure : {"printed", "Q_tilde"}
+        See :data:`STRUCTURES`.
+    """
+    check.choice("structure", structure, tuple(STRUCTURES))
     return STRUCTURES[structure]["basis"]
 
 
 def gains_from_theta(structure: str, theta) -> np.ndarray:
+    """K = sum_i theta_i basis[i] in a structure.
+
+    Parameters
+    ----------
+    structure : {"printed", "Q_tilde"}
+    theta : array_like (p,)
+        Structure parameters.
+
+    Returns
+    -------
+    ndarray (3, 6)
+    """
     E = structure_matrix(structure)
     theta = np.asarray(theta, dtype=float)
     if theta.shape != (E.shape[0],):
@@ -194,18 +244,48 @@ def gains_from_theta(structure: str, theta) -> np.ndarray:
     return np.tensordot(theta, E, axes=1)
 
 
-def theta_from_gains(structure: str, K, atol: float = 1e-9):
-    """Least-squares theta of K in a structure, and whether K lies in it (residual <= atol)."""
+class ThetaFit(NamedTuple):
+    """:func:`theta_from_gains`'s result (a tuple, so ``theta, member, resid = ...`` still unpacks)."""
+
+    #: Least-squares structure parameters of K.
+    theta: np.ndarray
+    #: Whether K lies in the structure (residual <= atol).
+    member: bool
+    #: Largest entry of K - sum_i theta_i basis[i].
+    residual: float
+
+
+def theta_from_gains(structure: str, K, atol: float = 1e-9) -> ThetaFit:
+    """Least-squares theta of K in a structure, and whether K lies in it (residual <= atol).
+
+    Parameters
+    ----------
+    structure : {"printed", "Q_tilde"}
+    K : array_like (3, 6)
+    atol : float
+        Membership tolerance.
+
+    Returns
+    -------
+    ThetaFit
+    """
     E = structure_matrix(structure)
     K = _check_K(K)
     M = E.reshape(E.shape[0], -1).T
     theta, *_ = np.linalg.lstsq(M, K.ravel(), rcond=None)
     resid = float(np.max(np.abs(M @ theta - K.ravel())))
-    return theta, resid <= atol, resid
+    return ThetaFit(theta, resid <= atol, resid)
 
 
 def in_Q_tilde(K, atol: float = 1e-9) -> dict:
-    """The three conditions of Q~ for K (3x6) with k_ij = K[i-1, 2j-1], and the zero pattern of (19)."""
+    """The three conditions of Q~ for K (3x6) with k_ij = K[i-1, 2j-1], and the zero pattern of (19).
+
+    Parameters
+    ----------
+    K : array_like (3, 6)
+    atol : float
+        Tolerance of each condition.
+    """
     K = _check_K(K)
     k = K[:, 1::2]
     c = {
@@ -280,7 +360,7 @@ def _objective(model, E, G, k0):
     return f
 
 
-def optimize_gains(model: LinearModel, structure: str, k0: float = 0.0, seed: int = 0, *,
+def optimize_gains(model: LinearModel, structure: str, *legacy, k0: float = 0.0, seed: int = 0,
                    mu: float = 1.0, G=None, n_starts: int = 12, scale: float = 5.0) -> OptimizationResult:
     """Minimize mu^2 nu_max (eq. (29)) over a gain structure, from several starts.
 
@@ -300,6 +380,8 @@ def optimize_gains(model: LinearModel, structure: str, k0: float = 0.0, seed: in
     n_starts : int
         Number of starts: the paper's gains projected on the structure (when stable), then random
         stable starts with entries uniform in [-scale, scale].
+    scale : float
+        Half-width of the uniform distribution of the random starts.
 
     Returns
     -------
@@ -312,13 +394,20 @@ def optimize_gains(model: LinearModel, structure: str, k0: float = 0.0, seed: in
     there). Nothing here certifies a global optimum of this non-convex, nonsmooth problem; the
     spread over starts is reported so a user can judge.
     """
-    k0 = _check_k0(k0)
-    if not (math.isfinite(mu) and mu > 0):
-        raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+    if legacy:  # the old positional (k0, seed)
+        if len(legacy) > 2:
+            raise TypeError(f"optimize_gains takes at most 2 positional (k0, seed) after structure, got {len(legacy)}")
+        warnings.warn("optimize_gains(model, structure, k0, seed) is deprecated: pass k0= and seed= by keyword, "
+                      "as nu_max takes k0", DeprecationWarning, stacklevel=2)
+        k0 = legacy[0]
+        seed = legacy[1] if len(legacy) > 1 else seed
+    k0 = check.nonnegative("k0", k0)
+    mu = check.positive("mu", mu)
+    seed = check.integer("seed", seed, minimum=0)
+    scale = check.positive("scale", scale)
     E = structure_matrix(structure)
     G = _check_G(G)
-    if int(n_starts) != n_starts or n_starts < 1:
-        raise ValueError(f"n_starts must be an integer >= 1, got {n_starts!r}")
+    n_starts = check.integer("n_starts", n_starts, minimum=1)
     f = _objective(model, E, G, k0)
     rng = np.random.default_rng(seed)
     starts = []
@@ -369,6 +458,19 @@ def optimal_ranges(model: LinearModel, result: OptimizationResult, *, rel: float
     One parameter is moved at a time (the others at the optimum): a wide interval means that
     parameter does not set the top eigenvalue of P, so the optimal gain is a set, not a point.
 
+    Parameters
+    ----------
+    model : LinearModel
+    result : OptimizationResult
+        The optimum to explore around.
+    rel : float
+        Relative rise of nu_max that ends a range.
+    G : array_like (6, 6), optional
+    span : float
+        Largest distance searched on each side.
+    n : int
+        Grid points of the bracketing search.
+
     Returns
     -------
     list of dict
@@ -409,13 +511,21 @@ def optimal_ranges(model: LinearModel, result: OptimizationResult, *, rel: float
 
 
 def worst_initial_condition(model: LinearModel, K, *, mu: float = 1.0, G=None):
-    """x0* = mu v_top(P): the initial condition on |x0| = mu that attains J = mu^2 nu_max (eq. (27))."""
-    if not (math.isfinite(mu) and mu > 0):
-        raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+    """x0* = mu v_top(P): the initial condition on |x0| = mu that attains J = mu^2 nu_max (eq. (27)).
+
+    Parameters
+    ----------
+    model : LinearModel
+    K : array_like (3, 6)
+    mu : float
+        Radius of the ball.
+    G : array_like (6, 6), optional
+    """
+    mu = check.positive("mu", mu)
     K = _check_K(K)
     P = lyapunov_P(model.A + model.B @ K, G)
-    w, V = np.linalg.eigh(P)
-    v = V[:, -1]
+    w, vecs = np.linalg.eigh(P)
+    v = vecs[:, -1]
     return mu * v * np.sign(v[np.argmax(np.abs(v))])
 
 
@@ -425,6 +535,19 @@ def check_worst_case(model: LinearModel, K, *, mu: float = 1.0, G=None, T: float
 
     The closed loop x' = (A + B K) x and the running integral are integrated with
     ``scipy.integrate.solve_ivp`` (DOP853); nothing of the Lyapunov solution is used but x0*.
+
+    Parameters
+    ----------
+    model : LinearModel
+    K : array_like (3, 6)
+        Stabilizing gains.
+    mu : float
+        Radius of the ball.
+    G : array_like (6, 6), optional
+    T : float, optional
+        Integration horizon; 40 / |spectral abscissa| by default.
+    rtol, atol : float
+        Tolerances of ``solve_ivp``.
 
     Returns
     -------
@@ -492,6 +615,11 @@ def per_channel_gains(model: LinearModel) -> np.ndarray:
     """:func:`channel_optimum` of each channel of a diagonal-input model such as eq. (31).
 
     Used to test how Section VI's gains could have been obtained.
+
+    Parameters
+    ----------
+    model : LinearModel
+        A model with decoupled inputs (rows 2, 4, 6 of B diagonal).
     """
     return np.array([channel_optimum(model.A[2 * j + 1, 2 * j], model.B[2 * j + 1, j]) for j in range(3)])
 
@@ -501,6 +629,13 @@ def q_tilde_virtual_gains(k_alpha, k_beta, k_heave, k31=0.0, k12=0.0) -> np.ndar
 
     The alpha and beta channels see only their own velocity (that is what Q~ buys); the heave input
     v3 = u1 + u2 + u3 sees (2 k11 + k31) x2 + 1.5 (k12 + k22) x4 + 3 k13 x6.
+
+    Parameters
+    ----------
+    k_alpha, k_beta, k_heave : float
+        The channels' velocity gains on eq. (31)'s inputs.
+    k31, k12 : float
+        The free entries of Q~.
     """
     k11 = k_alpha + k31          # v1 = (u1 + u2 - 2 u3)/2 -> (k11 - k31) x2
     k22 = k_beta + k12           # v2 = u2 - u1 -> (k22 - k12) x4

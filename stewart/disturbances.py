@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _validate as V
+from . import _validate as check
 
 __all__ = ["SinusoidalWind", "UniformNoise", "paper_wind", "wind_in_V", "wind_potential"]
 
@@ -45,11 +45,11 @@ class SinusoidalWind:
     phase: np.ndarray
 
     def __post_init__(self):
-        off = V.array("offset", self.offset, (2,))
-        amp = V.array("amplitude", self.amplitude, (2, None))
+        off = check.array("offset", self.offset, (2,))
+        amp = check.array("amplitude", self.amplitude, (2, None))
         m = amp.shape[1]
-        om = V.array("omega", self.omega, (2, m))
-        ph = V.array("phase", self.phase, (2, m))
+        om = check.array("omega", self.omega, (2, m))
+        ph = check.array("phase", self.phase, (2, m))
         for name, arr in (("offset", off), ("amplitude", amp), ("omega", om), ("phase", ph)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -72,10 +72,10 @@ class SinusoidalWind:
         so |v_i| <= v0 and |w_i| = |dv_i/dt| <= v0 sum_m |a_im| omega_im <= w0 hold for every t.
         The draw is reproducible from ``seed`` alone.
         """
-        v0 = V.positive("v0", v0)
-        w0 = V.positive("w0", w0)
-        seed = V.integer("seed", seed, minimum=0)
-        n_modes = V.integer("n_modes", n_modes, minimum=1)
+        v0 = check.positive("v0", v0)
+        w0 = check.positive("w0", w0)
+        seed = check.integer("seed", seed, minimum=0)
+        n_modes = check.integer("n_modes", n_modes, minimum=1)
         amp, om, ph = _modes(v0, w0, seed, n_modes)
         # w = dv/dt = v0 sum a omega cos(omega t + phi) = sum (v0 a omega) sin(omega t + phi + pi/2)
         return cls(offset=np.zeros(2), amplitude=v0 * amp * om, omega=om, phase=ph + np.pi / 2)
@@ -86,7 +86,7 @@ class SinusoidalWind:
 
     def scaled(self, factor: float) -> "SinusoidalWind":
         """This wind times ``factor``."""
-        factor = V.real("factor", factor)
+        factor = check.real("factor", factor)
         return SinusoidalWind(self.offset * factor, self.amplitude * factor, self.omega, self.phase)
 
     def __call__(self, t) -> np.ndarray:
@@ -109,20 +109,48 @@ def _modes(v0, w0, seed, n_modes):
 
 
 def paper_wind(t) -> np.ndarray:
-    """w_x = w_y = 0.1 + 0.5 sin(t) (Section VI), t normalized; shape (n, 2)."""
+    """w_x = w_y = 0.1 + 0.5 sin(t) (Section VI), t normalized; shape (n, 2).
+
+    Parameters
+    ----------
+    t : array_like
+        Normalized times.
+    """
     return SinusoidalWind.paper()(t)
 
 
 def wind_in_V(t, *, v0: float, w0: float, seed: int = 0, n_modes: int = 4) -> np.ndarray:
-    """:meth:`SinusoidalWind.in_V` evaluated at the times ``t``: shape (n, 2)."""
+    """:meth:`SinusoidalWind.in_V` evaluated at the times ``t``: shape (n, 2).
+
+    Parameters
+    ----------
+    t : array_like
+        Normalized times.
+    v0, w0 : float
+        Bounds |v_i| <= v0, |w_i| <= w0.
+    seed : int
+    n_modes : int
+        Sinusoids per axis.
+    """
     return SinusoidalWind.in_V(v0=v0, w0=w0, seed=seed, n_modes=n_modes)(t)
 
 
 def wind_potential(t, *, v0: float, w0: float, seed: int = 0, n_modes: int = 4) -> np.ndarray:
-    """The v of :meth:`SinusoidalWind.in_V` (same seed): v(t) with dv/dt = w, for checking the bounds."""
-    v0 = V.positive("v0", v0)
-    w0 = V.positive("w0", w0)
-    amp, om, ph = _modes(v0, w0, V.integer("seed", seed, minimum=0), V.integer("n_modes", n_modes, minimum=1))
+    """The v of :meth:`SinusoidalWind.in_V` (same seed): v(t) with dv/dt = w, for checking the bounds.
+
+    Parameters
+    ----------
+    t : array_like
+        Normalized times.
+    v0, w0 : float
+        Bounds |v_i| <= v0, |w_i| <= w0.
+    seed : int
+    n_modes : int
+        Sinusoids per axis.
+    """
+    v0 = check.positive("v0", v0)
+    w0 = check.positive("w0", w0)
+    amp, om, ph = _modes(v0, w0, check.integer("seed", seed, minimum=0), check.integer("n_modes", n_modes, minimum=1))
     t = np.asarray(t, dtype=float)
     return v0 * np.sum(amp[None] * np.sin(om[None] * t[:, None, None] + ph[None]), axis=2)
 
@@ -153,13 +181,13 @@ class UniformNoise:
     seed: int = 0
 
     def __post_init__(self):
-        object.__setattr__(self, "eps", V.nonnegative("eps", self.eps))
-        object.__setattr__(self, "seed", V.integer("seed", self.seed, minimum=0))
+        object.__setattr__(self, "eps", check.nonnegative("eps", self.eps))
+        object.__setattr__(self, "seed", check.integer("seed", self.seed, minimum=0))
 
     def samples(self, n: int, start: int = 0) -> np.ndarray:
         """The noise of steps ``start .. start + n - 1``, shape (n, 3), as the engine draws it."""
         from .kernels import uniform_noise_block
 
-        n = V.integer("n", n, minimum=0)
-        start = V.integer("start", start, minimum=0)
+        n = check.integer("n", n, minimum=0)
+        start = check.integer("start", start, minimum=0)
         return uniform_noise_block(self.seed, start, n, self.eps)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _validate as V
+from . import _validate as check
 from . import kernels
 from .disturbances import SinusoidalWind
 from .model import LinearModel, to_seconds
@@ -49,13 +49,13 @@ class WindInV:
     n_modes: int = 4
 
     def __post_init__(self):
-        object.__setattr__(self, "v0", V.positive("v0", self.v0))
-        object.__setattr__(self, "w0", V.positive("w0", self.w0))
+        object.__setattr__(self, "v0", check.positive("v0", self.v0))
+        object.__setattr__(self, "w0", check.positive("w0", self.w0))
         seeds = np.asarray(self.seeds)
         if seeds.ndim != 1 or seeds.size == 0 or not np.issubdtype(seeds.dtype, np.integer) or np.any(seeds < 0):
             raise ValueError(f"seeds must be a non-empty 1-D array of integers >= 0, got {self.seeds!r}")
         object.__setattr__(self, "seeds", seeds.astype(np.int64))
-        object.__setattr__(self, "n_modes", V.integer("n_modes", self.n_modes, minimum=1))
+        object.__setattr__(self, "n_modes", check.integer("n_modes", self.n_modes, minimum=1))
 
     def __len__(self):
         return self.seeds.size
@@ -65,10 +65,19 @@ class WindInV:
 
 
 def ball_samples(mu: float, n: int, seed: int = 0) -> np.ndarray:
-    """n initial conditions uniform in the ball |x0| <= mu of R^6, shape (n, 6), reproducible."""
+    """n initial conditions uniform in the ball |x0| <= mu of R^6, shape (n, 6), reproducible.
+
+    Parameters
+    ----------
+    mu : float
+        Radius of the ball.
+    n : int
+        Number of samples.
+    seed : int
+    """
     from .studies import sample_ball
 
-    return sample_ball(V.positive("mu", mu), V.integer("n", n, minimum=1), seed=V.integer("seed", seed, minimum=0))
+    return sample_ball(check.positive("mu", mu), check.integer("n", n, minimum=1), seed=check.integer("seed", seed, minimum=0))
 
 
 @dataclass(frozen=True)
@@ -230,19 +239,19 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     ((2, 6), False)
     """
     t0 = time.perf_counter()
-    x0 = V.array("x0", x0, (None, 6))
+    x0 = check.array("x0", x0, (None, 6))
     N = x0.shape[0]
     if N == 0:
         raise ValueError("x0 must hold at least one run, got shape (0, 6)")
     # the shared settings, checked as simulate() checks them (the ensemble's memory is checked below)
     spec = RunSpec.build(model, T=T, dt=dt, x0=x0[0], L=L, compensate=compensate, scheme=scheme, K=K,
                          feedback=feedback, memory_budget_bytes=1 << 62)
-    tol = V.positive("tol", tol)
-    window = (0.5 * spec.T, spec.T) if window is None else V.interval("window", window)
+    tol = check.positive("tol", tol)
+    window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window)
     if window[0] < 0 or window[1] > spec.T:
         raise ValueError(f"window must lie in [0, T] = [0, {spec.T:g}], got {tuple(window)}")
     klo, khi = _window_steps(window, spec.dt, spec.nsteps)
-    every = None if record_every is None else V.integer("record_every", record_every, minimum=1)
+    every = None if record_every is None else check.integer("record_every", record_every, minimum=1)
     if every is not None:
         need = N * (spec.nsteps // every + 1) * sum(RECORD_WIDTHS) * 8
         from .simulation import memory_budget
@@ -251,12 +260,12 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
             raise ValueError(f"record_every={every} would record {need / 1e9:.3g} GB for {N} runs, more than the "
                              f"memory budget of {memory_budget() / 1e9:.3g} GB: use a larger record_every")
     winds = _winds(wind, N)
-    workers = (os.cpu_count() or 1) if workers is None else V.integer("workers", workers, minimum=1)
+    workers = (os.cpu_count() or 1) if workers is None else check.integer("workers", workers, minimum=1)
     LN = kernels.LANES
     if chunk_runs is None:  # an executor gets about 4 tasks, threads one block each at a time
         chunk = max(LN, math.ceil(N / (4 * LN)) * LN) if executor is not None else LN
     else:
-        chunk = math.ceil(V.integer("chunk_runs", chunk_runs, minimum=1) / LN) * LN
+        chunk = math.ceil(check.integer("chunk_runs", chunk_runs, minimum=1) / LN) * LN
     starts = list(range(0, N, chunk))
     args = [(spec, [x0[i] for i in range(s, min(s + chunk, N))], winds[s:s + chunk], tol, klo, khi, every)
             for s in starts]

@@ -17,7 +17,19 @@ __all__ = ["Erratum", "model_errata", "observer_errata", "control_errata", "radi
 
 @dataclass(frozen=True)
 class Erratum:
-    """One disagreement: ``where`` (equation), ``printed``, ``correct`` (or derived), ``note``."""
+    """One disagreement: ``where`` (equation), ``printed``, ``correct`` (or derived), ``note``.
+
+    Parameters
+    ----------
+    where : str
+        The equation or place.
+    printed : str
+        What the paper prints.
+    correct : str
+        What follows from the paper's own statements or the derivation.
+    note : str
+        How it was found.
+    """
 
     where: str
     printed: str
@@ -33,6 +45,11 @@ def radii_inference(params: PlatformParameters | None = None) -> list[dict]:
 
     The printed formulas under eq. (2) and in eq. (4) are evaluated for candidate r_x, r_y; a printed
     number counts as reproduced when the formula hits it to its printed 4 significant digits.
+
+    Parameters
+    ----------
+    params : PlatformParameters, optional
+        Section VI's platform by default.
 
     Returns
     -------
@@ -70,7 +87,13 @@ def radii_inference(params: PlatformParameters | None = None) -> list[dict]:
 
 
 def model_errata(params: PlatformParameters | None = None) -> list[Erratum]:
-    """Errata of Section II and eq. (31), with the numbers for ``params`` (Section VI by default)."""
+    """Errata of Section II and eq. (31), with the numbers for ``params`` (Section VI by default).
+
+    Parameters
+    ----------
+    params : PlatformParameters, optional
+        Section VI's platform by default.
+    """
     from .model import derived_model, formula_model, paper_model
 
     p = params or PlatformParameters.paper()

@@ -142,6 +142,11 @@ def constant(x):
     An argument of literal type still arrives as a run-time value in a function that is not
     inlined; ``constant`` turns it back into a constant, so loops over ``lanes`` have a known
     trip count (unrolled for one lane, exact vectors for LANES).
+
+    Parameters
+    ----------
+    x : int
+        An integer literal (a compile-time constant of the caller).
     """
     return x
 
@@ -182,6 +187,11 @@ def cbrt(x):
     Unlike libm's ``cbrt`` it has no branches and no calls, so the ensemble kernel vectorizes it
     across runs; :func:`~stewart.simulation.simulate` uses it too, so both give the same numbers.
 
+    Parameters
+    ----------
+    x : float
+        A finite number >= 0.
+
     Examples
     --------
     >>> float(cbrt(27.0)), float(cbrt(0.0))
@@ -202,13 +212,26 @@ def cbrt(x):
 
 @numba.njit(inline="always", **_JIT)
 def sign(e):
-    """sign(e) with sign(0) = 0: the selection of Sgn the explicit schemes use."""
+    """sign(e) with sign(0) = 0: the selection of Sgn the explicit schemes use.
+
+    Parameters
+    ----------
+    e : float
+    """
     return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
 
 
 @numba.njit(**_JIT)
 def root(a, den):
-    """a**(1/den) for a >= 0 through sqrt/cbrt where den allows it (pow is the slow path)."""
+    """a**(1/den) for a >= 0 through sqrt/cbrt where den allows it (pow is the slow path).
+
+    Parameters
+    ----------
+    a : float
+        A number >= 0.
+    den : int
+        The root's order.
+    """
     if den == 2:
         return math.sqrt(a)
     if den == 3:
@@ -229,6 +252,13 @@ def implicit_solve(r, c):
     selection sigma = r / c_n when |r| <= c_n; otherwise, with w = |e|^(1/(n+1)), the increasing
     convex polynomial w^(n+1) + sum c_i w^(n-i) = |r| - c_n is solved by Newton's method from the
     right (monotone convergence). Returns (e, sigma).
+
+    Parameters
+    ----------
+    r : float
+        Right-hand side.
+    c : ndarray (n + 1,)
+        The coefficients c_i >= 0.
     """
     n = c.size - 1
     cn = c[n]
@@ -264,6 +294,23 @@ def implicit_step(pred, y_new, k, W, dt, z, c, hp):
     """One implicit correction: z = pred + Psi (k * phi(e+)), e+ = y_new - z[0]; returns sigma.
 
     ``c`` (n + 1) and ``hp`` (n + 2) are work arrays (no allocation in the time-stepping loops).
+
+    Parameters
+    ----------
+    pred : ndarray (n + 1,)
+        The chain's predictor.
+    y_new : float
+        The new measurement.
+    k : ndarray (n + 1,)
+        The error-driven gains.
+    W : ndarray (n + 1, n + 1)
+        Correction shapes (:func:`stewart.observers.deadbeat_weights`).
+    dt : float
+        Step.
+    z : ndarray (n + 1,)
+        Output: the corrected state.
+    c, hp : ndarray
+        Work arrays of sizes n + 1 and n + 2.
     """
     n = k.size - 1
     hp[0] = 1.0
@@ -286,7 +333,21 @@ def implicit_step(pred, y_new, k, W, dt, z, c, hp):
 # --- signal kernels ----------------------------------------------------------------------------------
 @numba.njit(**_JIT)
 def differentiate_explicit(y, dt, k, taylor, out):
-    """Levant's differentiator in error-driven form, explicit: Euler or Taylor (Livne-Levant) chain."""
+    """Levant's differentiator in error-driven form, explicit: Euler or Taylor (Livne-Levant) chain.
+
+    Parameters
+    ----------
+    y : ndarray (m,)
+        Samples.
+    dt : float
+        Sampling step.
+    k : ndarray (n + 1,)
+        Error-driven gains.
+    taylor : bool
+        Taylor integrator chain (Livne-Levant) instead of Euler.
+    out : ndarray (m, n + 1)
+        Output: the estimates, each before its sample's update.
+    """
     n = k.size - 1
     z = np.zeros(n + 1)
     z[0] = y[0]
@@ -322,7 +383,21 @@ def differentiate_explicit(y, dt, k, taylor, out):
 
 @numba.njit(**_JIT)
 def differentiate_implicit(y, dt, k, W, out):
-    """Levant's differentiator with the exact chain as predictor and one implicit correction."""
+    """Levant's differentiator with the exact chain as predictor and one implicit correction.
+
+    Parameters
+    ----------
+    y : ndarray (m,)
+        Samples.
+    dt : float
+        Sampling step.
+    k : ndarray (n + 1,)
+        Error-driven gains.
+    W : ndarray (n + 1, n + 1)
+        Correction shapes, chain "exact".
+    out : ndarray (m, n + 1)
+        Output: the estimates.
+    """
     n = k.size - 1
     tc = np.empty(n + 1)
     tc[0] = 1.0
@@ -349,7 +424,19 @@ def differentiate_implicit(y, dt, k, W, out):
 
 @numba.njit(**_JIT)
 def lowpass(z, dt, tau, out):
-    """Filter (12) by forward Euler, z~(0) = 0; each output sample is taken before its update."""
+    """Filter (12) by forward Euler, z~(0) = 0; each output sample is taken before its update.
+
+    Parameters
+    ----------
+    z : ndarray (m, c)
+        Samples of the injection.
+    dt : float
+        Sampling step Delta.
+    tau : float
+        Time constant of (12).
+    out : ndarray (m, c)
+        Output.
+    """
     s = np.zeros(z.shape[1])
     for j in range(z.shape[0]):
         for c in range(z.shape[1]):
@@ -375,6 +462,11 @@ def work(lanes: int) -> Work:
     handed on inside the loop (Numba's pruning of those gives up on a function this large), so
     the loop takes every array it uses as an argument and calls no helper with array arguments
     but :func:`implicit_step`.
+
+    Parameters
+    ----------
+    lanes : int
+        Runs per call.
     """
     e = np.empty
     return Work(pred2=e(2), z2=e(2), pred3=e(3), z3=e(3), c2=e(2), h3=e(3), c3=e(3), h4=e(4),
@@ -383,7 +475,12 @@ def work(lanes: int) -> Work:
 
 @numba.njit(inline="always", **_JIT)
 def splitmix(z):
-    """One step of the splitmix64 generator (Steele, Lea & Flood 2014): a 64-bit mixing function."""
+    """One step of the splitmix64 generator (Steele, Lea & Flood 2014): a 64-bit mixing function.
+
+    Parameters
+    ----------
+    z : uint64
+    """
     z = z + numba.uint64(0x9E3779B97F4A7C15)
     z = (z ^ (z >> numba.uint64(30))) * numba.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> numba.uint64(27))) * numba.uint64(0x94D049BB133111EB)
@@ -397,6 +494,16 @@ def uniform_noise(seed, k, j, eps):
     Counter-based, so any step's sample is known without generating the ones before it: the
     noise of a run costs no memory and is the same whether the run is done in one piece, in
     chunks or as a lane of an ensemble.
+
+    Parameters
+    ----------
+    seed : int
+    k : int
+        Step.
+    j : int
+        Channel (0..2).
+    eps : float
+        Amplitude.
     """
     h = splitmix(splitmix(numba.uint64(seed)) ^ numba.uint64(3 * k + j))
     return eps * (2.0 * ((h >> numba.uint64(11)) * (1.0 / 9007199254740992.0)) - 1.0)
@@ -404,7 +511,18 @@ def uniform_noise(seed, k, j, eps):
 
 @numba.njit(**_JIT)
 def uniform_noise_block(seed, start, n, eps):
-    """The noise of steps start .. start + n - 1 of every channel, shape (n, 3)."""
+    """The noise of steps start .. start + n - 1 of every channel, shape (n, 3).
+
+    Parameters
+    ----------
+    seed : int
+    start : int
+        First step.
+    n : int
+        Steps.
+    eps : float
+        Amplitude.
+    """
     out = np.empty((n, 3))
     for k in range(n):
         for j in range(3):
@@ -419,6 +537,23 @@ def apply_maps(V, dst, src, scl, val, lo, hi, scaled, lanes, T):
     Several lanes go through the scratch T (all loads, then all stores), because the compiler
     cannot prove that a triplet's destination and source rows differ and would not vectorize the
     read-modify-write; one lane updates V directly.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    dst, src, scl : ndarray of uint64
+        The triplets' offsets (row * lanes).
+    val : ndarray
+        The triplets' values.
+    lo, hi : uint64
+        The range of triplets.
+    scaled : bool
+        Multiply by V[scale] too (the wind terms).
+    lanes : int
+        Compile-time constant.
+    T : ndarray (lanes,)
+        Scratch.
     """
     for n in range(lo, hi):
         d = dst[n]
@@ -437,7 +572,18 @@ def apply_maps(V, dst, src, scl, val, lo, hi, scaled, lanes, T):
 
 @numba.njit(**_JIT)
 def linear_plant(pdata, V, lanes, fail):
-    """The linear plant (2) is its matrices: the loop's MAP_PLANT triplets give g and dx."""
+    """The linear plant (2) is its matrices: the loop's MAP_PLANT triplets give g and dx.
+
+    Parameters
+    ----------
+    pdata : any
+        Unused.
+    V : ndarray
+        The loop's array.
+    lanes : int
+    fail : ndarray (lanes,)
+        Failure flags (never set).
+    """
     return
 
 
@@ -452,7 +598,7 @@ def augmented(q, u, df, w, p, M, F):
 
 
 @numba.njit(**_JIT)
-def nonlinear_rhs(x, u, w, p, work, dx):
+def nonlinear_rhs(x, u, w, prm, work, dx):
     """The constrained 6-coordinate plant in normalized units; 1 when the constraint solve fails.
 
     Newton on the three constraints for the dependent coordinates (px, py, psi), warm-started
@@ -460,22 +606,37 @@ def nonlinear_rhs(x, u, w, p, work, dx):
     ``constraints`` and ``augmented`` are the equations generated from the Lagrangian: this
     function is compiled only in the generated module of :func:`stewart.symbolic.compiled_nonlinear`,
     which defines them.
+
+    Parameters
+    ----------
+    x : ndarray (6,)
+        Normalized state.
+    u : ndarray (3,)
+        Normalized leg inputs.
+    w : ndarray (2,)
+        Wind (w_x, w_y).
+    prm : ndarray (8,)
+        The parameter vector (a, b, h0, m, g_r, r_x, r_y, r_z).
+    work : ndarray (3,)
+        Warm start of (px, py, psi), updated.
+    dx : ndarray (6,)
+        Output: d x / d tau.
     """
-    h0_, g_ = p[2], p[4]
+    h0_, g_ = prm[2], prm[4]
     s = math.sqrt(g_ / h0_)
-    sin_g = h0_ / math.sqrt((p[0] - p[1]) ** 2 / 3.0 + h0_**2)  # legs in the radial planes
-    f0 = p[3] * g_ / (3.0 * sin_g)
+    sin_g = h0_ / math.sqrt((prm[0] - prm[1]) ** 2 / 3.0 + h0_**2)  # legs in the radial planes
+    f0 = prm[3] * g_ / (3.0 * sin_g)
     q = np.empty(6)
     q[2] = h0_ * (1.0 + x[4])
     q[4] = x[0]
     q[5] = x[2]
     phi = np.empty(3)
     J = np.empty((3, 6))
-    dep = np.empty((3, 3))
+    deXX((3, 3))
     converged = False
     for _ in range(60):
         q[0], q[1], q[3] = work[0], work[1], work[2]
-        constraints(q, p, phi, J)
+        constraints(q, prm, phi, J)
         if max(abs(phi[0]), abs(phi[1]), abs(phi[2])) < 1e-14:
             converged = True
             break
@@ -501,7 +662,7 @@ def nonlinear_rhs(x, u, w, p, work, dx):
     df = np.empty(3)
     for i in range(3):
         df[i] = f0 * u[i]
-    augmented(q, qd, df, w, p, M, F)
+    augmented(q, qd, df, w, prm, M, F)
     sol = np.linalg.solve(M, F)
     dx[0] = x[1]
     dx[1] = sol[4] / (s * s)
@@ -519,6 +680,16 @@ def nonlinear_plant(pdata, V, lanes, fail):
 
     ``pdata`` is the parameter vector; the dependent coordinates' warm start lives in V. Compiled
     only in the generated module, where ``nonlinear_rhs`` finds its equations.
+
+    Parameters
+    ----------
+    pdata : ndarray (8,)
+        The parameter vector (a, b, h0, m, g_r, r_x, r_y, r_z).
+    V : ndarray
+        The loop's array.
+    lanes : int
+    fail : ndarray (lanes,)
+        Output: 1 where the constraint solve failed.
     """
     xl = np.empty(6)
     ul = np.empty(3)
@@ -618,35 +789,35 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                     V[(ROW_ZS + j) * lanes + l] += gain_f * (V[(ROW_ZEQ + j) * lanes + l] - V[(ROW_ZS + j) * lanes + l])
             if not implicit:
                 for j in range(3):
-                    p = 2 * j
+                    pos = 2 * j
                     for l in range(lanes):
                         y = V[(ROW_Y + j) * lanes + l]
-                        es = y - V[(ROW_XS + p) * lanes + l]
-                        et = y - V[(ROW_XT + p) * lanes + l]
+                        es = y - V[(ROW_XS + pos) * lanes + l]
+                        et = y - V[(ROW_XT + pos) * lanes + l]
                         ss = sign(es)
                         st = sign(et)
                         r = cbrt(abs(et))
-                        V[(ROW_XS + p) * lanes + l] += dt * (V[(ROW_XS + p + 1) * lanes + l] + ks0 * ss * math.sqrt(abs(es)))
-                        V[(ROW_XS + p + 1) * lanes + l] += dt * (V[(ROW_FS + j) * lanes + l] + V[(ROW_ZEQ + j) * lanes + l])
-                        V[(ROW_XT + p) * lanes + l] += dt * (V[(ROW_XT + p + 1) * lanes + l] + kt0 * st * (r * r))
-                        V[(ROW_XT + p + 1) * lanes + l] += dt * (V[(ROW_FT + j) * lanes + l] + kt1 * st * r + V[(ROW_ZT + j) * lanes + l])
+                        V[(ROW_XS + pos) * lanes + l] += dt * (V[(ROW_XS + pos + 1) * lanes + l] + ks0 * ss * math.sqrt(abs(es)))
+                        V[(ROW_XS + pos + 1) * lanes + l] += dt * (V[(ROW_FS + j) * lanes + l] + V[(ROW_ZEQ + j) * lanes + l])
+                        V[(ROW_XT + pos) * lanes + l] += dt * (V[(ROW_XT + pos + 1) * lanes + l] + kt0 * st * (r * r))
+                        V[(ROW_XT + pos + 1) * lanes + l] += dt * (V[(ROW_FT + j) * lanes + l] + kt1 * st * r + V[(ROW_ZT + j) * lanes + l])
                         V[(ROW_ZT + j) * lanes + l] += dt * kt2 * st
             else:
                 for j in range(3):
-                    p = 2 * j
+                    pos = 2 * j
                     for l in range(lanes):
-                        pred2[0] = V[(ROW_XS + p) * lanes + l] + dt * V[(ROW_XS + p + 1) * lanes + l]
-                        pred2[1] = V[(ROW_XS + p + 1) * lanes + l] + dt * V[(ROW_FS + j) * lanes + l]
+                        pred2[0] = V[(ROW_XS + pos) * lanes + l] + dt * V[(ROW_XS + pos + 1) * lanes + l]
+                        pred2[1] = V[(ROW_XS + pos + 1) * lanes + l] + dt * V[(ROW_FS + j) * lanes + l]
                         sig = implicit_step(pred2, V[(ROW_YNEW + j) * lanes + l], ks, W2, dt, z2, c2, h3)
-                        V[(ROW_XS + p) * lanes + l] = z2[0]
-                        V[(ROW_XS + p + 1) * lanes + l] = z2[1]
+                        V[(ROW_XS + pos) * lanes + l] = z2[0]
+                        V[(ROW_XS + pos + 1) * lanes + l] = z2[1]
                         V[(ROW_ZEQ + j) * lanes + l] = ks1 * sig
-                        pred3[0] = V[(ROW_XT + p) * lanes + l] + dt * V[(ROW_XT + p + 1) * lanes + l]
-                        pred3[1] = V[(ROW_XT + p + 1) * lanes + l] + dt * (V[(ROW_FT + j) * lanes + l] + V[(ROW_ZT + j) * lanes + l])
+                        pred3[0] = V[(ROW_XT + pos) * lanes + l] + dt * V[(ROW_XT + pos + 1) * lanes + l]
+                        pred3[1] = V[(ROW_XT + pos + 1) * lanes + l] + dt * (V[(ROW_FT + j) * lanes + l] + V[(ROW_ZT + j) * lanes + l])
                         pred3[2] = V[(ROW_ZT + j) * lanes + l]
                         implicit_step(pred3, V[(ROW_YNEW + j) * lanes + l], kt, W3, dt, z3, c3, h4)
-                        V[(ROW_XT + p) * lanes + l] = z3[0]
-                        V[(ROW_XT + p + 1) * lanes + l] = z3[1]
+                        V[(ROW_XT + pos) * lanes + l] = z3[0]
+                        V[(ROW_XT + pos + 1) * lanes + l] = z3[1]
                         V[(ROW_ZT + j) * lanes + l] = z3[2]
             # divergence: a non-finite state, or one beyond BLOWUP
             worst = 0.0  # 1 when some lane holds a state beyond BLOWUP, or NaN (the test fails for NaN)
@@ -776,11 +947,23 @@ plant = linear_plant
 
 @numba.njit(nogil=True, **_JIT)
 def run_linear(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
-    """:func:`closed_loop` of one run on the linear plant (what :func:`~stewart.simulation.simulate` calls)."""
+    """:func:`closed_loop` of one run on the linear plant (what :func:`~stewart.simulation.simulate` calls).
+
+    Parameters
+    ----------
+    V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata
+        As in :func:`closed_loop` (one lane).
+    """
     return closed_loop(1, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
 
 
 @numba.njit(nogil=True, **_JIT)
 def run_linear_lanes(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
-    """:func:`closed_loop` of LANES runs in lock-step on the linear plant (the ensemble's block)."""
+    """:func:`closed_loop` of LANES runs in lock-step on the linear plant (the ensemble's block).
+
+    Parameters
+    ----------
+    V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata
+        As in :func:`closed_loop` (LANES lanes).
+    """
     return closed_loop(LANES, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)

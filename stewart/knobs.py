@@ -18,14 +18,14 @@ ValueError: window must lie in [0, T] = [0, 12], got [6.0, 20.0]
 """
 from __future__ import annotations
 
-from . import _validate as V
+from . import _validate as check
 
 __all__ = ["model", "observation", "identification", "minmax_control", "discretization", "robustness",
            "nonlinear", "explore"]
 
 
 def _window(window, T, name="window"):
-    lo, hi = V.interval(name, window)
+    lo, hi = check.interval(name, window)
     if lo < 0 or hi > T:
         raise ValueError(f"{name} must lie in [0, T] = [0, {T:g}], got {list(window)!r}")
     return [lo, hi]
@@ -49,12 +49,18 @@ def _run(T, dt, x0=None, L=1.0, **kw):
 
 
 def model(*, a, b, h0, m, g_r, r_x, r_y, fd_step) -> dict:
-    """Knobs of 00_model: the platform's geometry and the finite-difference step of the check."""
+    """Knobs of 00_model: the platform's geometry and the finite-difference step of the check.
+
+    Parameters
+    ----------
+    a, b, h0, m, g_r, r_x, r_y, fd_step
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     from .parameters import PlatformParameters
 
-    out = dict(a=V.positive("a", a), b=V.positive("b", b), h0=V.positive("h0", h0), m=V.positive("m", m),
-               g_r=V.positive("g_r", g_r), r_x=V.optional(V.positive, "r_x", r_x),
-               r_y=V.optional(V.positive, "r_y", r_y), fd_step=V.in_range("fd_step", fd_step, 0.0, 1e-2))
+    out = dict(a=check.positive("a", a), b=check.positive("b", b), h0=check.positive("h0", h0), m=check.positive("m", m),
+               g_r=check.positive("g_r", g_r), r_x=check.optional(check.positive, "r_x", r_x),
+               r_y=check.optional(check.positive, "r_y", r_y), fd_step=check.in_range("fd_step", fd_step, 0.0, 1e-2))
     PlatformParameters(a=out["a"], b=out["b"], h0=out["h0"], m=out["m"], g_r=out["g_r"],
                        **{k: out[k] for k in ("r_x", "r_y") if out[k] is not None})
     return out
@@ -63,29 +69,41 @@ def model(*, a, b, h0, m, g_r, r_x, r_y, fd_step) -> dict:
 def _simulation_knobs(model_name, T, dt, L, x0, window):
     from .model import MODELS
 
-    out = dict(model_name=V.choice("model_name", model_name, tuple(MODELS)), T=V.positive("T", T),
-               dt=V.positive("dt", dt), L=V.positive("L", L), x0=V.array("x0", x0, (6,)).tolist())
+    out = dict(model_name=check.choice("model_name", model_name, tuple(MODELS)), T=check.positive("T", T),
+               dt=check.positive("dt", dt), L=check.positive("L", L), x0=check.array("x0", x0, (6,)).tolist())
     out["window"] = _window(window, out["T"])
     _run(out["T"], out["dt"], out["x0"], out["L"])
     return out
 
 
 def observation(*, model_name, T, dt, L, x0, tol, window, t_zoom, p) -> dict:
-    """Knobs of 01_observation."""
+    """Knobs of 01_observation.
+
+    Parameters
+    ----------
+    model_name, T, dt, L, x0, tol, window, t_zoom, p
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     out = _simulation_knobs(model_name, T, dt, L, x0, window)
-    out.update(tol=V.positive("tol", tol), t_zoom=V.in_range("t_zoom", t_zoom, 0.0, out["T"], closed=(False, True)),
-               p=V.in_range("p", p, 0.0, 1.0))
+    out.update(tol=check.positive("tol", tol), t_zoom=check.in_range("t_zoom", t_zoom, 0.0, out["T"], closed=(False, True)),
+               p=check.in_range("p", p, 0.0, 1.0))
     return out
 
 
 def identification(*, model_name, T, dt, L, x0, tau, window, t_zoom, taus) -> dict:
-    """Knobs of 02_identification."""
+    """Knobs of 02_identification.
+
+    Parameters
+    ----------
+    model_name, T, dt, L, x0, tau, window, t_zoom, taus
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     out = _simulation_knobs(model_name, T, dt, L, x0, window)
-    out["tau"] = V.optional(V.positive, "tau", tau)
+    out["tau"] = check.optional(check.positive, "tau", tau)
     if out["tau"] is not None:
         _run(out["T"], out["dt"], out["x0"], out["L"], tau=out["tau"])
     out["t_zoom"] = _window(t_zoom, out["T"], "t_zoom")
-    out["taus"] = _list("taus", taus, V.positive)
+    out["taus"] = _list("taus", taus, check.positive)
     for i, t in enumerate(out["taus"]):
         if not t > out["dt"]:
             raise ValueError(f"taus[{i}] must be > dt = {out['dt']:g} (filter (12) needs Delta << tau), got {t!r}")
@@ -93,13 +111,19 @@ def identification(*, model_name, T, dt, L, x0, tau, window, t_zoom, taus) -> di
 
 
 def minmax_control(*, structure, k0, mu, seed, n_starts, T, dt, record_every) -> dict:
-    """Knobs of 03_minmax_control."""
+    """Knobs of 03_minmax_control.
+
+    Parameters
+    ----------
+    structure, k0, mu, seed, n_starts, T, dt, record_every
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     from .control import STRUCTURES
 
-    out = dict(structure=V.choice("structure", structure, tuple(STRUCTURES)), k0=V.nonnegative("k0", k0),
-               mu=V.positive("mu", mu), seed=V.integer("seed", seed, minimum=0),
-               n_starts=V.integer("n_starts", n_starts, minimum=1), T=V.positive("T", T), dt=V.positive("dt", dt),
-               record_every=V.integer("record_every", record_every, minimum=1))
+    out = dict(structure=check.choice("structure", structure, tuple(STRUCTURES)), k0=check.nonnegative("k0", k0),
+               mu=check.positive("mu", mu), seed=check.integer("seed", seed, minimum=0),
+               n_starts=check.integer("n_starts", n_starts, minimum=1), T=check.positive("T", T), dt=check.positive("dt", dt),
+               record_every=check.integer("record_every", record_every, minimum=1))
     if out["T"] <= 5.0:
         raise ValueError(f"T must be > 5 (the residual is measured over the last 5 tau), got {out['T']!r}")
     _run(out["T"], out["dt"], record_every=out["record_every"])
@@ -107,12 +131,18 @@ def minmax_control(*, structure, k0, mu, seed, n_starts, T, dt, record_every) ->
 
 
 def discretization(*, dts, schemes, T, window, L, workers, progress) -> dict:
-    """Knobs of 04_discretization."""
+    """Knobs of 04_discretization.
+
+    Parameters
+    ----------
+    dts, schemes, T, window, L, workers, progress
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     from .simulation import LOOP_SCHEMES
 
-    out = dict(dts=_list("dts", dts, V.positive), schemes=_list("schemes", schemes, V.choice, options=LOOP_SCHEMES),
-               T=V.positive("T", T), L=V.positive("L", L), workers=V.integer("workers", workers, minimum=1),
-               progress=V.boolean("progress", progress))
+    out = dict(dts=_list("dts", dts, check.positive), schemes=_list("schemes", schemes, check.choice, options=LOOP_SCHEMES),
+               T=check.positive("T", T), L=check.positive("L", L), workers=check.integer("workers", workers, minimum=1),
+               progress=check.boolean("progress", progress))
     if len(out["dts"]) < 2:
         raise ValueError(f"dts must hold at least 2 steps (a slope is fitted), got {out['dts']!r}")
     out["window"] = _window(window, out["T"])
@@ -123,16 +153,22 @@ def discretization(*, dts, schemes, T, window, L, workers, progress) -> dict:
 
 def robustness(*, scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0, mc_T, mc_dt, vi_mu, vi_samples,
                seed, workers, progress) -> dict:
-    """Knobs of 05_robustness."""
+    """Knobs of 05_robustness.
+
+    Parameters
+    ----------
+    scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0, mc_T, mc_dt, vi_mu, vi_samples, seed, workers, progress
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     from .simulation import LOOP_SCHEMES
 
-    out = dict(scheme=V.choice("scheme", scheme, LOOP_SCHEMES), dt=V.positive("dt", dt), T=V.positive("T", T),
-               eps_list=_list("eps_list", eps_list, V.positive), L_list=_list("L_list", L_list, V.positive),
-               n_samples=V.integer("n_samples", n_samples, minimum=1), mu=V.positive("mu", mu),
-               v0=V.positive("v0", v0), w0=V.positive("w0", w0), mc_T=V.positive("mc_T", mc_T),
-               mc_dt=V.positive("mc_dt", mc_dt), vi_mu=V.positive("vi_mu", vi_mu),
-               vi_samples=V.integer("vi_samples", vi_samples, minimum=1), seed=V.integer("seed", seed, minimum=0),
-               workers=V.integer("workers", workers, minimum=1), progress=V.boolean("progress", progress))
+    out = dict(scheme=check.choice("scheme", scheme, LOOP_SCHEMES), dt=check.positive("dt", dt), T=check.positive("T", T),
+               eps_list=_list("eps_list", eps_list, check.positive), L_list=_list("L_list", L_list, check.positive),
+               n_samples=check.integer("n_samples", n_samples, minimum=1), mu=check.positive("mu", mu),
+               v0=check.positive("v0", v0), w0=check.positive("w0", w0), mc_T=check.positive("mc_T", mc_T),
+               mc_dt=check.positive("mc_dt", mc_dt), vi_mu=check.positive("vi_mu", vi_mu),
+               vi_samples=check.integer("vi_samples", vi_samples, minimum=1), seed=check.integer("seed", seed, minimum=0),
+               workers=check.integer("workers", workers, minimum=1), progress=check.boolean("progress", progress))
     if len(out["eps_list"]) < 2:
         raise ValueError(f"eps_list must hold at least 2 amplitudes (a slope is fitted), got {out['eps_list']!r}")
     out["window"] = _window(window, out["T"])
@@ -142,22 +178,34 @@ def robustness(*, scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0
 
 
 def nonlinear(*, scales, T, dt, window, scheme, seed) -> dict:
-    """Knobs of 06_nonlinear."""
+    """Knobs of 06_nonlinear.
+
+    Parameters
+    ----------
+    scales, T, dt, window, scheme, seed
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     from .simulation import LOOP_SCHEMES
 
-    out = dict(scales=_list("scales", scales, V.positive), T=V.positive("T", T), dt=V.positive("dt", dt),
-               scheme=V.choice("scheme", scheme, LOOP_SCHEMES), seed=V.integer("seed", seed, minimum=0))
+    out = dict(scales=_list("scales", scales, check.positive), T=check.positive("T", T), dt=check.positive("dt", dt),
+               scheme=check.choice("scheme", scheme, LOOP_SCHEMES), seed=check.integer("seed", seed, minimum=0))
     out["window"] = _window(window, out["T"])
     _run(out["T"], out["dt"], scheme=out["scheme"])
     return out
 
 
 def explore(*, L, dt, scheme, wind_scale, noise_eps, compensate, T) -> dict:
-    """Knobs of explore."""
+    """Knobs of explore.
+
+    Parameters
+    ----------
+    L, dt, scheme, wind_scale, noise_eps, compensate, T
+        The knobs of the notebook's parameters cell, as its comments describe them.
+    """
     from .simulation import LOOP_SCHEMES
 
-    out = dict(L=V.positive("L", L), dt=V.positive("dt", dt), scheme=V.choice("scheme", scheme, LOOP_SCHEMES),
-               wind_scale=V.nonnegative("wind_scale", wind_scale), noise_eps=V.nonnegative("noise_eps", noise_eps),
-               compensate=V.boolean("compensate", compensate), T=V.positive("T", T))
+    out = dict(L=check.positive("L", L), dt=check.positive("dt", dt), scheme=check.choice("scheme", scheme, LOOP_SCHEMES),
+               wind_scale=check.nonnegative("wind_scale", wind_scale), noise_eps=check.nonnegative("noise_eps", noise_eps),
+               compensate=check.boolean("compensate", compensate), T=check.positive("T", T))
     _run(out["T"], out["dt"], L=out["L"], scheme=out["scheme"], compensate=out["compensate"])
     return out

@@ -44,6 +44,13 @@ def convergence_time(t, err, tol):
 def window_errors(t, err, window):
     """Max and RMS of |err| over ``window = (t_start, t_end)``, per column.
 
+    Parameters
+    ----------
+    t : array_like (n,)
+    err : array_like (n,) or (n, m)
+    window : (float, float)
+        (t_start, t_end), inclusive.
+
     Returns
     -------
     dict
@@ -65,6 +72,12 @@ def chattering_amplitude(t, signal, window):
 
     A smooth signal sampled at dt has increments O(dt); a chattering one, increments of the size of
     its switching ripple.
+
+    Parameters
+    ----------
+    t : array_like (n,)
+    signal : array_like (n,) or (n, m)
+    window : (float, float)
     """
     t = np.asarray(t, float)
     m = (t >= window[0]) & (t <= window[1])
@@ -112,6 +125,15 @@ def filter_tradeoff(traj, taus, window) -> dict:
     The filter (12) does not feed back when the control uses the third-order observer, so it can be
     re-run offline on the recorded injection (11); the prediction is ripple + lag,
     a1 dt / tau + tau max|g'| (first-order filter of a switching signal at the sampling rate).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Recorded at every step.
+    taus : sequence of float
+        Filter constants to try.
+    window : (float, float)
+        Steady-error window.
 
     Returns
     -------

@@ -40,6 +40,13 @@ C_MATRIX = np.array(
 def to_seconds(t, params: PlatformParameters | None = None):
     """Normalized time tau of eq. (1) -> seconds: t_seconds = tau / sqrt(g_r / h0).
 
+    Parameters
+    ----------
+    t : float or array_like
+        Normalized time.
+    params : PlatformParameters, optional
+        Section VI's platform by default.
+
     Examples
     --------
     >>> round(to_seconds(2.0), 3)   # the paper's "tau = 2 ... t = 0.3 s"
@@ -50,7 +57,14 @@ def to_seconds(t, params: PlatformParameters | None = None):
 
 
 def to_normalized(t_seconds, params: PlatformParameters | None = None):
-    """Seconds -> normalized time of eq. (1): tau = t_seconds * sqrt(g_r / h0)."""
+    """Seconds -> normalized time of eq. (1): tau = t_seconds * sqrt(g_r / h0).
+
+    Parameters
+    ----------
+    t_seconds : float or array_like
+    params : PlatformParameters, optional
+        Section VI's platform by default.
+    """
     p = params or PlatformParameters.paper()
     if np.ndim(t_seconds):
         return np.asarray(t_seconds, dtype=float) * p.time_scale
@@ -148,6 +162,11 @@ def formula_model(params: PlatformParameters | None = None) -> LinearModel:
     """A and B of eq. (2) evaluated from the printed a_i, b_i formulas; g from eq. (4).
 
     B = [[0,0,0], [-b1,-b1,2b1], [0,0,0], [b2,-b2,0], [0,0,0], [b3,b3,b3]] as printed under eq. (2).
+
+    Parameters
+    ----------
+    params : PlatformParameters, optional
+        Section VI's platform by default.
     """
     from . import symbolic as sym
 
@@ -196,6 +215,11 @@ def derived_model(params: PlatformParameters | None = None) -> LinearModel:
 
     Same state, input and perturbation conventions as eq. (2); evaluated from the closed forms
     of :func:`stewart.symbolic.linear_coefficients`.
+
+    Parameters
+    ----------
+    params : PlatformParameters, optional
+        Section VI's platform by default.
     """
     p = params or PlatformParameters.paper()
     fA, fB, fGw, fG0, fG1 = _derived_functions()
@@ -211,6 +235,12 @@ def linearization_check(params: PlatformParameters | None = None, step: float = 
     The nonlinear right-hand side (:class:`stewart.symbolic.NonlinearPlatform`) keeps the constraints
     with Lagrange multipliers and never uses the series of the linear derivation, so agreement is an
     independent check. Central differences with ``step`` in the normalized coordinates.
+
+    Parameters
+    ----------
+    params : PlatformParameters, optional
+    step : float
+        Central-difference step, normalized coordinates.
 
     Returns
     -------
@@ -259,7 +289,14 @@ MODELS = {"paper": paper_model, "formula": formula_model, "derived": derived_mod
 
 
 def by_name(name: str, params: PlatformParameters | None = None) -> LinearModel:
-    """``"paper"`` (eq. 31), ``"formula"`` (printed a_i/b_i) or ``"derived"`` (Lagrangian)."""
+    """``"paper"`` (eq. 31), ``"formula"`` (printed a_i/b_i) or ``"derived"`` (Lagrangian).
+
+    Parameters
+    ----------
+    name : {"paper", "formula", "derived"}
+    params : PlatformParameters, optional
+        For the formula and derived models.
+    """
     if name not in MODELS:
         raise ValueError(f"model name must be one of {tuple(MODELS)}, got {name!r}")
     return paper_model() if name == "paper" else MODELS[name](params)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _validate as V
+from . import _validate as check
 from . import kernels
 
 __all__ = [
@@ -30,7 +30,19 @@ __all__ = [
     "Theorem1Result",
     "deadbeat_weights",
     "theorem1_min_L",
+    "DIFFERENTIATOR_SCHEMES",
 ]
+
+
+def __getattr__(name):
+    if name == "SCHEMES":
+        import warnings
+
+        warnings.warn("stewart.observers.SCHEMES is renamed DIFFERENTIATOR_SCHEMES (the closed loop's are "
+                      "stewart.simulation.LOOP_SCHEMES); the alias goes in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return DIFFERENTIATOR_SCHEMES
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 #: Levant's recursive-form gains lambda_n, ..., lambda_0 for orders 1..5 (Levant 2003, ref. [14]).
 LEVANT_LAMBDAS = {
@@ -43,25 +55,26 @@ LEVANT_LAMBDAS = {
 #: Section VI's gain constants: a3 = 1.9, a2 = 1.5, a1 = 1.1 (third order uses all three).
 SECTION_VI = {"a3": 1.9, "a2": 1.5, "a1": 1.1}
 
-SCHEMES = ("euler", "taylor", "implicit")
-
-
-def _check_L(L):
-    L = float(L)
-    if not math.isfinite(L) or L <= 0:
-        raise ValueError(f"L must be a finite number > 0, got {L!r}")
-    return L
+#: Discretizations of :func:`differentiate` (the closed loop's are ``simulation.LOOP_SCHEMES``).
+DIFFERENTIATOR_SCHEMES = ("euler", "taylor", "implicit")
 
 
 def second_order_gains(L: float = 1.0, a2: float = SECTION_VI["a2"], a1: float = SECTION_VI["a1"]):
     """Gains of the super-twisting observer (7): alpha_2 = a2 L^(1/2) (root term), alpha_1 = a1 L (sign).
+
+    Parameters
+    ----------
+    L : float
+        Gain scale.
+    a2, a1 : float
+        Section VI's constants.
 
     Returns
     -------
     ndarray, shape (2,)
         (alpha_2, alpha_1) as in Section VI.
     """
-    L = _check_L(L)
+    L = check.positive("L", L)
     return np.array([a2 * L**0.5, a1 * L])
 
 
@@ -89,7 +102,7 @@ def nonrecursive_gains(lambdas, L: float = 1.0) -> np.ndarray:
     >>> np.round(nonrecursive_gains((2.0, 1.5, 1.1)), 4)
     array([2.    , 2.1213, 1.1   ])
     """
-    L = _check_L(L)
+    L = check.positive("L", L)
     lam = np.asarray(lambdas, dtype=float)
     if lam.ndim != 1 or lam.size < 2 or np.any(~np.isfinite(lam)) or np.any(lam <= 0):
         raise ValueError(f"lambdas must be >= 2 positive finite numbers, got {lambdas!r}")
@@ -108,6 +121,13 @@ def third_order_gains(L: float = 1.0, lambdas=(SECTION_VI["a3"], SECTION_VI["a2"
     of Levant's *recursive* differentiator. In the error-driven form the same observer has the
     middle gain a2 sqrt(a3) L^(2/3) (see :func:`nonrecursive_gains`); at L = 1 and a3 = 1.9 that
     is 2.068 instead of 1.5.
+
+    Parameters
+    ----------
+    L : float
+        Gain scale.
+    lambdas : sequence of 3 floats
+        Recursive-form constants (Section VI's a3, a2, a1).
 
     Returns
     -------
@@ -207,23 +227,23 @@ def differentiate(y, dt, *, order=2, L=1.0, lambdas=None, scheme="euler"):
 
     Examples
     --------
+    The velocity of sin(t) after 10 s at dt = 1e-3: explicit Euler's error is O(dt) (2.7e-4 here),
+    the Taylor chain's O(dt^2):
+
     >>> t = np.arange(0, 10, 1e-3)
-    >>> d = differentiate(np.sin(t), 1e-3, order=2)
-    >>> bool(abs(d[-1, 1] - np.cos(t[-1])) < 1e-4)
-    True
+    >>> err = {s: abs(differentiate(np.sin(t), 1e-3, order=2, scheme=s)[-1, 1] - np.cos(t[-1]))
+    ...        for s in ("euler", "taylor")}
+    >>> bool(err["euler"] < 1e-3), bool(err["taylor"] < 1e-5)
+    (True, True)
     """
     y = np.ascontiguousarray(y, dtype=float)
     if y.ndim != 1 or y.size < 2:
         raise ValueError(f"y must be a 1-D array of at least 2 samples, got shape {y.shape}")
     if not np.all(np.isfinite(y)):
         raise ValueError("y must be finite")
-    dt = float(dt)
-    if not math.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
-    if int(order) != order or not 1 <= order <= 5:
-        raise ValueError(f"order must be an integer in 1..5, got {order!r}")
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    dt = check.positive("dt", dt)
+    order = check.integer("order", order, minimum=1, maximum=5)
+    scheme = check.choice("scheme", scheme, DIFFERENTIATOR_SCHEMES)
     lam = LEVANT_LAMBDAS[int(order)] if lambdas is None else lambdas
     if len(lam) != order + 1:
         raise ValueError(f"lambdas must have order + 1 = {order + 1} entries, got {len(lam)}")
@@ -254,11 +274,9 @@ def lowpass(z, dt, tau=None):
     zz = np.asarray(z, dtype=float)
     flat = zz.ndim == 1
     zz = np.ascontiguousarray(zz.reshape(zz.shape[0], -1))
-    dt = float(dt)
-    if not math.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
-    tau = math.sqrt(dt) if tau is None else float(tau)
-    if not math.isfinite(tau) or tau <= dt:
+    dt = check.positive("dt", dt)
+    tau = math.sqrt(dt) if tau is None else check.positive("tau", tau)
+    if tau <= dt:
         raise ValueError(f"tau must be a finite number > dt = {dt}, got {tau!r}")
     out = kernels.lowpass(zz, dt, tau, np.empty_like(zz))
     return out.ravel() if flat else out
@@ -321,13 +339,10 @@ def theorem1(alpha_root: float, alpha_sign: float, f_plus: float, p: float = 0.1
     -------
     Theorem1Result
     """
-    if not 0.0 < p < 1.0:
-        raise ValueError(f"p must be in (0, 1), got {p!r}")
-    if not (math.isfinite(f_plus) and f_plus >= 0):
-        raise ValueError(f"f_plus must be a finite number >= 0, got {f_plus!r}")
-    for name, v in (("alpha_root", alpha_root), ("alpha_sign", alpha_sign)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    p = check.in_range("p", p, 0.0, 1.0)
+    f_plus = check.nonnegative("f_plus", f_plus)
+    alpha_root = check.positive("alpha_root", alpha_root)
+    alpha_sign = check.positive("alpha_sign", alpha_sign)
     q = (1 + p) / (1 - p)
     if alpha_sign > f_plus:
         bound = math.sqrt(2.0 / (alpha_sign - f_plus)) * (alpha_sign + f_plus) * q
@@ -358,6 +373,17 @@ def theorem1_min_L(f_plus: float, p: float = 1e-9, a2: float = SECTION_VI["a2"],
     Returns ``inf`` when no L up to ``L_max`` satisfies it: as L grows the root-gain bound tends to
     sqrt(2 a1 L) (1 + p)/(1 - p), so the ratio a2 / sqrt(2 a1) decides (1.5 / sqrt(2.2) = 1.011:
     only p < 0.0055 can ever work for Section VI's constants).
+
+    Parameters
+    ----------
+    f_plus : float
+        The bound of condition (9).
+    p : float
+        Constant of (10), in (0, 1).
+    a2, a1 : float
+        The gains' constants.
+    L_max : float
+        Largest L searched.
     """
     def ok(L):
         return theorem1(a2 * L**0.5, a1 * L, f_plus, p).cited_holds

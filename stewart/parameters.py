@@ -1,11 +1,13 @@
 """Physical parameters of the inverted 3-DOF Stewart platform P (Section II-A, Section VI).
 
-Nothing here imports the rest of the package: parameters are plain validated data.
+Parameters are plain validated data: this module imports nothing of the package but its validators.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+from . import _validate as check
 
 __all__ = ["PlatformParameters", "R_Y_SQUARED_INFERRED", "R_X_SQUARED_INFERRED"]
 
@@ -17,13 +19,6 @@ R_Y_SQUARED_INFERRED = 1.0 / 300.0
 #: h0**2 + r_x**2 = 0.0475, r_x**2 = 0.0075 (= b**2 / 12). The printed a_2 = -0.3433 is not
 #: reproduced by it (the formula gives -0.2895): see the errata table.
 R_X_SQUARED_INFERRED = 0.0075
-
-
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -79,20 +74,16 @@ class PlatformParameters:
     r_z: float | None = field(default=None)
 
     def __post_init__(self) -> None:
-        b = _positive("b", self.b)
-        a = _positive("a", self.a)
+        for name in ("a", "b", "h0", "m", "g_r", "r_x", "r_y"):
+            object.__setattr__(self, name, check.positive(name, getattr(self, name)))
+        a, b, h0 = self.a, self.b, self.h0
         if not a > b:
             raise ValueError(f"a must be > b (the base is the larger triangle), got a={a!r}, b={b!r}")
-        h0 = _positive("h0", self.h0)
-        for name in ("m", "g_r", "r_x", "r_y"):
-            _positive(name, getattr(self, name))
         reach = math.degrees(math.atan2(math.sqrt(3.0) * h0, a - b))
         if self.gamma0 is None:
             object.__setattr__(self, "gamma0", reach)
         else:
-            g0 = float(self.gamma0)
-            if not math.isfinite(g0) or not 0.0 < g0 < 90.0:
-                raise ValueError(f"gamma0 must be in (0, 90) degrees, got {g0!r}")
+            g0 = check.in_range("gamma0", self.gamma0, 0.0, 90.0)
             if abs(math.radians(g0) - math.radians(reach)) > 1e-6:
                 raise ValueError(
                     f"gamma0={g0!r} deg is inconsistent with a={a}, b={b}, h0={h0}: legs in the "
@@ -103,7 +94,7 @@ class PlatformParameters:
         if self.r_z is None:
             object.__setattr__(self, "r_z", math.hypot(self.r_x, self.r_y))
         else:
-            _positive("r_z", self.r_z)
+            object.__setattr__(self, "r_z", check.positive("r_z", self.r_z))
 
     @classmethod
     def paper(cls) -> "PlatformParameters":

@@ -35,7 +35,12 @@ SCREENSHOTS = BUILD / "screenshots"
 
 
 def resolve(path) -> Path:
-    """An absolute path: a relative one is taken relative to the repository root."""
+    """An absolute path: a relative one is taken relative to the repository root.
+
+    Parameters
+    ----------
+    path : str or Path
+    """
     p = Path(os.path.expanduser(str(path)))
     return (p if p.is_absolute() else ROOT / p).resolve()
 
@@ -47,7 +52,13 @@ def output_dir_from_env() -> Path | None:
 
 
 def notebook_defaults(notebook: str) -> dict:
-    """The parameters cell (papermill tag) of ``notebooks/<notebook>.ipynb``, evaluated: name -> value."""
+    """The parameters cell (papermill tag) of ``notebooks/<notebook>.ipynb``, evaluated: name -> value.
+
+    Parameters
+    ----------
+    notebook : str
+        Stem of the notebook.
+    """
     nb = json.loads((NOTEBOOKS / f"{notebook}.ipynb").read_text())
     for cell in nb["cells"]:
         if cell["cell_type"] == "code" and "parameters" in cell.get("metadata", {}).get("tags", []):
@@ -70,22 +81,46 @@ def _canonical(parameters: dict) -> str:
 
 
 def parameters_hash(parameters: dict) -> str:
-    """Short hash of a parameter set (canonical JSON; 1 and 1.0 hash alike)."""
+    """Short hash of a parameter set (canonical JSON; 1 and 1.0 hash alike).
+
+    Parameters
+    ----------
+    parameters : dict
+    """
     return hashlib.sha256(_canonical(parameters).encode()).hexdigest()[:10]
 
 
 def run_dir(notebook: str, parameters: dict) -> Path:
-    """``build/runs/<notebook>-<hash>``: where a run with non-default parameters writes."""
+    """``build/runs/<notebook>-<hash>``: where a run with non-default parameters writes.
+
+    Parameters
+    ----------
+    notebook : str
+    parameters : dict
+        The run's full parameter set.
+    """
     return RUNS / f"{notebook}-{parameters_hash(parameters)}"
 
 
 def is_default(notebook: str, parameters: dict) -> bool:
-    """Whether ``parameters`` are exactly the defaults of the notebook's parameters cell."""
+    """Whether ``parameters`` are exactly the defaults of the notebook's parameters cell.
+
+    Parameters
+    ----------
+    notebook : str
+    parameters : dict
+    """
     return _canonical(parameters) == _canonical(notebook_defaults(notebook))
 
 
 def destination(notebook: str, parameters: dict) -> tuple[Path, bool]:
-    """Where a run's ``figures/`` and ``results/`` go, and whether it is the default reproduction."""
+    """Where a run's ``figures/`` and ``results/`` go, and whether it is the default reproduction.
+
+    Parameters
+    ----------
+    notebook : str
+    parameters : dict
+    """
     explicit = output_dir_from_env()
     default = is_default(notebook, parameters)
     if explicit is not None:
@@ -97,7 +132,12 @@ def destination(notebook: str, parameters: dict) -> tuple[Path, bool]:
 
 
 def check_writable(directory: Path) -> Path:
-    """Create ``directory`` and prove it writable, before any work (``PermissionError`` naming it)."""
+    """Create ``directory`` and prove it writable, before any work (``PermissionError`` naming it).
+
+    Parameters
+    ----------
+    directory : Path
+    """
     try:
         directory.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=directory):
@@ -108,8 +148,22 @@ def check_writable(directory: Path) -> Path:
 
 
 def summary_file(root: Path = ROOT) -> Path:
+    """``<root>/results/summary.md``.
+
+    Parameters
+    ----------
+    root : Path
+        The reproduction's root.
+    """
     return root / "results" / "summary.md"
 
 
 def incomplete_file(root: Path = ROOT) -> Path:
+    """``<root>/results/INCOMPLETE``: what a partial ``make reproduce`` did not reproduce.
+
+    Parameters
+    ----------
+    root : Path
+        The reproduction's root.
+    """
     return root / "results" / "INCOMPLETE"

@@ -48,7 +48,12 @@ def _styled(func):
 
 @_styled
 def model_coefficients(models):
-    """Bar chart of a_i and the input entries of rows 2, 4, 6 of B for several LinearModels."""
+    """Bar chart of a_i and the input entries of rows 2, 4, 6 of B for several LinearModels.
+
+    Parameters
+    ----------
+    models : sequence of LinearModel
+    """
     fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.2), constrained_layout=True)
     width = 0.8 / len(models)
     labels_a = ["a1 (alpha)", "a2 (beta)", "a3 (heave)"]
@@ -76,6 +81,14 @@ def fig3_velocity_errors(traj, t_zoom=5.0, tol=None):
     """Fig. 3: velocity estimation errors x_(2j) - xhat_(2j) of both observers, per channel.
 
     Top row: linear scale on [0, t_zoom]; bottom row: |error| on a log scale over the whole run.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    t_zoom : float
+        Horizon of the linear-scale panels.
+    tol : float, optional
+        Tolerance line on the log panels.
     """
     s = _every(traj)
     t = traj.t[::s]
@@ -101,7 +114,14 @@ def fig3_velocity_errors(traj, t_zoom=5.0, tol=None):
 
 @_styled
 def fig4_identification(traj, t_zoom=(0.0, 10.0)):
-    """Fig. 4: (a) filtered injection (12) and (b) third-order estimate (17) against the true g."""
+    """Fig. 4: (a) filtered injection (12) and (b) third-order estimate (17) against the true g.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    t_zoom : (float, float)
+        Time span shown.
+    """
     s = _every(traj)
     t = traj.t[::s]
     m = (t >= t_zoom[0]) & (t <= t_zoom[1])
@@ -123,7 +143,13 @@ def fig4_identification(traj, t_zoom=(0.0, 10.0)):
 
 @_styled
 def filter_tradeoff(trade):
-    """Steady error of the filtered injection against the filter constant tau, with ripple + lag."""
+    """Steady error of the filtered injection against the filter constant tau, with ripple + lag.
+
+    Parameters
+    ----------
+    trade : dict
+        :func:`stewart.metrics.filter_tradeoff`'s result.
+    """
     fig, ax = plt.subplots(figsize=(5.5, 3.6), constrained_layout=True)
     ax.loglog(trade["tau"], trade["max"], "o-", label="measured max |g - z~| (worst channel)")
     ax.loglog(trade["tau"], trade["predicted"], "k--", label="a1 dt/tau + tau max|g'|")
@@ -226,7 +252,12 @@ def noise_scaling(points, theory):
 
 @_styled
 def gain_scale(rows):
-    """Convergence time and steady errors against the gain scale L (rows: stewart.studies.GainScaleRow)."""
+    """Convergence time and steady errors against the gain scale L (rows: stewart.studies.GainScaleRow).
+
+    Parameters
+    ----------
+    rows : list of stewart.studies.GainScaleRow
+    """
     L = np.array([r.L for r in rows])
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5), constrained_layout=True)
     axes[0].semilogx(L, [r.convergence_t_second for r in rows], "o-", label="2nd order (7)")
@@ -290,6 +321,12 @@ def explore_figure(traj, fig=None):
 
     The first call on ``fig`` builds the nine panels; later calls only replace the lines' data and
     rescale, so a slider change redraws in a fraction of a second. Never writes a file.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    fig : matplotlib Figure, optional
+        The figure to update in place.
     """
     if fig is None:
         fig = plt.figure(figsize=(10, 7))

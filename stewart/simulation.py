@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import _validate as V
+from . import _validate as check
 from . import kernels
 from .disturbances import SinusoidalWind, UniformNoise, paper_wind
 from .model import LinearModel, to_seconds
@@ -45,6 +45,10 @@ RECORD_BYTES = 8 * (1 + sum(RECORD_WIDTHS))
 class SimulationDiverged(RuntimeError):
     """The closed loop blew up: the message says at which time and in which state.
 
+    Parameters
+    ----------
+    message : str
+
     Attributes
     ----------
     t : float
@@ -65,7 +69,7 @@ def memory_budget() -> int:
     """Default record budget of a run [bytes]: ``STEWART_MEMORY_BUDGET``, else half the available memory."""
     env = os.environ.get("STEWART_MEMORY_BUDGET")
     if env:
-        return V.integer("STEWART_MEMORY_BUDGET", int(float(env)), minimum=1)
+        return check.integer("STEWART_MEMORY_BUDGET", int(float(env)), minimum=1)
     avail = None
     try:
         with open("/proc/meminfo") as f:
@@ -264,8 +268,8 @@ class RunSpec:
 
         if not isinstance(model, LinearModel):
             raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
-        T = V.positive("T", T)
-        dt = V.positive("dt", dt)
+        T = check.positive("T", T)
+        dt = check.positive("dt", dt)
         if dt >= T:
             raise ValueError(f"dt must be < T, got dt={dt!r}, T={T!r}")
         nsteps = int(round(T / dt))
@@ -273,26 +277,26 @@ class RunSpec:
             lo, hi = math.floor(T / dt) * dt, math.ceil(T / dt) * dt
             raise ValueError(f"T must be a whole number of steps dt: T/dt = {T / dt:.6g}; "
                              f"use T = {lo:.10g} or T = {hi:.10g} (or another dt)")
-        L = V.positive("L", L)
-        x0 = V.array("x0", x0, (6,))
-        compensate = V.boolean("compensate", compensate)
-        scheme = V.choice("scheme", scheme, LOOP_SCHEMES)
-        feedback = V.choice("feedback", feedback, FEEDBACK)
-        every = V.integer("record_every", record_every, minimum=1)
+        L = check.positive("L", L)
+        x0 = check.array("x0", x0, (6,))
+        compensate = check.boolean("compensate", compensate)
+        scheme = check.choice("scheme", scheme, LOOP_SCHEMES)
+        feedback = check.choice("feedback", feedback, FEEDBACK)
+        every = check.integer("record_every", record_every, minimum=1)
         if K is None and require_K:
             raise ValueError("K must be given for the nonlinear plant (3x6 gains on the leg inputs of the model)")
-        K = paper_gains() if K is None else V.array("K", K, (3, 6))
-        tau = math.sqrt(dt) if tau is None else V.positive("tau", tau)
+        K = paper_gains() if K is None else check.array("K", K, (3, 6))
+        tau = math.sqrt(dt) if tau is None else check.positive("tau", tau)
         if tau <= dt:
             raise ValueError(f"tau must be > dt (filter (12) needs Delta << tau), got tau={tau!r}, dt={dt!r}")
-        ks = second_order_gains(L) if gains_second is None else V.array("gains_second", gains_second, (2,),
+        ks = second_order_gains(L) if gains_second is None else check.array("gains_second", gains_second, (2,),
                                                                          positive=True)
-        kt = third_order_gains(L) if gains_third is None else V.array("gains_third", gains_third, (3,),
+        kt = third_order_gains(L) if gains_third is None else check.array("gains_third", gains_third, (3,),
                                                                        positive=True)
         wind = cls._check_signal("wind", wind, nsteps, 2)
         noise = cls._check_signal("noise", noise, nsteps, 3)
         n_rec = nsteps // every + 1
-        budget = memory_budget() if memory_budget_bytes is None else V.integer(
+        budget = memory_budget() if memory_budget_bytes is None else check.integer(
             "memory_budget_bytes", memory_budget_bytes, minimum=1)
         if n_rec * RECORD_BYTES > budget:
             need = math.ceil(nsteps * RECORD_BYTES / budget)
@@ -313,7 +317,7 @@ class RunSpec:
             return value
         if callable(value):
             return value
-        arr = V.array(name, value, (nsteps + 1, width))
+        arr = check.array(name, value, (nsteps + 1, width))
         arr.setflags(write=False)
         return arr
 

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import _validate as V
+from . import _validate as check
 from . import metrics
 from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potential
 from .model import by_name
@@ -147,7 +147,7 @@ def error_point(dt: float, scheme: str, *, T: float = 20.0, window=(8.0, 20.0), 
     -------
     ErrorPoint
     """
-    noise = UniformNoise(noise_eps, seed) if V.nonnegative("noise_eps", noise_eps) > 0 else None
+    noise = UniformNoise(noise_eps, seed) if check.nonnegative("noise_eps", noise_eps) > 0 else None
     tr = simulate(by_name(model_name), T=T, dt=dt, L=L, x0=x0, scheme=scheme, noise=noise)
     rep = metrics.observer_report(tr, tol, window)
     errors = Errors(
@@ -166,7 +166,13 @@ def error_point(dt: float, scheme: str, *, T: float = 20.0, window=(8.0, 20.0), 
 
 
 def fit_slopes(xs, ys) -> float:
-    """Least-squares slope of log(ys) against log(xs)."""
+    """Least-squares slope of log(ys) against log(xs).
+
+    Parameters
+    ----------
+    xs, ys : array_like
+        Positive data.
+    """
     xs, ys = np.asarray(xs, float), np.asarray(ys, float)
     return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
 
@@ -201,7 +207,15 @@ class GainScaleRow:
 
 
 def gain_scale_rows(points, p: float = 0.1) -> list[GainScaleRow]:
-    """The gain-scale table from error points at several L (Theorem 1 checked per channel)."""
+    """The gain-scale table from error points at several L (Theorem 1 checked per channel).
+
+    Parameters
+    ----------
+    points : list of ErrorPoint
+        One per gain scale.
+    p : float
+        Theorem 1's constant.
+    """
     from .observers import second_order_gains, theorem1
 
     rows = []
@@ -217,7 +231,14 @@ def gain_scale_rows(points, p: float = 0.1) -> list[GainScaleRow]:
 
 
 def bounded_noise(n: int, eps: float, seed: int = 0) -> np.ndarray:
-    """Deprecated: ``UniformNoise(eps, seed).samples(n)`` (the engine draws it in the loop)."""
+    """Deprecated: ``UniformNoise(eps, seed).samples(n)`` (the engine draws it in the loop).
+
+    Parameters
+    ----------
+    n : int
+    eps : float
+    seed : int
+    """
     warnings.warn("studies.bounded_noise is deprecated: pass noise=disturbances.UniformNoise(eps, seed) to "
                   "simulate (drawn in the loop, no array); the alias goes in the next release",
                   DeprecationWarning, stacklevel=2)
@@ -225,7 +246,18 @@ def bounded_noise(n: int, eps: float, seed: int = 0) -> np.ndarray:
 
 
 def sample_ball(mu: float, n: int, seed: int = 0, dim: int = 6) -> np.ndarray:
-    """n points uniform in the ball |x| <= mu of R^dim (direction Gaussian, radius mu U^(1/dim))."""
+    """n points uniform in the ball |x| <= mu of R^dim (direction Gaussian, radius mu U^(1/dim)).
+
+    Parameters
+    ----------
+    mu : float
+        Radius.
+    n : int
+        Number of points.
+    seed : int
+    dim : int
+        Dimension.
+    """
     if not mu > 0:
         raise ValueError(f"mu must be > 0, got {mu!r}")
     rng = np.random.default_rng(seed)
@@ -333,6 +365,20 @@ def monte_carlo_point(i: int, *, mu: float, v0: float, w0: float, seed: int = 0,
     """Sample ``i`` of a Monte Carlo, one ``simulate()``: x0 uniform in |x0| <= mu and a wind in V, from (seed, i).
 
     :func:`monte_carlo` runs thousands of these at once; this single-run form is what it is tested against.
+
+    Parameters
+    ----------
+    i : int
+        Sample index.
+    mu : float
+        Radius of the ball.
+    v0, w0 : float
+        Bounds of the set V.
+    seed : int
+    T, dt : float
+    window : (float, float)
+    scheme : {"euler", "implicit"}
+    tol : float
     """
     x0 = sample_ball(mu, 1, seed=seed * 100003 + i)[0]
     w = SinusoidalWind.in_V(v0=v0, w0=w0, seed=seed * 100003 + i)
@@ -351,9 +397,23 @@ def explore_run(*, L: float = 1.0, dt: float = 1e-4, scheme: str = "euler", wind
     """The closed loop behind ``notebooks/explore.ipynb``: Section VI's run with its knobs exposed.
 
     ``wind_scale`` multiplies Section VI's wind 0.1 + 0.5 sin(t); ``noise_eps`` adds uniform noise to y.
+
+    Parameters
+    ----------
+    L : float
+    dt : float
+    scheme : {"euler", "implicit"}
+    wind_scale : float
+        Factor on Section VI's wind (>= 0).
+    noise_eps : float
+        Uniform noise amplitude on y (>= 0).
+    compensate : bool
+    T : float
+    seed : int
+        Seed of the noise.
     """
-    wind_scale = V.nonnegative("wind_scale", wind_scale)
-    noise_eps = V.nonnegative("noise_eps", noise_eps)
+    wind_scale = check.nonnegative("wind_scale", wind_scale)
+    noise_eps = check.nonnegative("noise_eps", noise_eps)
     n = int(round(T / dt)) + 1
     noise = UniformNoise(noise_eps, seed) if noise_eps > 0 else None
     return simulate(by_name("paper"), T=T, dt=dt, L=L, scheme=scheme, compensate=compensate,
@@ -395,6 +455,18 @@ def nonlinear_point(scale: float, K, *, T: float = 20.0, dt: float = 1e-4, windo
 
     Returns the largest gap between the two plants' trajectories, the nonlinear run's convergence
     time, identification error and final deviation, or ``diverged`` with the message.
+
+    Parameters
+    ----------
+    scale : float
+        Multiple of Section VI's x0.
+    K : array_like (3, 6)
+        Gains on the derived model's leg inputs.
+    T, dt : float
+    window : (float, float)
+    scheme : {"euler", "implicit"}
+    tol : float
+        Velocity-error tolerance.
     """
     from .model import derived_model
     from .simulation import SimulationDiverged, simulate_nonlinear
@@ -449,6 +521,15 @@ def alpha_axis_scan(amplitudes, *, T: float = 15.0, dt: float = 2e-4, window=Non
 
     The third-order observer needs |dg/dtau| <= L; the alpha channel's perturbation
     g1 = 5.196 w_x x1 grows with the deviation, so a large enough initial alpha outruns it.
+
+    Parameters
+    ----------
+    amplitudes : sequence of float
+        Initial alpha deviations.
+    T, dt : float
+    window : (float, float), optional
+        The second half of the horizon by default.
+    tol : float
 
     Returns
     -------

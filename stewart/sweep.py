@@ -42,6 +42,8 @@ def sweep(function, grid_or_samples, executor=None, progress=True, *, max_worker
         None: a process pool with ``max_workers`` (default: this machine's cores), shut down after.
     progress : bool
         Show a tqdm progress bar.
+    max_workers : int, optional
+        Size of the default process pool.
 
     Returns
     -------

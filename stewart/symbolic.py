@@ -463,7 +463,12 @@ class NonlinearPlatform:
 
 
 def nonlinear_dynamics(params: PlatformParameters) -> NonlinearPlatform:
-    """The nonlinear plant of Section II-A from the same kinematics and loads as the linear model."""
+    """The nonlinear plant of Section II-A from the same kinematics and loads as the linear model.
+
+    Parameters
+    ----------
+    params : PlatformParameters
+    """
     return NonlinearPlatform(params)
 
 
@@ -560,6 +565,10 @@ def compiled_nonlinear(params: PlatformParameters) -> CompiledPlant:
     Lagrangian as :func:`linear_coefficients` into ``build/cache/nonlinear_<hash>.py``, whose hash
     covers this file, :mod:`stewart.kernels` (the closed loop it is compiled into) and the SymPy
     version: Numba's cache of that file can never be stale.
+
+    Parameters
+    ----------
+    params : PlatformParameters
     """
     mod = _nonlinear_module()
     pr = params

@@ -118,7 +118,7 @@ def test_printed_gains_reconstruction():
         (lambda: c.nu_max(P31, KP, k0=-0.1), "k0 must be"),
         (lambda: c.nu_max(P31, KP, k0=0.5), "K is not in Q"),
         (lambda: c.nu_max(P31, np.zeros((3, 6))), "K is not in Q"),
-        (lambda: c.nu_max(P31, np.zeros((3, 5))), "K must be a finite 3x6"),
+        (lambda: c.nu_max(P31, np.zeros((3, 5))), r"K must have shape \(3, 6\), got shape \(3, 5\)"),
         (lambda: c.cost(P31, KP, mu=0.0), "mu must be"),
         (lambda: c.nu_max(P31, KP, G=np.triu(np.ones((6, 6)))), "G must be symmetric"),
         (lambda: c.nu_max(P31, KP, G=-np.eye(6)), "positive semi-definite"),
@@ -130,3 +130,22 @@ def test_printed_gains_reconstruction():
 def test_bad_input(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_bad_types_and_the_old_positional_k0():
+    with pytest.raises(TypeError, match="mu must be a real number, got str"):
+        c.cost(P31, KP, mu="1")
+    with pytest.raises(TypeError, match="seed must be an integer, got float"):
+        c.optimize_gains(P31, "printed", seed=0.5)
+    with pytest.warns(DeprecationWarning, match="by keyword"):
+        old = c.optimize_gains(P31, "printed", 0.0, 0, n_starts=2)
+    new = c.optimize_gains(P31, "printed", k0=0.0, seed=0, n_starts=2)
+    assert old.nu_max == new.nu_max
+
+
+def test_named_results_still_unpack():
+    nu, grad, gap = c.nu_max_gradient(P31, KP)
+    r = c.nu_max_gradient(P31, KP)
+    assert (r.nu_max, r.gap) == (nu, gap) and r.gradient.shape == (3, 6)
+    theta, member, resid = c.theta_from_gains("printed", KP)
+    assert c.theta_from_gains("printed", KP).member is member is True and resid < 1e-12
