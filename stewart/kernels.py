@@ -632,7 +632,7 @@ def nonlinear_rhs(x, u, w, prm, work, dx):
     q[5] = x[2]
     phi = np.empty(3)
     J = np.empty((3, 6))
-    deXX((3, 3))
+    dep = np.empty((3, 3))
     converged = False
     for _ in range(60):
         q[0], q[1], q[3] = work[0], work[1], work[2]

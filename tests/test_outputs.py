@@ -186,9 +186,10 @@ def test_reproduce_interrupted_changes_nothing_but_says_so(project):
     p.send_signal(signal.SIGTERM)
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
-    assert out.splitlines()[-1].startswith("INCOMPLETE: 1 of 2 notebooks reproduced")  # toy_a was done
+    # two notebooks run at a time: toy_a may or may not have finished when the signal came
+    assert re.match(r"INCOMPLETE: [01] of 2 notebooks reproduced; nothing moved", out.splitlines()[-1])
     after = _tree(project)
-    assert "interrupted during toy_b" in after.pop("results/INCOMPLETE").decode()
+    assert re.search(r"interrupted during (toy_a, )?toy_b", after.pop("results/INCOMPLETE").decode())
     assert after == good
 
 
