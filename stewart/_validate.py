@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = ["real", "positive", "nonnegative", "in_range", "integer", "boolean", "choice", "array",
-           "interval", "optional"]
+           "interval", "each", "optional"]
 
 
 def _show(value) -> str:
@@ -202,8 +202,8 @@ def array(name: str, value, shape: tuple, *, positive: bool = False) -> np.ndarr
     return a
 
 
-def interval(name: str, value) -> tuple[float, float]:
-    """A pair (start, end) of finite numbers with start < end.
+def interval(name: str, value, within: tuple[float, float] | None = None) -> tuple[float, float]:
+    """A pair (start, end) of finite numbers with start < end, optionally inside ``within``.
 
     Parameters
     ----------
@@ -211,6 +211,15 @@ def interval(name: str, value) -> tuple[float, float]:
         The parameter's name, for the message.
     value : object
         What was given.
+    within : (float, float), optional
+        Closed bounds the pair must lie in (a window inside a horizon [0, T], say).
+
+    Examples
+    --------
+    >>> interval("window", [6.0, 20.0], within=(0.0, 12.0))
+    Traceback (most recent call last):
+    ...
+    ValueError: window must lie in [0, 12], got [6.0, 20.0]
     """
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) and not isinstance(value, np.ndarray):
         raise TypeError(f"{name} must be a pair (start, end), got {type(value).__name__} {_show(value)}")
@@ -219,7 +228,40 @@ def interval(name: str, value) -> tuple[float, float]:
     lo, hi = real(f"{name}[0]", value[0]), real(f"{name}[1]", value[1])
     if not lo < hi:
         raise ValueError(f"{name} must be (start, end) with start < end, got {_show(value)}")
+    if within is not None and not (within[0] <= lo and hi <= within[1]):
+        raise ValueError(f"{name} must lie in [{within[0]:g}, {within[1]:g}], got {_show(value)}")
     return lo, hi
+
+
+def each(name: str, values, check, **kwargs) -> list:
+    """A non-empty list whose every entry passes ``check`` (named ``name[i]`` in its message).
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    values : object
+        What was given; a list, tuple or array (a string is refused).
+    check : callable
+        One of this module's checks, applied as ``check(f"{name}[{i}]", v, **kwargs)``.
+    **kwargs
+        Passed to ``check``.
+
+    Examples
+    --------
+    >>> each("eps_list", [1e-6, 1e-3], positive)
+    [1e-06, 0.001]
+    >>> each("eps_list", [1e-6, 0.0], positive)
+    Traceback (most recent call last):
+    ...
+    ValueError: eps_list[1] must be a finite number > 0, got 0.0
+    """
+    if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
+        raise TypeError(f"{name} must be a list, got {type(values).__name__} {_show(values)}")
+    values = list(values)
+    if not values:
+        raise ValueError(f"{name} must not be empty")
+    return [check(f"{name}[{i}]", v, **kwargs) for i, v in enumerate(values)]
 
 
 def optional(check, name: str, value, *args, **kwargs):

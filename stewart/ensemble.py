@@ -247,9 +247,7 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     spec = RunSpec.build(model, T=T, dt=dt, x0=x0[0], L=L, compensate=compensate, scheme=scheme, K=K,
                          feedback=feedback, memory_budget_bytes=1 << 62)
     tol = check.positive("tol", tol)
-    window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window)
-    if window[0] < 0 or window[1] > spec.T:
-        raise ValueError(f"window must lie in [0, T] = [0, {spec.T:g}], got {tuple(window)}")
+    window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window, within=(0.0, spec.T))
     klo, khi = _window_steps(window, spec.dt, spec.nsteps)
     every = None if record_every is None else check.integer("record_every", record_every, minimum=1)
     if every is not None:

@@ -14,7 +14,7 @@ returns the parameters as plain values for the results file.
 ...             window=[6.0, 20.0], t_zoom=5.0, p=0.1)
 Traceback (most recent call last):
 ...
-ValueError: window must lie in [0, T] = [0, 12], got [6.0, 20.0]
+ValueError: window must lie in [0, 12], got [6.0, 20.0]
 """
 from __future__ import annotations
 
@@ -25,19 +25,7 @@ __all__ = ["model", "observation", "identification", "minmax_control", "discreti
 
 
 def _window(window, T, name="window"):
-    lo, hi = check.interval(name, window)
-    if lo < 0 or hi > T:
-        raise ValueError(f"{name} must lie in [0, T] = [0, {T:g}], got {list(window)!r}")
-    return [lo, hi]
-
-
-def _list(name, values, check, **kwargs):
-    if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
-        raise TypeError(f"{name} must be a list, got {type(values).__name__} {values!r}")
-    values = list(values)
-    if not values:
-        raise ValueError(f"{name} must not be empty")
-    return [check(f"{name}[{i}]", v, **kwargs) for i, v in enumerate(values)]
+    return list(check.interval(name, window, within=(0.0, T)))
 
 
 def _run(T, dt, x0=None, L=1.0, **kw):
@@ -103,7 +91,7 @@ def identification(*, model_name, T, dt, L, x0, tau, window, t_zoom, taus) -> di
     if out["tau"] is not None:
         _run(out["T"], out["dt"], out["x0"], out["L"], tau=out["tau"])
     out["t_zoom"] = _window(t_zoom, out["T"], "t_zoom")
-    out["taus"] = _list("taus", taus, check.positive)
+    out["taus"] = check.each("taus", taus, check.positive)
     for i, t in enumerate(out["taus"]):
         if not t > out["dt"]:
             raise ValueError(f"taus[{i}] must be > dt = {out['dt']:g} (filter (12) needs Delta << tau), got {t!r}")
@@ -140,7 +128,7 @@ def discretization(*, dts, schemes, T, window, L, workers, progress) -> dict:
     """
     from .simulation import LOOP_SCHEMES
 
-    out = dict(dts=_list("dts", dts, check.positive), schemes=_list("schemes", schemes, check.choice, options=LOOP_SCHEMES),
+    out = dict(dts=check.each("dts", dts, check.positive), schemes=check.each("schemes", schemes, check.choice, options=LOOP_SCHEMES),
                T=check.positive("T", T), L=check.positive("L", L), workers=check.integer("workers", workers, minimum=1),
                progress=check.boolean("progress", progress))
     if len(out["dts"]) < 2:
@@ -163,7 +151,7 @@ def robustness(*, scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0
     from .simulation import LOOP_SCHEMES
 
     out = dict(scheme=check.choice("scheme", scheme, LOOP_SCHEMES), dt=check.positive("dt", dt), T=check.positive("T", T),
-               eps_list=_list("eps_list", eps_list, check.positive), L_list=_list("L_list", L_list, check.positive),
+               eps_list=check.each("eps_list", eps_list, check.positive), L_list=check.each("L_list", L_list, check.positive),
                n_samples=check.integer("n_samples", n_samples, minimum=1), mu=check.positive("mu", mu),
                v0=check.positive("v0", v0), w0=check.positive("w0", w0), mc_T=check.positive("mc_T", mc_T),
                mc_dt=check.positive("mc_dt", mc_dt), vi_mu=check.positive("vi_mu", vi_mu),
@@ -187,7 +175,7 @@ def nonlinear(*, scales, T, dt, window, scheme, seed) -> dict:
     """
     from .simulation import LOOP_SCHEMES
 
-    out = dict(scales=_list("scales", scales, check.positive), T=check.positive("T", T), dt=check.positive("dt", dt),
+    out = dict(scales=check.each("scales", scales, check.positive), T=check.positive("T", T), dt=check.positive("dt", dt),
                scheme=check.choice("scheme", scheme, LOOP_SCHEMES), seed=check.integer("seed", seed, minimum=0))
     out["window"] = _window(window, out["T"])
     _run(out["T"], out["dt"], scheme=out["scheme"])

@@ -26,7 +26,20 @@ from . import paths
 KERNEL = "stewart"
 CHECK = "NBVAL_CHECK_OUTPUT"
 #: A non-default parameter set per notebook for ``make test``: proves the parameters cell works.
+#: A notebook may instead carry its own set in its metadata, under ``stewart.test_parameters``.
 TEST_PARAMETERS_FILE = paths.NOTEBOOKS / "test_parameters.json"
+
+
+def test_parameters(src: Path, table: dict) -> dict:
+    """The non-default set of notebook ``src``: its own metadata's, else ``table``'s entry."""
+    import nbformat
+
+    own = nbformat.read(src, as_version=4).metadata.get("stewart", {}).get("test_parameters")
+    p = own if own is not None else table.get(src.stem)
+    if not p:
+        raise SystemExit(f"{src.name} has no non-default parameter set: add one to its metadata "
+                         f"(stewart.test_parameters) or to {TEST_PARAMETERS_FILE.name}")
+    return dict(p)
 
 
 def kernel_manager_class():
@@ -239,9 +252,7 @@ def params(notebooks: list[str]) -> int:
     before = _snapshot()
     for nb in notebooks:
         src = Path(nb).resolve()
-        p = table.get(src.stem)
-        if p is None:
-            raise SystemExit(f"{TEST_PARAMETERS_FILE.name} has no parameter set for {src.stem}")
+        p = test_parameters(src, table)
         where = paths.run_dir(src.stem, full_parameters(src.stem, p))
         try:
             dt = execute(src, paths.BUILD / "params-run" / src.name, p, env={"STEWART_OUTPUT_DIR": ""})
