@@ -57,7 +57,7 @@ def radii_inference(params: PlatformParameters | None = None) -> list[dict]:
         rows with ``choice``, ``quantity``, ``printed`` (eq. 31), ``formula`` and ``reproduced``.
     """
     from . import symbolic as sym
-    from .model import _subs
+    from .model import substitution
 
     base = params or PlatformParameters.paper()
     pr = sym.printed_coefficients()
@@ -76,7 +76,7 @@ def radii_inference(params: PlatformParameters | None = None) -> list[dict]:
     rows = []
     for label, (kw, keys) in choices.items():
         p = PlatformParameters(a=base.a, b=base.b, h0=base.h0, m=base.m, g_r=base.g_r, **kw)
-        s = _subs(p)
+        s = substitution(p)
         vals = {"a1": pr["a"][0], "b1 (x 2)": 2 * pr["b"][0], "a2": pr["a"][1], "b2": pr["b"][1]}
         vals.update({k: v for k, v in pr["g"].items() if k in printed})
         for k in keys:

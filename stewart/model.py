@@ -29,6 +29,7 @@ __all__ = [
     "linearization_check",
     "by_name",
     "MODELS",
+    "substitution",
 ]
 
 #: Output matrix of eq. (3): the positions x1, x3, x5 are measured.
@@ -172,7 +173,7 @@ def formula_model(params: PlatformParameters | None = None) -> LinearModel:
 
     p = params or PlatformParameters.paper()
     pr = sym.printed_coefficients()
-    sub = _subs(p)
+    sub = substitution(p)
     a1, a2, a3 = (float(e.subs(sub)) for e in pr["a"])
     b1, b2, b3 = (float(e.subs(sub)) for e in pr["b"])
     A = _chain_A(a1, a2, a3)
@@ -190,7 +191,13 @@ def formula_model(params: PlatformParameters | None = None) -> LinearModel:
     return LinearModel("printed formulas (eq. 2, 4)", A, B, C_MATRIX, Gw, Gwx, p)
 
 
-def _subs(p: PlatformParameters) -> dict:
+def substitution(p: PlatformParameters) -> dict:
+    """SymPy substitution ``{symbol: value}`` of the platform's parameters (the symbols of :mod:`stewart.symbolic`).
+
+    Parameters
+    ----------
+    p : PlatformParameters
+    """
     from .symbolic import SYMBOLS as S
 
     return {S["a"]: p.a, S["b"]: p.b, S["h0"]: p.h0, S["m"]: p.m, S["g_r"]: p.g_r,

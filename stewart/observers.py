@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _deprecate
 from . import _validate as check
 from . import kernels
 
@@ -34,15 +35,6 @@ __all__ = [
 ]
 
 
-def __getattr__(name):
-    if name == "SCHEMES":
-        import warnings
-
-        warnings.warn("stewart.observers.SCHEMES is renamed DIFFERENTIATOR_SCHEMES (the closed loop's are "
-                      "stewart.simulation.LOOP_SCHEMES); the alias goes in the next release",
-                      DeprecationWarning, stacklevel=2)
-        return DIFFERENTIATOR_SCHEMES
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 #: Levant's recursive-form gains lambda_n, ..., lambda_0 for orders 1..5 (Levant 2003, ref. [14]).
 LEVANT_LAMBDAS = {
@@ -395,3 +387,6 @@ def theorem1_min_L(f_plus: float, p: float = 1e-9, a2: float = SECTION_VI["a2"],
         mid = math.sqrt(lo * hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
     return hi
+
+
+__getattr__ = _deprecate.renamed(__name__, {"SCHEMES": ("DIFFERENTIATOR_SCHEMES", DIFFERENTIATOR_SCHEMES, "the closed loop's are stewart.simulation.LOOP_SCHEMES")})

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import _deprecate
 from . import _validate as check
 from . import kernels
 from .disturbances import SinusoidalWind, UniformNoise, paper_wind
@@ -617,10 +618,4 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
     return _trajectory(spec, inp, f"nonlinear plant, observers on {model.name}", params)
 
 
-def __getattr__(name):
-    if name == "SCHEMES":
-        warnings.warn("stewart.simulation.SCHEMES is renamed LOOP_SCHEMES (observers' differentiator schemes "
-                      "are stewart.observers.DIFFERENTIATOR_SCHEMES); the alias goes in the next release",
-                      DeprecationWarning, stacklevel=2)
-        return LOOP_SCHEMES
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = _deprecate.renamed(__name__, {"SCHEMES": ("LOOP_SCHEMES", LOOP_SCHEMES, "the observers' differentiator schemes are stewart.observers.DIFFERENTIATOR_SCHEMES")})

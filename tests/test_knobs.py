@@ -29,7 +29,7 @@ def test_the_defaults_pass_and_are_recorded_as_given(nb, check):
     ("01_observation", knobs.observation, dict(p=-1.0), ValueError, r"p must be in \(0, 1\)"),
     ("01_observation", knobs.observation, dict(T="12"), TypeError, "T must be a real number, got str"),
     ("01_observation", knobs.observation, dict(T=1.0, dt=0.3, window=[0.5, 1.0]), ValueError, "T must be a whole number"),
-    ("01_observation", knobs.observation, dict(window=[6.0, 90.0]), ValueError, r"window must lie in \[0, T\]"),
+    ("01_observation", knobs.observation, dict(window=[6.0, 90.0]), ValueError, r"window must lie in \[0, 35\]"),
     ("02_identification", knobs.identification, dict(taus=[1e-5]), ValueError, r"taus\[0\] must be > dt"),
     ("04_discretization", knobs.discretization, dict(schemes=["rk4"]), ValueError, r"schemes\[0\] must be one of"),
     ("06_nonlinear", knobs.nonlinear, dict(scales="1.0"), TypeError, "scales must be a list"),

@@ -221,3 +221,14 @@ def test_noise_enters_the_measurement_only():
     np.testing.assert_array_equal(a.x, b.x)
     with pytest.raises(ValueError, match=r"noise must have shape \(2001, 3\)"):
         sim.simulate(PAPER, T=2.0, dt=1e-3, noise=np.zeros((5, 3)))
+
+
+@pytest.mark.parametrize("module, new", [("observers", "DIFFERENTIATOR_SCHEMES"), ("simulation", "LOOP_SCHEMES")])
+def test_schemes_is_a_deprecated_alias(module, new):
+    import importlib
+
+    mod = importlib.import_module(f"stewart.{module}")
+    with pytest.warns(DeprecationWarning, match=f"SCHEMES is renamed {new}"):
+        assert mod.SCHEMES == getattr(mod, new)
+    with pytest.raises(AttributeError, match="no attribute 'NOSUCH'"):
+        mod.NOSUCH
