@@ -195,5 +195,10 @@ def explore(*, L, dt, scheme, wind_scale, noise_eps, compensate, T) -> dict:
     out = dict(L=check.positive("L", L), dt=check.positive("dt", dt), scheme=check.choice("scheme", scheme, LOOP_SCHEMES),
                wind_scale=check.nonnegative("wind_scale", wind_scale), noise_eps=check.nonnegative("noise_eps", noise_eps),
                compensate=check.boolean("compensate", compensate), T=check.positive("T", T))
+    from .explorer import DT_OPTIONS, NOISE_OFF
+
+    check.choice("dt", out["dt"], DT_OPTIONS)  # the step slider's positions
+    if out["noise_eps"] and not NOISE_OFF <= out["noise_eps"] <= 1e-2:
+        raise ValueError(f"noise_eps must be 0 or in [{NOISE_OFF:g}, 0.01], got {noise_eps!r}")
     _run(out["T"], out["dt"], L=out["L"], scheme=out["scheme"], compensate=out["compensate"])
     return out

@@ -12,7 +12,7 @@ import numpy as np
 
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
            "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
-           "explore_figure", "nonlinear_validity"]
+           "explore_figure", "nonlinear_validity", "detached_figure", "png_bytes"]
 
 #: Fixed style: figures do not depend on a user's matplotlibrc.
 STYLE = {
@@ -33,6 +33,36 @@ STYLE = {
 def style():
     """Context manager applying :data:`STYLE` (``matplotlib.style.context``)."""
     return plt.style.context(STYLE)
+
+
+def detached_figure(figsize) -> "matplotlib.figure.Figure":
+    """A figure pyplot does not know: never shown by a backend on its own, freed with its last reference.
+
+    Parameters
+    ----------
+    figsize : (float, float)
+        Width and height in inches.
+    """
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=figsize)
+
+
+def png_bytes(fig, dpi: int = 100) -> bytes:
+    """The figure as PNG bytes (for an ``ipywidgets.Image``), drawn in :func:`style`.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+    dpi : int
+        Dots per inch.
+    """
+    import io
+
+    buf = io.BytesIO()
+    with style():
+        fig.savefig(buf, format="png", dpi=dpi, bbox_inches=None)  # one draw: "tight" would draw twice
+    return buf.getvalue()
 
 
 def _styled(func):
@@ -347,8 +377,9 @@ def explore_figure(traj, fig=None):
                     (ln,) = (ax.semilogy if scale == "log" else ax.plot)(t, y, style, lw=0.8, label=label)
                     panel.append(ln)
                 lines.append((ax, panel))
-            axes[0, j].set_title(f"|velocity error| {CHANNELS[j]}", fontsize=8)
-            axes[1, j].set_title(f"identification g{j + 1}", fontsize=8)
+            # a fixed title height spares a redraw the search for overlapping tick labels
+            axes[0, j].set_title(f"|velocity error| {CHANNELS[j]}", fontsize=8, y=1.0)
+            axes[1, j].set_title(f"identification g{j + 1}", fontsize=8, y=1.0)
             axes[2, j].set_xlabel("normalized time tau")
         for row in range(3):
             axes[row, 0].legend(fontsize=7)

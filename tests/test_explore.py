@@ -29,3 +29,49 @@ def test_knobs_reach_the_simulation():
     b = studies.explore_run(T=2.0, dt=2e-4, wind_scale=2.0)
     c = studies.explore_run(T=2.0, dt=2e-4, wind_scale=1.0)
     assert np.abs(b.g).max() > 1.5 * np.abs(c.g).max()
+
+
+def _explorer(**kw):
+    from stewart.explorer import Explorer
+
+    args = dict(L=1.0, dt=4e-4, scheme="euler", wind_scale=1.0, noise_eps=0.0, compensate=True, T=10.0)
+    args.update(kw)
+    return Explorer(**args)
+
+
+def test_a_control_change_replaces_the_picture_in_place():
+    ex = _explorer()
+    before, line = ex.image.value, ex.figure.axes[6].get_lines()[0]
+    ex.controls["L"].value = 3.16
+    assert ex.image.value != before and ex.image.value[:4] == b"\x89PNG"
+    tr = studies.explore_run(L=3.16, dt=4e-4, T=10.0)
+    s = max(1, tr.t.size // 1500)
+    np.testing.assert_array_equal(line.get_ydata(), tr.x[::s, 1])
+    assert len(ex.figure.axes) == 9 and not any(c.disabled for c in ex.controls.values())
+    ex.controls["scheme"].value = "implicit"
+    assert "scheme=implicit" in ex.status.value
+
+
+def test_a_diverging_setting_shows_a_message_not_a_traceback():
+    ex = _explorer()
+    good = ex.image.value
+    ex.controls["wind_scale"].value = 10.0  # ten times Section VI's wind: the loop diverges
+    assert ex.image.layout.display == "none" and ex.message.layout.display is None
+    assert "No figure for this setting: simulation diverged at t =" in ex.message.value
+    assert not any(c.disabled for c in ex.controls.values())
+    ex.controls["wind_scale"].value = 1.0
+    assert ex.message.layout.display == "none" and ex.image.layout.display is None
+    assert ex.image.value[:4] == b"\x89PNG" and len(ex.image.value) > 0.5 * len(good)
+
+
+def test_the_leftmost_noise_is_none_and_bad_starts_are_refused():
+    import pytest
+
+    ex = _explorer(noise_eps=0.0)
+    assert ex.values()["noise_eps"] == 0.0
+    ex.controls["noise_eps"].value = 1e-6
+    assert ex.values()["noise_eps"] == pytest.approx(1e-6)
+    with pytest.raises(ValueError, match="dt must be one of"):
+        _explorer(dt=3e-4)
+    with pytest.raises(ValueError, match=r"noise_eps must be 0 or in \[1e-09, 0.01\]"):
+        _explorer(noise_eps=0.5)
