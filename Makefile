@@ -49,6 +49,8 @@ lab: $(VENV)/.stamp
 lock:
 	$(PYTHON_BOOT) -m venv build/lock-tools
 	build/lock-tools/bin/python -m pip install --quiet uv==0.13.8
+	# uv keeps the versions already in its output file where they still fit: start from the lock
+	cp environment.lock build/environment.lock.body
 	build/lock-tools/bin/python -m uv pip compile pyproject.toml requirements-build.in --quiet \
 	    --python-version 3.11 --python-platform x86_64-unknown-linux-gnu \
 	    --generate-hashes --no-header -o build/environment.lock.body
