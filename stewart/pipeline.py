@@ -1,6 +1,7 @@
 """Batch runner behind ``make reproduce``, ``make test`` (parameter runs), ``make record`` and ``make strip``.
 
-Usage: ``python -m stewart.pipeline {reproduce|params|record|strip} NOTEBOOK...``
+Usage: ``python -m stewart.pipeline {reproduce|params|record|strip} NOTEBOOK...``;
+``python -m stewart.pipeline clean-filter PATH`` is git's clean filter for notebooks (stdin to stdout).
 
 ``reproduce`` is all-or-nothing: every notebook commits its outputs into one staging directory
 (``STEWART_STAGE_DIR``), and only when all of them succeeded are the figures and results moved
@@ -279,28 +280,59 @@ def _snapshot() -> dict:
     return out
 
 
-def strip_notebook(nb) -> None:
-    """Drop outputs (but those of NBVAL_CHECK_OUTPUT cells), counts and papermill metadata."""
+#: The notebook metadata a committed notebook keeps: the kernel every notebook opens with, no versions.
+KERNELSPEC = {"display_name": "Python (stewart)", "language": "python", "name": KERNEL}
+
+
+def strip_notebook(nb, recorded: dict | None = None) -> None:
+    """Make ``nb`` what is committed: no outputs but the checked numbers, no machine or session metadata.
+
+    Outputs go, but those of NBVAL_CHECK_OUTPUT cells, which keep their text and the execution
+    count of a fresh top-to-bottom run (the cell's ordinal among the code cells). Cell metadata keeps
+    its tags only; the notebook keeps its kernelspec (always ``stewart``), ``language_info.name``
+    and its ``stewart`` settings. What JupyterLab adds (counts, images, widget state, ``scrolled``,
+    ``collapsed``, ``trusted``, the kernel's version) is dropped.
+
+    Parameters
+    ----------
+    nb : nbformat.NotebookNode
+        Changed in place.
+    recorded : dict, optional
+        ``{cell source: outputs}`` of the checked cells as recorded (by :func:`record`): used in
+        place of ``nb``'s own outputs for those cells, so exploring in JupyterLab cannot change
+        the numbers nbval checks. None keeps ``nb``'s outputs.
+    """
+    ordinal = 0
     for cell in nb.cells:
-        cell.metadata.pop("papermill", None)
-        cell.metadata.pop("execution", None)
+        tags = cell.metadata.get("tags")
+        cell.metadata = {"tags": tags} if tags else {}
         if cell.cell_type != "code":
+            cell.pop("outputs", None)
+            cell.pop("execution_count", None)
             continue
+        ordinal += 1
         if CHECK in cell.source:
+            if recorded is not None and cell.source in recorded:
+                cell.outputs = recorded[cell.source]
             # nbval compares every output of a checked cell: only printed text belongs there
             kinds = {o.get("output_type") for o in cell.outputs} - {"stream"}
             if kinds:
                 raise ValueError(f"a {CHECK} cell has {sorted(kinds)} outputs; print its numbers and move "
                                  f"figures and tables to another cell:\n{cell.source}")
-            # nbval treats a cell without an execution count as unrun: keep it on checked cells
+            # nbval treats a cell without an execution count as unrun: keep one, the fresh run's
+            cell.execution_count = ordinal if cell.outputs else None
         else:
             cell.execution_count = None
             cell.outputs = []
-    for key in ("papermill", "widgets"):
-        nb.metadata.pop(key, None)
+    own = nb.metadata.get("stewart")
+    nb.metadata = {"kernelspec": dict(KERNELSPEC), "language_info": {"name": "python"}}
+    if own:
+        nb.metadata["stewart"] = own
+    nb.nbformat, nb.nbformat_minor = 4, 5
 
 
 def strip(notebooks: list[str]) -> int:
+    """``make strip``: strip each notebook in place, keeping its checked outputs."""
     import nbformat
 
     for f in notebooks:
@@ -310,8 +342,45 @@ def strip(notebooks: list[str]) -> int:
     return 0
 
 
+def _checked_outputs(text: str) -> dict:
+    import nbformat
+
+    nb = nbformat.reads(text, as_version=4)
+    return {c.source: c.outputs for c in nb.cells if c.cell_type == "code" and CHECK in c.source}
+
+
+def clean_filter(argv: list[str]) -> int:
+    """Git's clean filter for ``notebooks/*.ipynb`` (installed by the set-up): stdin to stdout, stripped.
+
+    The checked cells keep the outputs staged in git's index (``git show :<path>``), so whatever a
+    person runs in JupyterLab, the committed notebook stays the clean, nbval-checked one. Only
+    :func:`record` (``make record``), which sets ``STEWART_RECORD=1`` and stages what it recorded,
+    changes those outputs. A file git does not know yet keeps its own.
+    """
+    import subprocess
+
+    import nbformat
+
+    text = sys.stdin.read()
+    nb = nbformat.reads(text, as_version=4)
+    recorded = None
+    if argv and os.environ.get("STEWART_RECORD") != "1":
+        staged = subprocess.run(["git", "show", f":{argv[0]}"], capture_output=True, text=True)
+        if staged.returncode == 0:
+            recorded = _checked_outputs(staged.stdout)
+    strip_notebook(nb, recorded)
+    sys.stdout.write(nbformat.writes(nb) + "\n")
+    return 0
+
+
 def record(notebooks: list[str]) -> int:
-    """Execute each source notebook in place, then strip it: records the checked numbers."""
+    """Execute each source notebook in place, strip it and stage it: records the checked numbers.
+
+    Staging (``git add``, with ``STEWART_RECORD=1`` so the clean filter takes the new numbers) is
+    how a recorded number enters the repository; exploring in JupyterLab never does.
+    """
+    import subprocess
+
     import nbformat
     from nbclient import NotebookClient
 
@@ -323,10 +392,15 @@ def record(notebooks: list[str]) -> int:
         strip_notebook(nb)
         nbformat.write(nb, f)
         print(f"recorded {f} in {time.perf_counter() - t0:.1f} s")
+    if (paths.ROOT / ".git").exists():
+        subprocess.run(["git", "add", "--", *notebooks], cwd=paths.ROOT, check=True,
+                       env=dict(os.environ, STEWART_RECORD="1"))
+        print("staged (git add):", " ".join(notebooks))
     return 0
 
 
-COMMANDS = {"reproduce": reproduce, "params": params, "record": record, "strip": strip}
+COMMANDS = {"reproduce": reproduce, "params": params, "record": record, "strip": strip,
+            "clean-filter": clean_filter}
 
 
 def main(argv: list[str]) -> int:

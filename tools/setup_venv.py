@@ -76,8 +76,26 @@ def build(venv: Path, installer: str) -> float:
               "--no-build-isolation", "-e", ROOT])
     _run([py, "-m", "ipykernel", "install", "--sys-prefix", "--name", KERNEL, "--display-name", "Python (stewart)"],
          stdout=subprocess.DEVNULL)
+    install_git_filter(venv)
     (venv / ".stamp").touch()
     return time.perf_counter() - t0
+
+
+def install_git_filter(venv: Path) -> None:
+    """Make git commit notebooks stripped, whatever JupyterLab saved (``.gitattributes`` names the filter).
+
+    The command runs from the top of the work tree (git's rule for filters), so a venv inside the
+    clone is named relative to it and the clone can move.
+    """
+    if not (ROOT / ".git").exists():
+        return
+    py = venv / "bin" / "python"
+    try:
+        py = py.relative_to(ROOT)
+    except ValueError:
+        pass
+    _run(["git", "-C", ROOT, "config", "filter.stewart-notebook.clean",
+          f"{py} -m stewart.pipeline clean-filter %f"])
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,101 @@
+"""Exploring in JupyterLab never dirties the committed notebooks (git's clean filter, set-up installed).
+
+A temporary git repository holds a copy of a notebook with the project's ``.gitattributes`` and
+the filter configured as the set-up configures it. Then the notebook is saved the way JupyterLab
+saves it: run for real by a kernel, with other counts, images, widget state, cell and kernel
+metadata, even other checked numbers. There must be nothing to commit. ``make record``'s path
+(``STEWART_RECORD=1``) is the one way the checked numbers change.
+"""
+import shutil
+import subprocess
+import sys
+
+import nbformat
+import pytest
+
+from stewart import paths, pipeline
+
+
+def _git(repo, *args, **kw):
+    return subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True, text=True, **kw).stdout
+
+
+@pytest.fixture
+def repo(tmp_path):
+    (tmp_path / "notebooks").mkdir()
+    shutil.copy(paths.ROOT / ".gitattributes", tmp_path)
+    shutil.copy(paths.NOTEBOOKS / "explore.ipynb", tmp_path / "notebooks")
+    _git(tmp_path, "init", "-q")
+    _git(tmp_path, "config", "user.email", "t@example.org")
+    _git(tmp_path, "config", "user.name", "t")
+    _git(tmp_path, "config", "filter.stewart-notebook.clean", f"{sys.executable} -m stewart.pipeline clean-filter %f")
+    _git(tmp_path, "add", ".")
+    _git(tmp_path, "commit", "-qm", "clean")
+    return tmp_path
+
+
+@pytest.fixture(scope="module")
+def executed():
+    """The explorer notebook run for real by a kernel (once for this module); outputs go to build/."""
+    import os
+
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(paths.NOTEBOOKS / "explore.ipynb", as_version=4)
+    old = os.environ.get("STEWART_OUTPUT_DIR")
+    os.environ["STEWART_OUTPUT_DIR"] = "build/test-filter"
+    try:
+        NotebookClient(nb, kernel_name=pipeline.KERNEL, timeout=600, kernel_manager_class=pipeline.kernel_manager_class(),
+                       resources={"metadata": {"path": str(paths.NOTEBOOKS)}}).execute()
+    finally:
+        os.environ.pop("STEWART_OUTPUT_DIR") if old is None else os.environ.__setitem__("STEWART_OUTPUT_DIR", old)
+    return nb
+
+
+def _lab_save(nb_path, executed, check_text=None):
+    """Save the executed notebook with what JupyterLab adds to a saved file."""
+    import copy
+
+    nb = copy.deepcopy(executed)
+    for k, cell in enumerate(nb.cells):
+        cell.metadata.update(scrolled=True, collapsed=False, trusted=True)
+        if cell.cell_type == "code":
+            cell.execution_count = 40 + k
+            if check_text is not None and pipeline.CHECK in cell.source:
+                cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=check_text)]
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}, "version_major": 2}}
+    nb.metadata["language_info"] = {"name": "python", "version": "3.99.0", "mimetype": "text/x-python"}
+    nb.metadata["kernelspec"]["display_name"] = "Python 3 (ipykernel)"
+    nbformat.write(nb, nb_path)
+    return nb
+
+
+def test_a_notebook_run_and_saved_in_lab_stays_clean(repo, executed):
+    f = repo / "notebooks" / "explore.ipynb"
+    nb = _lab_save(f, executed, check_text="axes drawn: 4\n")  # a session's other number must not land either
+    widget = "application/vnd.jupyter.widget-view+json"
+    assert any(widget in o.get("data", {}) for c in nb.cells for o in c.get("outputs", []))
+    # git status may still list the file (its size changed: git does not filter to compare sizes),
+    # but there is nothing to commit: no diff, and once added, nothing staged and a clean status
+    assert _git(repo, "diff") == ""
+    _git(repo, "add", ".")
+    assert _git(repo, "diff", "--cached", "--stat") == ""
+    assert _git(repo, "status", "--porcelain") == ""
+
+
+def test_recording_is_the_way_checked_numbers_change(repo, executed):
+    f = repo / "notebooks" / "explore.ipynb"
+    _lab_save(f, executed, check_text="axes drawn: 4\n")
+    subprocess.run(["git", "-C", str(repo), "add", "notebooks"], check=True, env={**__import__("os").environ,
+                                                                                  "STEWART_RECORD": "1"})
+    diff = _git(repo, "diff", "--cached")
+    assert "+      \"axes drawn: 4\\n\"" in diff and "-      \"axes drawn: 9\\n\"" in diff
+    # and only that: no image, no count but the fresh run's, no session metadata
+    assert "image/png" not in diff and "3.99.0" not in diff and "scrolled" not in diff
+
+
+def test_every_committed_notebook_is_a_fixed_point_of_the_filter():
+    for f in sorted(paths.NOTEBOOKS.glob("*.ipynb")):
+        out = subprocess.run([sys.executable, "-m", "stewart.pipeline", "clean-filter", str(f.relative_to(paths.ROOT))],
+                             input=f.read_text(), capture_output=True, text=True, check=True, cwd=paths.ROOT).stdout
+        assert out == f.read_text(), f.name
