@@ -9,7 +9,7 @@ export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
 
 .DEFAULT_GOAL := reproduce
-.PHONY: reproduce test unit nbval params bench lab lock strip record clean kernel
+.PHONY: reproduce test unit nbval params bench lab lock strip record clean kernel test-browser report
 
 # The environment is a stamp: rebuilt only when the lock (or the package metadata) changes. uv (pinned
 # with its hash in requirements-bootstrap.txt) installs the hashed lock; a lock file serializes
@@ -28,7 +28,7 @@ test: unit nbval params
 
 # the unit tests, then every docstring example as a doctest
 unit: $(VENV)/.stamp
-	$(PY) -m pytest tests -q
+	$(PY) -m pytest tests -q --ignore=tests/browser
 	$(PY) -m pytest --doctest-modules stewart -q -p no:cacheprovider
 
 # nbval runs the clean source notebooks; their outputs go to build/nbval, never to figures/ or results/
@@ -42,8 +42,9 @@ params: $(VENV)/.stamp
 bench: $(VENV)/.stamp
 	$(PY) -m benchmarks.run
 
+## make lab [PORT=8888]: JupyterLab on 127.0.0.1, token printed, repo-local settings (lab/overrides.json)
 lab: $(VENV)/.stamp
-	$(PY) -m jupyter lab --notebook-dir=notebooks
+	$(PY) -m stewart.lab --port $(or $(PORT),8888)
 
 ## make lock: regenerate environment.lock from pyproject.toml (uv, with hashes)
 lock:
@@ -72,3 +73,13 @@ clean:
 ## make record: execute the source notebooks in place and strip them (records the checked numbers)
 record: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline record $(NOTEBOOKS)
+
+## make test-browser: JupyterLab and the report in headless Chromium (Debian's chromium, chromium-driver)
+test-browser: $(VENV)/.stamp
+	@if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then \
+	    $(PY) -m pytest tests/browser -q -p no:cacheprovider -s; \
+	elif [ "$$STEWART_REQUIRE_BROWSER" = 1 ]; then \
+	    echo "browser tests required, but /usr/bin/chromium or /usr/bin/chromedriver is missing"; exit 1; \
+	else \
+	    echo "browser tests skipped: no chromium here (apt-get install chromium chromium-driver, then make test-browser)"; \
+	fi

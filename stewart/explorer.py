@@ -80,7 +80,7 @@ class Explorer:
             compensate=w.Checkbox(value=knob["compensate"], description="compensate (u1)"),
         )
         self.figure = plotting.detached_figure((10, 7))
-        self.image = w.Image(format="png", layout=w.Layout(width="1000px"))
+        self.image = w.Image(format="png", layout=w.Layout(width="100%", max_width="1000px"))
         self.message = w.HTML(layout=w.Layout(display="none"))
         self.status = w.HTML()
         self.last_seconds = float("nan")

@@ -1,0 +1,99 @@
+"""JupyterLab and the report in headless Chromium (Debian's chromium and chromium-driver, via selenium).
+
+``make test-browser`` runs these. Nothing here downloads a browser: the driver is
+``/usr/bin/chromedriver`` and the browser ``/usr/bin/chromium``. The Lab server serves a copy of the
+notebooks (Lab saves what it runs) and its default runs write under ``build/browser/``; server and
+browser are stopped at the end, also on failure. Screenshots go to ``build/screenshots/``.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from stewart import lab, paths
+
+CHROMIUM = Path(os.environ.get("STEWART_CHROMIUM", "/usr/bin/chromium"))
+CHROMEDRIVER = Path(os.environ.get("STEWART_CHROMEDRIVER", "/usr/bin/chromedriver"))
+SCREENSHOTS = paths.BUILD / "screenshots"
+WORK = paths.BUILD / "browser"
+
+
+def pytest_collection_modifyitems(config, items):
+    if CHROMIUM.exists() and CHROMEDRIVER.exists():
+        return
+    if os.environ.get("STEWART_REQUIRE_BROWSER") == "1":
+        raise pytest.UsageError(f"browser tests required but {CHROMIUM} or {CHROMEDRIVER} is missing")
+    skip = pytest.mark.skip(reason=f"no {CHROMIUM} / {CHROMEDRIVER}")
+    for item in items:
+        item.add_marker(skip)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def screenshots():
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    return SCREENSHOTS
+
+
+@pytest.fixture(scope="session")
+def lab_server():
+    """JupyterLab as ``make lab`` starts it, on a free port with a random token, serving a copy."""
+    shutil.rmtree(WORK, ignore_errors=True)
+    root = WORK / "notebooks"
+    shutil.copytree(paths.NOTEBOOKS, root)
+    argv, env, url = lab.command(port=_free_port(), root=root, python=sys.executable)
+    env = dict(env, STEWART_OUTPUT_DIR=str((WORK / "out").relative_to(paths.ROOT)),
+               JUPYTERLAB_WORKSPACES_DIR=str(WORK / "workspaces"), JUPYTER_RUNTIME_DIR=str(WORK / "runtime"))
+    log = open(WORK / "lab.log", "w")
+    proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    base, token = url.split("/lab?token=")
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=2)
+                break
+            except OSError:
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"JupyterLab did not start: see {WORK / 'lab.log'}")
+                time.sleep(0.3)
+        yield dict(base=base, token=token, root=root, proc=proc)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=20)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            os.killpg(proc.pid, signal.SIGKILL)
+        log.close()
+
+
+@pytest.fixture(scope="session")
+def driver():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = str(CHROMIUM)
+    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--window-size=1400,1000",
+              "--disable-gpu", "--no-first-run", "--disable-extensions"):
+        opts.add_argument(a)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    d = webdriver.Chrome(options=opts, service=Service(executable_path=str(CHROMEDRIVER)))
+    try:
+        yield d
+    finally:
+        d.quit()

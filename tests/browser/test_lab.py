@@ -1,0 +1,201 @@
+"""Every notebook in JupyterLab as a person runs it: Restart Kernel and Run All, then look.
+
+For each notebook: no error on screen, every code cell run, and as many pictures as the notebook
+saves figures (each ``run.savefig`` figure is also shown). For the explorer: moving the L slider
+and the scheme toggle changes the picture's pixels, within 0.5 s (median) of the release.
+"""
+from __future__ import annotations
+
+import io
+import json
+import re
+import statistics
+import time
+import urllib.request
+
+import nbformat
+import pytest
+
+from stewart import paths
+
+NOTEBOOKS = sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb"))
+LATENCY_FILE = paths.BUILD / "browser" / "latency.json"
+
+
+def _expected_figures(name):
+    nb = nbformat.read(paths.NOTEBOOKS / name, as_version=4)
+    return sum(c.source.count("run.savefig(") for c in nb.cells if c.cell_type == "code")
+
+
+def _wait(driver, cond, timeout, what):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.25)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def _kernel_idle(lab, name):
+    with urllib.request.urlopen(f"{lab['base']}/api/sessions?token={lab['token']}", timeout=5) as r:
+        sessions = json.load(r)
+    states = [s["kernel"]["execution_state"] for s in sessions if s["path"].endswith(name)]
+    return states and all(s == "idle" for s in states)
+
+
+def open_notebook(driver, lab, name):
+    from selenium.webdriver.common.by import By
+
+    driver.get(f"{lab['base']}/lab/tree/{name}?reset&token={lab['token']}")  # reset: only this tab open
+    _wait(driver, lambda: driver.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel .jp-Cell"), 60, "the notebook")
+    _wait(driver, lambda: _kernel_idle(lab, name), 60, "the kernel")
+
+
+def restart_and_run_all(driver, lab, name, timeout=600):
+    from selenium.webdriver.common.by import By
+
+    menu = _wait(driver, lambda: [m for m in driver.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
+                                  if m.text.strip() == "Kernel"], 30, "the Kernel menu")
+    menu[0].click()
+    item = _wait(driver, lambda: driver.find_elements(
+        By.CSS_SELECTOR, '.lm-Menu-item[data-command="runmenu:restart-and-run-all"]'), 10, "Restart Kernel and Run All")
+    item[0].click()
+    accept = _wait(driver, lambda: driver.find_elements(By.CSS_SELECTOR, ".jp-Dialog .jp-mod-accept"), 10, "the dialog")
+    accept[0].click()
+    t0 = time.monotonic()
+
+    def done():
+        prompts = [p.text.strip() for p in driver.find_elements(
+            By.CSS_SELECTOR, ".jp-NotebookPanel:not(.lm-mod-hidden) .jp-CodeCell .jp-InputArea-prompt")]
+        return (prompts and all(re.fullmatch(r"\[\d+\]:", p) for p in prompts) and _kernel_idle(lab, name)
+                and prompts)
+    prompts = _wait(driver, done, timeout, f"{name} to run (prompts still [*] or [ ])")
+    return prompts, time.monotonic() - t0
+
+
+def shut_down(lab, name):
+    """Stop the notebook's kernel (the next notebook gets the machine's cores)."""
+    with urllib.request.urlopen(f"{lab['base']}/api/sessions?token={lab['token']}", timeout=5) as r:
+        sessions = json.load(r)
+    for s in sessions:
+        if s["path"].endswith(name):
+            req = urllib.request.Request(f"{lab['base']}/api/sessions/{s['id']}?token={lab['token']}", method="DELETE")
+            urllib.request.urlopen(req, timeout=30).close()
+
+
+def errors_on_screen(driver):
+    from selenium.webdriver.common.by import By
+
+    out = []
+    for el in driver.find_elements(By.CSS_SELECTOR, '.jp-OutputArea-output[data-mime-type="application/vnd.jupyter.stderr"]'):
+        text = el.text
+        if re.search(r"Traceback|Error|Exception", text):
+            out.append(text[:500])
+    return out
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_restart_and_run_all_shows_every_figure_and_no_error(name, lab_server, driver, screenshots):
+    from selenium.webdriver.common.by import By
+
+    open_notebook(driver, lab_server, name)
+    prompts, seconds = restart_and_run_all(driver, lab_server, name)
+    errors = errors_on_screen(driver)
+    images = [i for i in driver.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel:not(.lm-mod-hidden) .jp-OutputArea-output img")]
+    loaded = [i for i in images if driver.execute_script("return arguments[0].complete && arguments[0].naturalWidth", i)]
+    if images:
+        driver.execute_script("arguments[0].scrollIntoView()", images[-1])
+    driver.save_screenshot(str(screenshots / f"lab-{name.removesuffix('.ipynb')}.png"))
+    print(f"{name}: {len(prompts)} cells run in {seconds:.1f} s, {len(loaded)} pictures")
+    shut_down(lab_server, name)
+    assert not errors, errors
+    assert len(loaded) == len(images) == _expected_figures(name)
+
+
+INSTRUMENT = """
+const root = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden) .stewart-explorer');
+const img = root.querySelector('img');
+const status = root.querySelector('.widget-html');
+window.__ex = {released: null, changed: null, statuses: []};
+document.addEventListener('pointerup', () => { window.__ex.released = performance.now(); window.__ex.changed = null; }, true);
+new MutationObserver(() => {
+  img.decode().then(() => { window.__ex.changed = performance.now(); }, () => {});
+}).observe(img, {attributes: true, attributeFilter: ['src']});
+new MutationObserver(() => window.__ex.statuses.push(status.textContent))
+  .observe(status, {subtree: true, childList: true, characterData: true});
+"""
+
+
+def _picture(el):
+    from PIL import Image
+
+    el.parent.execute_script("arguments[0].scrollIntoView({block: 'center'})", el)
+
+    return Image.open(io.BytesIO(el.screenshot_as_png)).convert("RGB")
+
+
+def _changed_fraction(a, b):
+    from PIL import ImageChops
+
+    if a.size != b.size:
+        raise AssertionError(f"the picture changed size: {a.size} -> {b.size}")
+    diff = ImageChops.difference(a, b).convert("L").point(lambda v: 255 if v > 16 else 0)
+    return sum(diff.histogram()[255:]) / (a.size[0] * a.size[1])
+
+
+def _settle(driver):
+    """Wait for the explorer to finish: the picture decoded after the last release, controls enabled."""
+    from selenium.webdriver.common.by import By
+
+    def ready():
+        ex = driver.execute_script("return window.__ex")
+        busy = driver.find_elements(By.CSS_SELECTOR, ".stewart-explorer .stewart-busy")
+        return ex["released"] is not None and ex["changed"] is not None and ex["changed"] > ex["released"] and not busy
+    _wait(driver, ready, 30, "the explorer's new picture")
+    ex = driver.execute_script("return window.__ex")
+    return (ex["changed"] - ex["released"]) / 1000.0
+
+
+def test_the_explorer_redraws_in_place_within_half_a_second(lab_server, driver, screenshots):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    open_notebook(driver, lab_server, "explore.ipynb")
+    restart_and_run_all(driver, lab_server, "explore.ipynb")
+    root = driver.find_element(By.CSS_SELECTOR, ".jp-NotebookPanel:not(.lm-mod-hidden) .stewart-explorer")
+    img = root.find_element(By.CSS_SELECTOR, "img")
+    driver.execute_script("arguments[0].scrollIntoView()", root)
+    _wait(driver, lambda: driver.execute_script("return arguments[0].naturalWidth", img), 20, "the picture")
+    driver.execute_script(INSTRUMENT)
+    before = _picture(img)
+    handles = root.find_elements(By.CSS_SELECTOR, ".noUi-handle")
+    L_handle, wind_handle = handles[0], handles[2]  # sliders: L, dt | wind, noise
+    latencies = []
+    for k in range(6):
+        ActionChains(driver).click_and_hold(L_handle).move_by_offset(35 if k % 2 == 0 else -20, 0).release().perform()
+        latencies.append(_settle(driver))
+    after_L = _picture(img)
+    implicit = [b for b in root.find_elements(By.CSS_SELECTOR, ".widget-toggle-buttons button") if b.text == "implicit"]
+    ActionChains(driver).click(implicit[0]).perform()
+    latencies.append(_settle(driver))
+    after_scheme = _picture(img)
+    img.screenshot(str(screenshots / "explore-moved.png"))
+    statuses = driver.execute_script("return window.__ex.statuses")
+    # a wind ten times Section VI's diverges: a short message in place of the picture
+    ActionChains(driver).click_and_hold(wind_handle).move_by_offset(600, 0).release().perform()
+    err = _wait(driver, lambda: [e for e in root.find_elements(By.CSS_SELECTOR, ".stewart-error") if e.is_displayed()],
+                30, "the divergence message")
+    driver.save_screenshot(str(screenshots / "explore-diverged.png"))
+    median = statistics.median(latencies)
+    LATENCY_FILE.parent.mkdir(parents=True, exist_ok=True)
+    LATENCY_FILE.write_text(json.dumps({"latencies_s": latencies, "median_s": median}, indent=1))
+    print(f"explorer: slider/toggle release -> new picture: median {median:.3f} s, "
+          f"all {[round(x, 3) for x in latencies]}; L moves changed {_changed_fraction(before, after_L):.1%} "
+          f"of the pixels, the scheme {_changed_fraction(after_L, after_scheme):.1%}")
+    shut_down(lab_server, "explore.ipynb")
+    assert _changed_fraction(before, after_L) > 0.005 and _changed_fraction(after_L, after_scheme) > 0.002
+    assert any("computing" in s for s in statuses), statuses
+    assert "simulation diverged" in err[0].text and not img.is_displayed()
+    assert len(root.find_elements(By.CSS_SELECTOR, "img")) == 1  # replaced in place, never stacked
+    assert median <= 0.5, latencies
