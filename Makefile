@@ -39,6 +39,10 @@ nbval: $(VENV)/.stamp
 params: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline params $(NOTEBOOKS)
 
+## make report: build/report/index.html, offline (runs make reproduce first when its outputs are missing or stale)
+report: $(VENV)/.stamp
+	$(PY) -m stewart.report
+
 bench: $(VENV)/.stamp
 	$(PY) -m benchmarks.run
 

@@ -182,8 +182,7 @@ def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
     saved_stage = os.environ.get("STEWART_STAGE_DIR")
     os.environ["STEWART_STAGE_DIR"] = str(stage)  # every kernel inherits it
 
-    def one(nb):
-        src = Path(nb).resolve()
+    def one(src):
         return src, execute(src, stage / "executed" / src.name,
                             failed=paths.BUILD / "notebooks" / f"{src.stem}.failed.ipynb")
 
@@ -191,7 +190,8 @@ def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
     previous = {sig: signal.signal(sig, _on_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     pool = cf.ThreadPoolExecutor(max_workers=jobs)
     try:
-        futures = {pool.submit(one, nb): nb for nb in notebooks}
+        # resolved here, not in the threads: papermill changes the process's directory while it runs one
+        futures = {pool.submit(one, Path(nb).resolve()): nb for nb in notebooks}
         for f in cf.as_completed(futures):
             src, seconds = f.result()
             times[src.stem] = seconds

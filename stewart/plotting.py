@@ -7,6 +7,9 @@ module changes no global setting. This is the only module that imports matplotli
 """
 from __future__ import annotations
 
+import contextlib
+
+import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -30,9 +33,23 @@ STYLE = {
 }
 
 
+@contextlib.contextmanager
 def style():
-    """Context manager applying :data:`STYLE` (``matplotlib.style.context``)."""
-    return plt.style.context(STYLE)
+    """Context manager applying :data:`STYLE` (``matplotlib.style.context``).
+
+    Interactive mode is carried out of the context: a kernel's inline backend turns it on when it
+    is first activated (at the first figure), and restoring it with the other rcParams would mean
+    that no later figure is shown, only the first one.
+    """
+    interactive = matplotlib.is_interactive()
+    try:
+        with plt.style.context(STYLE):
+            try:
+                yield
+            finally:
+                interactive = matplotlib.is_interactive()
+    finally:
+        matplotlib.interactive(interactive)
 
 
 def detached_figure(figsize) -> "matplotlib.figure.Figure":

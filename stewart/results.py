@@ -160,18 +160,19 @@ class Run:
     def figure_path(self, name: str, ext: str) -> Path:
         return self.staging / "figures" / f"{name}.{ext}"
 
-    def savefig(self, fig, name: str) -> list[Path]:
-        """Save ``fig`` as ``<name>.png`` and ``.pdf`` (fixed style and metadata) into the staging."""
+    def savefig(self, fig, name: str) -> None:
+        """Save ``fig`` as ``<name>.png`` and ``.pdf`` (fixed style and metadata) into the staging.
+
+        Returns nothing, so that a notebook cell ending with it shows the figure and no paths;
+        :meth:`figure_path` names the files.
+        """
         from . import plotting
 
-        out = []
         for ext in ("png", "pdf"):
             f = self.figure_path(name, ext)
             f.parent.mkdir(parents=True, exist_ok=True)
             with plotting.style():
                 fig.savefig(f, format=ext, metadata=FIGURE_METADATA[ext])
-            out.append(f)
-        return out
 
     def write(self, data: dict, claims=(), errata=()) -> Path:
         """Stage ``results/<notebook>.json``: every number, the claims for the summary, the errata."""
@@ -225,12 +226,6 @@ def read_results(notebook: str, root: Path = paths.ROOT) -> dict:
     return json.loads((root / "results" / f"{notebook}.json").read_text())
 
 
-def _fmt(v) -> str:
-    if isinstance(v, str):
-        return v
-    return f"{v:.4g}"
-
-
 def summary_table(results: list[dict]) -> str:
     """Markdown table: one row per claim of every notebook's results.
 
@@ -239,13 +234,8 @@ def summary_table(results: list[dict]) -> str:
     results : list of dict
         Results files' contents.
     """
-    lines = ["| notebook | claim | paper | reproduced | unit | verdict |",
-             "|---|---|---|---|---|---|"]
-    for res in results:
-        for c in res.get("claims", []):
-            lines.append(f"| {res['notebook']} | {c['claim']} | {_fmt(c['paper'])} | "
-                         f"{_fmt(c['reproduced'])} | {c['unit']} | {c['verdict']} |")
-    return "\n".join(lines) + "\n"
+    rows = [dict(c, notebook=res["notebook"]) for res in results for c in res.get("claims", [])]
+    return markdown_table(rows, ["notebook", "claim", "paper", "reproduced", "unit", "verdict"]) + "\n"
 
 
 def write_summary(root: Path = paths.ROOT) -> Path:
@@ -282,7 +272,7 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: i
     def cell(v):
         if isinstance(v, float):
             return f"{v:.{digits}g}"
-        return str(v).replace("|", "/")
+        return str(v).replace("|", "\\|")  # GFM's escaped pipe: |x0| stays |x0|, in a cell
 
     out = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     out += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]

@@ -1,0 +1,281 @@
+"""``make report``: the reproduction as a set of HTML pages that open from disk, with no network.
+
+``build/report/index.html`` holds the paper-vs-reproduction table and the errata (from
+``results/summary.md``), every figure with a one-line caption linking to its notebook's page, the
+environment (Python, key packages, the lock's sha256, the CPU) and when and how long each notebook
+ran. Each executed notebook (``build/notebooks/``, written by ``make reproduce``) becomes one page
+with its figures embedded. Pages are nbconvert's JupyterLab template with its scripts removed
+(``stewart/templates/report``); the math is converted to MathML by latex2mathml, which browsers
+render natively, so there is no MathJax to fetch. When an executed notebook or its results are
+missing or older than the source notebook, ``make reproduce`` runs first.
+
+The report is built in a staging directory and moved into place whole: a failed build leaves the
+previous report as it was.
+"""
+from __future__ import annotations
+
+import datetime
+import hashlib
+import html
+import json
+import os
+import platform
+import re
+import shutil
+import sys
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+
+from . import paths
+
+__all__ = ["notebook_sources", "stale", "math_to_mathml", "figures_of", "build", "main"]
+
+TEMPLATES = Path(__file__).parent / "templates"
+OUT = paths.BUILD / "report"
+EXECUTED = paths.BUILD / "notebooks"
+PACKAGES = ("numpy", "scipy", "sympy", "numba", "matplotlib", "jupyterlab", "nbconvert", "papermill", "nbval",
+            "ipywidgets", "latex2mathml", "selenium")
+WIDGET = "application/vnd.jupyter.widget-view+json"
+
+
+def notebook_sources(root: Path = paths.ROOT) -> list[Path]:
+    """The notebooks ``make reproduce`` runs, in its order: ``NN_*.ipynb`` by name, then ``explore``.
+
+    Parameters
+    ----------
+    root : Path
+        The repository.
+    """
+    nbs = sorted((root / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    explore = root / "notebooks" / "explore.ipynb"
+    return nbs + ([explore] if explore.exists() else [])
+
+
+def stale(root: Path = paths.ROOT) -> list[str]:
+    """Notebooks whose executed copy or results file is missing or older than the source notebook.
+
+    Parameters
+    ----------
+    root : Path
+        The repository.
+    """
+    out = []
+    for src in notebook_sources(root):
+        made = [root / "build" / "notebooks" / src.name, root / "results" / f"{src.stem}.json"]
+        if any(not f.exists() or f.stat().st_mtime < src.stat().st_mtime for f in made):
+            out.append(src.stem)
+    return out
+
+
+_MATH = re.compile(r"(`+)(.+?)\1|\$\$(.+?)\$\$|\$(.+?)\$", re.S)
+
+
+def math_to_mathml(text: str) -> str:
+    """Replace ``$...$`` and ``$$...$$`` in markdown by MathML; code spans are left alone.
+
+    Parameters
+    ----------
+    text : str
+        Markdown.
+
+    Examples
+    --------
+    >>> math_to_mathml("gain $L$ and `$x$`")[:52]
+    'gain <math xmlns="http://www.w3.org/1998/Math/MathML'
+    >>> math_to_mathml("gain $L$ and `$x$`")[-7:]
+    ' `$x$`'
+    """
+    from latex2mathml.converter import convert
+
+    def sub(m):
+        if m.group(1):
+            return m.group(0)
+        display = m.group(3) is not None
+        tex = m.group(3) if display else m.group(4)
+        mathml = convert(tex.strip(), display="block" if display else "inline")
+        return mathml.replace("\n", " ")
+    return _MATH.sub(sub, text)
+
+
+def figures_of(nb) -> list[tuple[str, str]]:
+    """``(figure name, caption)`` for each ``run.savefig(fig, "name")`` of a notebook, in order.
+
+    The caption is the notebook's title and the heading of the section that draws the figure.
+
+    Parameters
+    ----------
+    nb : nbformat.NotebookNode
+        The source notebook.
+    """
+    title, section, out = "", "", []
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            for line in cell.source.splitlines():
+                if line.startswith("# ") and not title:
+                    title = line[2:].strip()
+                elif line.startswith("#"):
+                    section = line.lstrip("#").strip()
+        elif cell.cell_type == "code":
+            for name in re.findall(r"savefig\([^,]+,\s*\"([^\"]+)\"\)", cell.source):
+                out.append((name, f"{title}" + (f": {section}" if section else "")))
+    return out
+
+
+def _prepare(nb) -> None:
+    """Math to MathML; the saved figures shown where they are saved; a widget becomes a note.
+
+    Batch runs draw with Agg (no inline pictures), so a cell calling ``run.savefig(fig, "name")``
+    gets ``figures/name.png``, the very file the reproduction wrote, as its picture.
+    """
+    import base64
+
+    import nbformat
+
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            cell.source = math_to_mathml(cell.source)
+            continue
+        shown = any("image/png" in o.get("data", {}) for o in cell.get("outputs", []))
+        for name in ([] if shown else re.findall(r"savefig\([^,]+,\s*\"([^\"]+)\"\)", cell.source)):
+            png = base64.b64encode((paths.FIGURES / f"{name}.png").read_bytes()).decode()
+            cell.outputs.append(nbformat.v4.new_output("display_data", data={"image/png": png, "text/plain": name}))
+        for o in cell.get("outputs", []):
+            data = o.get("data", {})
+            if WIDGET in data:
+                o["data"] = {"text/markdown": "*An interactive widget: run this notebook in JupyterLab "
+                                              "(`make lab`) to use it.*"}
+            elif "text/markdown" in data:
+                data["text/markdown"] = math_to_mathml(data["text/markdown"])
+    nb.metadata.pop("widgets", None)
+
+
+def _exporter():
+    from nbconvert import HTMLExporter
+
+    return HTMLExporter(template_name="report", extra_template_basedirs=[str(TEMPLATES)])
+
+
+def _environment() -> list[tuple[str, str]]:
+    lock = paths.ROOT / "environment.lock"
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    rows = [("Python", sys.version.split()[0]), ("platform", platform.platform()),
+            ("CPU", f"{cpu}, {os.cpu_count()} cores"),
+            ("environment.lock sha256", hashlib.sha256(lock.read_bytes()).hexdigest())]
+    for p in PACKAGES:
+        try:
+            rows.append((p, metadata.version(p)))
+        except metadata.PackageNotFoundError:
+            rows.append((p, "not installed"))
+    return rows
+
+
+def _table(rows, header) -> str:
+    esc = lambda v: str(v).replace("|", "\\|")  # noqa: E731
+    return "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+                     + ["| " + " | ".join(esc(v) for v in r) + " |" for r in rows])
+
+
+def _index(sources, timings: dict):
+    import nbformat
+
+    md = nbformat.v4.new_markdown_cell
+    summary = (paths.RESULTS / "summary.md").read_text().split("\n", 1)[1]  # drop its own title
+    cells = [md("# Position stabilization of a Stewart platform: the reproduction\n\n"
+                "An executable reproduction of *Position Stabilization of a Stewart Platform: High-Order "
+                "Sliding Mode Observers Based Approach*. Built by `make report` from the outputs of "
+                f"`make reproduce` (run {timings.get('date', 'at an unknown time')}); this page built "
+                f"{datetime.datetime.now().isoformat(timespec='seconds')}. Times are normalized "
+                "($\\tilde\\tau = t\\sqrt{g/h_0}$) unless they say seconds.\n\n"
+                "Notebooks: " + " · ".join(f"[{s.stem}]({s.stem}.html)" for s in sources))]
+    cells.append(md("## Paper vs reproduction\n" + summary))
+    figs = ["## Figures\n"]
+    for src in sources:
+        for name, caption in figures_of(nbformat.read(src, as_version=4)):
+            figs.append(f'<figure class="stewart-figure" id="{name}"><a href="{src.stem}.html">'
+                        f'<img src="figures/{name}.png" alt="{html.escape(name)}"></a>'
+                        f'<figcaption><b>{html.escape(name)}</b> ({html.escape(caption)}): '
+                        f'<a href="{src.stem}.html">notebook {src.stem}</a></figcaption></figure>\n')
+    cells.append(md("\n".join(figs)))
+    walls = timings.get("wall_seconds", {})
+    cells.append(md("## When and how long\n\n" + _table(
+        [(f"[{s.stem}]({s.stem}.html)", f"{walls[s.stem]:.1f}" if s.stem in walls else "n/a") for s in sources],
+        ["notebook", "wall time of its last `make reproduce` run [s]"])
+        + f"\n\n`make reproduce` ran {timings.get('jobs', '?')} notebooks at a time."))
+    cells.append(md("## Environment\n\n" + _table(_environment(), ["what", "version"])))
+    nb = nbformat.v4.new_notebook(cells=cells)
+    nb.metadata["title"] = "Stewart platform HOSM observers: reproduction report"
+    return nb
+
+
+def build(out: Path = OUT) -> Path:
+    """Write the report into ``out`` (whole, or not at all); returns the index page.
+
+    Parameters
+    ----------
+    out : Path
+        Where the report goes (``build/report``).
+    """
+    import nbformat
+
+    sources = notebook_sources()
+    missing = [s.stem for s in sources if not (EXECUTED / s.name).exists()]
+    if missing:
+        raise FileNotFoundError(f"no executed copy of {', '.join(missing)} in {EXECUTED}: run make reproduce")
+    timings_file = paths.RESULTS / "timings.json"
+    timings = json.loads(timings_file.read_text()) if timings_file.exists() else {}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
+    try:
+        exporter = _exporter()
+        (stage / "figures").mkdir()
+        for src in sources:
+            nb = nbformat.read(EXECUTED / src.name, as_version=4)
+            _prepare(nb)
+            body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": src.stem},
+                                                                 "stewart_notebook": src.stem})
+            (stage / f"{src.stem}.html").write_text(body)
+            for name, _caption in figures_of(nbformat.read(src, as_version=4)):
+                shutil.copy2(paths.FIGURES / f"{name}.png", stage / "figures" / f"{name}.png")
+        index = _index(sources, timings)
+        _prepare(index)
+        body, _ = exporter.from_notebook_node(index, resources={"metadata": {"name": "index"}})
+        (stage / "index.html").write_text(body)
+        old = out.with_name(f".{out.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        if out.exists():
+            out.rename(old)
+        stage.rename(out)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return out / "index.html"
+
+
+def main(argv=None) -> int:
+    t0 = time.perf_counter()
+    todo = stale()
+    if todo:
+        from . import pipeline
+
+        print(f"report: {', '.join(todo)} not reproduced or older than its notebook: running make reproduce first",
+              flush=True)
+        rc = pipeline.reproduce([str(s) for s in notebook_sources()])
+        if rc:
+            return rc
+    index = build()
+    size = sum(f.stat().st_size for f in index.parent.rglob("*") if f.is_file())
+    print(f"report: {index.relative_to(paths.ROOT)} ({len(list(index.parent.glob('*.html')))} pages, "
+          f"{size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
