@@ -23,8 +23,8 @@ kernel: $(VENV)/.stamp
 reproduce: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline reproduce $(NOTEBOOKS)
 
-## make test: unit tests, notebooks under nbval, then one non-default papermill run of each
-test: unit nbval params
+## make test: unit tests, notebooks under nbval, one non-default papermill run of each, the browser tests
+test: unit nbval params test-browser
 
 # the unit tests, then every docstring example as a doctest
 unit: $(VENV)/.stamp
@@ -78,10 +78,11 @@ clean:
 record: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline record $(NOTEBOOKS)
 
-## make test-browser: JupyterLab and the report in headless Chromium (Debian's chromium, chromium-driver)
+## make test-browser: JupyterLab and the report in headless Chromium (Debian's chromium, chromium-driver);
+## screenshots in build/screenshots/. Builds the report first (make report).
 test-browser: $(VENV)/.stamp
 	@if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then \
-	    $(PY) -m pytest tests/browser -q -p no:cacheprovider -s; \
+	    $(PY) -m stewart.report && $(PY) -m pytest tests/browser -q -p no:cacheprovider -s; \
 	elif [ "$$STEWART_REQUIRE_BROWSER" = 1 ]; then \
 	    echo "browser tests required, but /usr/bin/chromium or /usr/bin/chromedriver is missing"; exit 1; \
 	else \

@@ -84,15 +84,54 @@ def shut_down(lab, name):
             urllib.request.urlopen(req, timeout=30).close()
 
 
-def errors_on_screen(driver):
+VISIBLE = """
+const panel = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden)');
+const out = {images: [], errors: []};
+for (const cell of panel.querySelectorAll('.jp-Cell')) {
+  const key = cell.getAttribute('data-windowed-list-index');
+  cell.querySelectorAll('.jp-OutputArea-output img').forEach((img, k) =>
+    out.images.push([key + ':' + k, img.complete ? img.naturalWidth : 0]));
+  cell.querySelectorAll('.jp-OutputArea-output[data-mime-type="application/vnd.jupyter.stderr"]').forEach(e => {
+    if (/Traceback|Error|Exception/.test(e.textContent)) out.errors.push(e.textContent.slice(0, 500)); });
+}
+return out;
+"""
+
+
+def scroll_through(driver, shot):
+    """Scroll the notebook top to bottom as a person would (Lab renders only the cells in view).
+
+    Returns the error outputs seen and ``{cell:image: natural width}`` of every picture; saves
+    a screenshot at each figure-bearing screen (``<shot>-N.png``) .
+    """
     from selenium.webdriver.common.by import By
 
-    out = []
-    for el in driver.find_elements(By.CSS_SELECTOR, '.jp-OutputArea-output[data-mime-type="application/vnd.jupyter.stderr"]'):
-        text = el.text
-        if re.search(r"Traceback|Error|Exception", text):
-            out.append(text[:500])
-    return out
+    outer = driver.execute_script("""
+      const panel = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden)');
+      let best = null;
+      for (const el of panel.querySelectorAll('*')) {
+        const oy = getComputedStyle(el).overflowY;
+        if ((oy === 'auto' || oy === 'scroll') && el.scrollHeight - el.clientHeight > 10 &&
+            (!best || el.scrollHeight > best.scrollHeight)) best = el;
+      }
+      return best;""")  # the notebook's scroll container, whichever element Lab makes it
+    assert outer is not None, "no scrollable notebook area"
+    driver.execute_script("arguments[0].scrollTop = 0", outer)
+    images, errors, n = {}, [], 0
+    while True:
+        time.sleep(0.4)  # let the cells now in view render and their images decode
+        seen = driver.execute_script(VISIBLE)
+        new = [k for k, w in seen["images"] if w > 0 and images.get(k, 0) == 0]
+        for k, w in seen["images"]:
+            images[k] = max(w, images.get(k, 0))
+        errors += [e for e in seen["errors"] if e not in errors]
+        if new:
+            n += 1
+            driver.save_screenshot(f"{shot}-{n}.png")
+        moved = driver.execute_script("const o = arguments[0], t = o.scrollTop; o.scrollTop += 0.7 * o.clientHeight;"
+                                      " return o.scrollTop > t", outer)
+        if not moved:
+            return errors, images
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
@@ -101,16 +140,12 @@ def test_restart_and_run_all_shows_every_figure_and_no_error(name, lab_server, d
 
     open_notebook(driver, lab_server, name)
     prompts, seconds = restart_and_run_all(driver, lab_server, name)
-    errors = errors_on_screen(driver)
-    images = [i for i in driver.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel:not(.lm-mod-hidden) .jp-OutputArea-output img")]
-    loaded = [i for i in images if driver.execute_script("return arguments[0].complete && arguments[0].naturalWidth", i)]
-    if images:
-        driver.execute_script("arguments[0].scrollIntoView()", images[-1])
-    driver.save_screenshot(str(screenshots / f"lab-{name.removesuffix('.ipynb')}.png"))
+    errors, images = scroll_through(driver, screenshots / f"lab-{name.removesuffix('.ipynb')}")
+    loaded = [k for k, width in images.items() if width > 0]
     print(f"{name}: {len(prompts)} cells run in {seconds:.1f} s, {len(loaded)} pictures")
     shut_down(lab_server, name)
     assert not errors, errors
-    assert len(loaded) == len(images) == _expected_figures(name)
+    assert len(loaded) == len(images) == _expected_figures(name), images
 
 
 INSTRUMENT = """
