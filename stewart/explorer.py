@@ -127,7 +127,7 @@ class Explorer:
         plotting.explore_figure(traj, self.figure)
         self.image.value = plotting.png_bytes(self.figure, dpi=self.dpi)
         # the first picture fixed the layout; keeping it spares each redraw the constrained-layout pass
-        self.figure.set_layout_engine("none")
+        self.figure.set_layout_engine(None)  # None, not "none": a placeholder engine costs a second draw per picture
         self.message.layout.display = "none"
         self.image.layout.display = None
         self.last_seconds = time.perf_counter() - t0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 
 import matplotlib
+import matplotlib.ticker
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -400,6 +401,9 @@ def explore_figure(traj, fig=None):
             axes[2, j].set_xlabel("normalized time tau")
         for row in range(3):
             axes[row, 0].legend(fontsize=7)
+        for ax in axes[0]:
+            # plain "1e-05" labels: mathtext would be parsed anew for every new decade, at every redraw
+            ax.yaxis.set_major_formatter(matplotlib.ticker.LogFormatter(labelOnlyBase=True))
         fig.set_layout_engine("constrained")
         fig._stewart_lines = lines
         return fig
