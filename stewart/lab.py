@@ -66,6 +66,13 @@ def command(*, port: int = 8888, root: Path = paths.NOTEBOOKS, token: str | None
 
 
 def main(argv=None) -> int:
+    """``python -m stewart.lab``: print the URL and become JupyterLab (the process is replaced).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        ``--port N`` (default ``$PORT`` or 8888), ``--root DIR``, ``--token T``; ``sys.argv`` by default.
+    """
     ap = argparse.ArgumentParser(description="this project's JupyterLab")
     ap.add_argument("--port", type=int, default=int(os.environ.get("PORT") or 8888))
     ap.add_argument("--root", type=Path, default=paths.NOTEBOOKS)

@@ -82,10 +82,8 @@ def math_to_mathml(text: str) -> str:
 
     Examples
     --------
-    >>> math_to_mathml("gain $L$ and `$x$`")[:52]
-    'gain <math xmlns="http://www.w3.org/1998/Math/MathML'
-    >>> math_to_mathml("gain $L$ and `$x$`")[-7:]
-    ' `$x$`'
+    >>> math_to_mathml("gain $L$ and `$x$`")
+    'gain <math xmlns="http://www.w3.org/1998/Math/MathML" display="inline"><mrow><mi>L</mi></mrow></math> and `$x$`'
     """
     from latex2mathml.converter import convert
 
@@ -260,6 +258,13 @@ def build(out: Path = OUT) -> Path:
 
 
 def main(argv=None) -> int:
+    """``python -m stewart.report``: reproduce what is stale, build the report, print its size and time.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Unused (no options); for symmetry with the other entry points.
+    """
     t0 = time.perf_counter()
     todo = stale()
     if todo:

@@ -101,8 +101,8 @@ return out;
 def scroll_through(driver, shot):
     """Scroll the notebook top to bottom as a person would (Lab renders only the cells in view).
 
-    Returns the error outputs seen and ``{cell:image: natural width}`` of every picture; saves
-    a screenshot at each figure-bearing screen (``<shot>-N.png``) .
+    Returns the error outputs seen and ``{cell:image: natural width}`` of every picture, and saves
+    a screenshot of each picture in the middle of the screen (``<shot>-N.png``).
     """
     from selenium.webdriver.common.by import By
 
@@ -117,21 +117,28 @@ def scroll_through(driver, shot):
       return best;""")  # the notebook's scroll container, whichever element Lab makes it
     assert outer is not None, "no scrollable notebook area"
     driver.execute_script("arguments[0].scrollTop = 0", outer)
-    images, errors, n = {}, [], 0
+    images, errors = {}, []
     while True:
         time.sleep(0.4)  # let the cells now in view render and their images decode
         seen = driver.execute_script(VISIBLE)
-        new = [k for k, w in seen["images"] if w > 0 and images.get(k, 0) == 0]
         for k, w in seen["images"]:
             images[k] = max(w, images.get(k, 0))
         errors += [e for e in seen["errors"] if e not in errors]
-        if new:
-            n += 1
-            driver.save_screenshot(f"{shot}-{n}.png")
         moved = driver.execute_script("const o = arguments[0], t = o.scrollTop; o.scrollTop += 0.7 * o.clientHeight;"
                                       " return o.scrollTop > t", outer)
         if not moved:
-            return errors, images
+            break
+    # then each picture in the middle of the screen, as a person looks at it (and a screenshot of it)
+    for n, key in enumerate(sorted(images, key=lambda k: tuple(map(int, k.split(":")))), 1):
+        cell, k = key.split(":")
+        width = driver.execute_script(
+            "const img = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden) "
+            "[data-windowed-list-index=\"' + arguments[0] + '\"]').querySelectorAll('.jp-OutputArea-output img')[arguments[1]];"
+            "img.scrollIntoView({block: 'center'}); return img.complete ? img.naturalWidth : 0", cell, int(k))
+        time.sleep(0.3)
+        images[key] = min(images[key], width)
+        driver.save_screenshot(f"{shot}-{n}.png")
+    return errors, images
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
