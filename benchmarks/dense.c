@@ -1,7 +1,9 @@
 /* C loop of the same closed loop with every matrix dense: what the derived (coupled) model needs in
  * general. The same algorithm as stewart.kernels.closed_loop (explicit Euler, compensated,
  * third-order feedback, rotation wind, FreeBSD cube root), no pow; A (6x6), B (6x3), Gw (6x2),
- * Gwx (2x6x6), K (3x6), Bp (3x3) as full row-major arrays. Records as fast_paper.c. */
+ * Gwx (2x6x6), K (3x6), Bp (3x3) as full row-major arrays. Records as fast_paper.c.
+ * The cube root, the observers' update and the recording are written out again in fast_paper.c on
+ * purpose: each baseline is one self-contained file, so that a reader can check it whole. */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>

@@ -3,7 +3,9 @@
  * by rotation and recomputed every 4096 steps, the FreeBSD cube root), with eq. (31)'s structure
  * written out: decoupled channels, five gains, three wind terms. No pow, no zero products.
  * Records every `every`-th step into nine caller-provided row-major arrays (none when every = 0).
- * Built by benchmarks/run.py with gcc at -O2 -march=native and -O3 -march=native. */
+ * Built by benchmarks/run.py with gcc at -O2 -march=native and -O3 -march=native.
+ * dense.c repeats the cube root, the observers' update and the recording on purpose: each baseline
+ * is one self-contained file, so that a reader can check it whole. */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>

@@ -25,6 +25,18 @@ __all__ = ["real", "positive", "nonnegative", "in_range", "integer", "boolean", 
            "interval", "each", "optional"]
 
 
+# Each check's docstring repeats the same two Parameters entries (name, value): numpydoc, help() and
+# tests/test_docstrings.py read each function's own docstring, so the repetition is deliberate.
+
+
+def _finite(name, value, ok, what: str) -> float:
+    _type_real(name, value)
+    v = float(value)
+    if not (math.isfinite(v) and ok(v)):
+        raise ValueError(f"{name} must be a finite number{what}, got {_show(value)}")
+    return v
+
+
 def _show(value) -> str:
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
@@ -40,11 +52,7 @@ def real(name: str, value) -> float:
     value : object
         What was given.
     """
-    _type_real(name, value)
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be a finite number, got {_show(value)}")
-    return v
+    return _finite(name, value, math.isfinite, "")
 
 
 def positive(name: str, value) -> float:
@@ -57,11 +65,7 @@ def positive(name: str, value) -> float:
     value : object
         What was given.
     """
-    _type_real(name, value)
-    v = float(value)
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {_show(value)}")
-    return v
+    return _finite(name, value, lambda v: v > 0, " > 0")
 
 
 def nonnegative(name: str, value) -> float:
@@ -74,11 +78,7 @@ def nonnegative(name: str, value) -> float:
     value : object
         What was given.
     """
-    _type_real(name, value)
-    v = float(value)
-    if not (math.isfinite(v) and v >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {_show(value)}")
-    return v
+    return _finite(name, value, lambda v: v >= 0, " >= 0")
 
 
 def in_range(name: str, value, low: float, high: float, *, closed: tuple[bool, bool] = (False, False)) -> float:

@@ -140,13 +140,8 @@ def wind_potential(t, *, v0: float, w0: float, seed: int = 0, n_modes: int = 4) 
 
     Parameters
     ----------
-    t : array_like
-        Normalized times.
-    v0, w0 : float
-        Bounds |v_i| <= v0, |w_i| <= w0.
-    seed : int
-    n_modes : int
-        Sinusoids per axis.
+    t, v0, w0, seed, n_modes
+        As in :func:`wind_in_V`: times, the bounds |v_i| <= v0 and |w_i| <= w0, the seed, sinusoids per axis.
     """
     v0 = check.positive("v0", v0)
     w0 = check.positive("w0", w0)

@@ -6,17 +6,18 @@ follows from the paper's own statements or from this project's derivation, and h
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from .parameters import PlatformParameters
+from .results import Record
 
 __all__ = ["Erratum", "model_errata", "observer_errata", "control_errata", "radii_inference"]
 
 
 @dataclass(frozen=True)
-class Erratum:
+class Erratum(Record):
     """One disagreement: ``where`` (equation), ``printed``, ``correct`` (or derived), ``note``.
 
     Parameters
@@ -35,9 +36,6 @@ class Erratum:
     printed: str
     correct: str
     note: str
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def radii_inference(params: PlatformParameters | None = None) -> list[dict]:

@@ -387,12 +387,8 @@ def differentiate_implicit(y, dt, k, W, out):
 
     Parameters
     ----------
-    y : ndarray (m,)
-        Samples.
-    dt : float
-        Sampling step.
-    k : ndarray (n + 1,)
-        Error-driven gains.
+    y, dt, k
+        Samples (m,), sampling step and error-driven gains (n + 1,), as in :func:`differentiate_explicit`.
     W : ndarray (n + 1, n + 1)
         Correction shapes, chain "exact".
     out : ndarray (m, n + 1)
@@ -945,6 +941,8 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
 plant = linear_plant
 
 
+# Two entry points of the same shape: the lane count must be a literal for Numba to unroll and
+# vectorize the lane loops, so each count gets its own compiled function.
 @numba.njit(nogil=True, **_JIT)
 def run_linear(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
     """:func:`closed_loop` of one run on the linear plant (what :func:`~stewart.simulation.simulate` calls).

@@ -64,6 +64,8 @@ def _simulation_knobs(model_name, T, dt, L, x0, window):
     return out
 
 
+# The functions below share a shape (a docstring naming the notebook's knobs, the shared simulation
+# knobs, then the notebook's own): one function per notebook keeps each first cell a single call.
 def observation(*, model_name, T, dt, L, x0, tol, window, t_zoom, p) -> dict:
     """Knobs of 01_observation.
 

@@ -147,6 +147,8 @@ def check_writable(directory: Path) -> Path:
     return directory
 
 
+# summary_file and incomplete_file have the same shape (one file under <root>/results): kept as two
+# named functions so that every caller says which file it means.
 def summary_file(root: Path = ROOT) -> Path:
     """``<root>/results/summary.md``.
 

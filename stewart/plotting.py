@@ -236,6 +236,7 @@ def fig5_compensation(runs: dict):
     return fig
 
 
+# The figure functions share a shape (styled, a numpydoc docstring, draw, return the figure) by design.
 @_styled
 def error_vs_dt(points, theory):
     """Log-log steady errors against dt per scheme, with reference slopes, and chattering.

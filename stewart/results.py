@@ -14,8 +14,16 @@ import numpy as np
 
 from . import paths
 
-__all__ = ["Claim", "Run", "start", "atomic_write", "results_json", "read_results", "summary_table", "write_summary",
+__all__ = ["Record", "Claim", "Run", "start", "atomic_write", "results_json", "read_results", "summary_table", "write_summary",
            "markdown_table", "FIGURE_METADATA", "CheckFailed", "require"]
+
+
+class Record:
+    """Mixin of the package's result dataclasses: ``as_dict()`` is :func:`dataclasses.asdict`."""
+
+    def as_dict(self) -> dict:
+        """The fields, recursively, as plain dicts and lists (for results files and tables)."""
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)

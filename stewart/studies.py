@@ -14,6 +14,7 @@ import numpy as np
 
 from . import _validate as check
 from . import metrics
+from .results import Record
 from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potential
 from .model import by_name
 from .simulation import X0_PAPER, simulate
@@ -25,7 +26,7 @@ __all__ = ["ERRORS", "LABELS", "THEORY", "Errors", "Chattering", "ErrorPoint", "
 
 
 @dataclass(frozen=True)
-class Errors:
+class Errors(Record):
     """Steady errors of one run: max over the window and the channels.
 
     Attributes
@@ -64,7 +65,7 @@ THEORY = {
 
 
 @dataclass(frozen=True)
-class Chattering:
+class Chattering(Record):
     """Chattering amplitude of each estimate over the window (:func:`metrics.chattering_amplitude`).
 
     Attributes
@@ -79,7 +80,7 @@ class Chattering:
 
 
 @dataclass(frozen=True)
-class ErrorPoint:
+class ErrorPoint(Record):
     """One closed-loop run of :func:`error_point`.
 
     Attributes
@@ -109,9 +110,6 @@ class ErrorPoint:
     final_deviation: float
     f_plus: list
     max_gdot: float
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def _slowest(ct) -> float:
@@ -178,7 +176,7 @@ def fit_slopes(xs, ys) -> float:
 
 
 @dataclass(frozen=True)
-class GainScaleRow:
+class GainScaleRow(Record):
     """One gain scale L of the gain-scale study (notebook 05).
 
     Attributes
@@ -201,9 +199,6 @@ class GainScaleRow:
     identification_error_third: float
     theorem1_channels: int
     gdot_within_L: bool
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def gain_scale_rows(points, p: float = 0.1) -> list[GainScaleRow]:
@@ -267,7 +262,7 @@ def sample_ball(mu: float, n: int, seed: int = 0, dim: int = 6) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class MonteCarloSummary:
+class MonteCarloSummary(Record):
     """Outcome of :func:`monte_carlo`: which runs succeed, with a confidence interval.
 
     A run succeeds when it does not diverge, every channel of the third-order observer converges
@@ -421,7 +416,7 @@ def explore_run(*, L: float = 1.0, dt: float = 1e-4, scheme: str = "euler", wind
 
 
 @dataclass(frozen=True)
-class NonlinearPoint:
+class NonlinearPoint(Record):
     """Section VI's run from ``scale`` times its x0 on the nonlinear plant (:func:`nonlinear_point`).
 
     Attributes
@@ -444,9 +439,6 @@ class NonlinearPoint:
     identification_third: float = math.nan
     final_deviation: float = math.nan
     final_deviation_linear: float = math.nan
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def nonlinear_point(scale: float, K, *, T: float = 20.0, dt: float = 1e-4, window=(10.0, 20.0),
@@ -488,7 +480,7 @@ def nonlinear_point(scale: float, K, *, T: float = 20.0, dt: float = 1e-4, windo
 
 
 @dataclass(frozen=True)
-class AxisPoint:
+class AxisPoint(Record):
     """Section VI's closed loop from an initial alpha deviation alone (:func:`alpha_axis_scan`).
 
     Attributes
@@ -511,9 +503,6 @@ class AxisPoint:
     identification_alpha: float
     max_gdot_alpha: float
     max_alpha: float
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def alpha_axis_scan(amplitudes, *, T: float = 15.0, dt: float = 2e-4, window=None, tol: float = 1e-2):
