@@ -134,6 +134,7 @@ def _prepare(nb) -> None:
     for cell in nb.cells:
         if cell.cell_type == "markdown":
             cell.source = math_to_mathml(cell.source)
+        if cell.cell_type != "code":
             continue
         shown = any("image/png" in o.get("data", {}) for o in cell.get("outputs", []))
         for name in ([] if shown else re.findall(r"savefig\([^,]+,\s*\"([^\"]+)\"\)", cell.source)):
