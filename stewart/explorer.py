@@ -116,7 +116,7 @@ class Explorer:
         try:
             traj = studies.explore_run(T=self.T, **v)
         except (SimulationDiverged, ValueError) as exc:
-            first = str(exc).splitlines()[0]
+            first = (str(exc).splitlines() or [type(exc).__name__])[0]
             self.message.value = (f'<div class="stewart-error" style="color:#b00;font-weight:bold">'
                                   f'No figure for this setting: {html.escape(first)}</div>')
             self.message.layout.display = None

@@ -69,6 +69,8 @@ def stale(root: Path = paths.ROOT) -> list[str]:
     return out
 
 
+#: ``run.savefig(fig, "name")``: how a notebook saves a figure (the name is its first group).
+SAVEFIG = re.compile(r"savefig\([^,]+,\s*\"([^\"]+)\"\)")
 _MATH = re.compile(r"(`+)(.+?)\1|\$\$(.+?)\$\$|\$(.+?)\$", re.S)
 
 
@@ -116,7 +118,7 @@ def figures_of(nb) -> list[tuple[str, str]]:
                 elif line.startswith("#"):
                     section = line.lstrip("#").strip()
         elif cell.cell_type == "code":
-            for name in re.findall(r"savefig\([^,]+,\s*\"([^\"]+)\"\)", cell.source):
+            for name in SAVEFIG.findall(cell.source):
                 out.append((name, f"{title}" + (f": {section}" if section else "")))
     return out
 
@@ -137,7 +139,7 @@ def _prepare(nb) -> None:
         if cell.cell_type != "code":
             continue
         shown = any("image/png" in o.get("data", {}) for o in cell.get("outputs", []))
-        for name in ([] if shown else re.findall(r"savefig\([^,]+,\s*\"([^\"]+)\"\)", cell.source)):
+        for name in ([] if shown else SAVEFIG.findall(cell.source)):
             png = base64.b64encode((paths.FIGURES / f"{name}.png").read_bytes()).decode()
             cell.outputs.append(nbformat.v4.new_output("display_data", data={"image/png": png, "text/plain": name}))
         for o in cell.get("outputs", []):
@@ -181,7 +183,7 @@ def _table(rows, header) -> str:
                      + ["| " + " | ".join(esc(v) for v in r) + " |" for r in rows])
 
 
-def _index(sources, timings: dict):
+def _index(sources, figures: dict, timings: dict):
     import nbformat
 
     md = nbformat.v4.new_markdown_cell
@@ -196,7 +198,7 @@ def _index(sources, timings: dict):
     cells.append(md("## Paper vs reproduction\n" + summary))
     figs = ["## Figures\n"]
     for src in sources:
-        for name, caption in figures_of(nbformat.read(src, as_version=4)):
+        for name, caption in figures[src]:
             figs.append(f'<figure class="stewart-figure" id="{name}"><a href="{src.stem}.html">'
                         f'<img src="figures/{name}.png" alt="{html.escape(name)}"></a>'
                         f'<figcaption><b>{html.escape(name)}</b> ({html.escape(caption)}): '
@@ -224,6 +226,7 @@ def build(out: Path = OUT) -> Path:
     import nbformat
 
     sources = notebook_sources()
+    figures = {src: figures_of(nbformat.read(src, as_version=4)) for src in sources}
     missing = [s.stem for s in sources if not (EXECUTED / s.name).exists()]
     if missing:
         raise FileNotFoundError(f"no executed copy of {', '.join(missing)} in {EXECUTED}: run make reproduce")
@@ -240,9 +243,9 @@ def build(out: Path = OUT) -> Path:
             body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": src.stem},
                                                                  "stewart_notebook": src.stem})
             (stage / f"{src.stem}.html").write_text(body)
-            for name, _caption in figures_of(nbformat.read(src, as_version=4)):
+            for name, _caption in figures[src]:
                 shutil.copy2(paths.FIGURES / f"{name}.png", stage / "figures" / f"{name}.png")
-        index = _index(sources, timings)
+        index = _index(sources, figures, timings)
         _prepare(index)
         body, _ = exporter.from_notebook_node(index, resources={"metadata": {"name": "index"}})
         (stage / "index.html").write_text(body)
