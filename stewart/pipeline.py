@@ -47,12 +47,14 @@ def kernel_manager_class():
     """A kernel manager that talks to the kernel over IPC sockets in a private temporary directory.
 
     Over TCP without CurveZMQ keys ipykernel warns once per kernel that traffic is unencrypted;
-    local sockets need no encryption, and the warning is not filtered but avoided.
+    local sockets need no encryption, and the warning is not filtered but avoided. It is the
+    asynchronous manager nbclient expects: with the blocking one nbclient's wait for output blocks
+    its event loop, and a kernel that dies in a cell is never noticed.
     """
-    from jupyter_client.manager import KernelManager
+    from jupyter_client.manager import AsyncKernelManager
     from traitlets import default
 
-    class IPCKernelManager(KernelManager):
+    class IPCKernelManager(AsyncKernelManager):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             _LIVE_KERNELS.add(self)
@@ -71,17 +73,50 @@ def kernel_manager_class():
 #: Kernel managers of the running notebooks: an interrupt of the batch interrupts their kernels.
 _LIVE_KERNELS: set = set()
 _INTERRUPTED = []
+#: Seconds a kernel has to answer an interrupt before it is killed (``STEWART_INTERRUPT_GRACE``).
+INTERRUPT_GRACE = 10.0
+_KILLER: list = []  # the one pending kill of an interrupted batch
 
 
 def _on_interrupt(signum, frame):
-    """SIGINT/SIGTERM: interrupt the running cell now (not when it ends), and remember why it stopped."""
+    """SIGINT/SIGTERM: interrupt the running cell now (not when it ends), and remember why it stopped.
+
+    An interrupt that lands in the kernel outside the cell's code (ipykernel then logs "KeyboardInterrupt
+    caught in kernel." and never replies), or a cell that ignores SIGINT, would leave papermill waiting
+    forever; so the kernels still alive after the grace period are killed, which papermill sees as a dead
+    kernel within a second.
+    """
+    import threading
+
     _INTERRUPTED.append(signum)
+    _signal_kernels(signal.SIGINT)  # what interrupt_kernel does for ipykernel, without an event loop
+    if not _KILLER:
+        grace = float(os.environ.get("STEWART_INTERRUPT_GRACE", INTERRUPT_GRACE))
+        _KILLER.append(threading.Timer(grace, _signal_kernels, args=(signal.SIGKILL, grace)))
+        _KILLER[0].daemon = True
+        _KILLER[0].start()
+
+
+def _signal_kernels(signum: int, grace: float | None = None) -> None:
+    """Send ``signum`` to every live kernel; with ``grace``, say which kernels it kills."""
     for km in list(_LIVE_KERNELS):
+        process = getattr(getattr(km, "provisioner", None), "process", None)
+        if process is None or process.poll() is not None:
+            continue  # a kernel not started yet or already gone
+        if grace is not None:
+            print(f"kernel {process.pid} did not answer the interrupt within {grace:g} s: killed",
+                  file=sys.stderr, flush=True)
         try:
-            if km.has_kernel:
-                km.interrupt_kernel()
-        except Exception:  # a kernel that is already gone needs no interrupt
+            process.send_signal(signum)
+        except OSError:  # it ended in between
             pass
+
+
+def _end_interrupt() -> None:
+    for timer in _KILLER:
+        timer.cancel()
+    _KILLER.clear()
+    _INTERRUPTED.clear()
 
 
 class NotebookFailed(RuntimeError):
@@ -212,7 +247,7 @@ def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
         return 130 if isinstance(exc, KeyboardInterrupt) else 1
     finally:
         pool.shutdown(wait=True)
-        _INTERRUPTED.clear()
+        _end_interrupt()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if saved_stage is None:

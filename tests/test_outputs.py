@@ -103,15 +103,18 @@ def _toy_notebook(path: Path, name: str, sleep_s: float = 0.0):
     nb = nbformat.v4.new_notebook()
     nb.metadata["kernelspec"] = {"name": "stewart", "display_name": "Python (stewart)", "language": "python"}
     params = nbformat.v4.new_code_cell("value: float = 1.0  # a knob\nfail: bool = False  # fail late\n"
-                                       f"sleep: float = {sleep_s}  # seconds before the end")
+                                       f"sleep: float = {sleep_s}  # seconds before the end\n"
+                                       "deaf: bool = False  # ignore interrupts while asleep")
     params.metadata["tags"] = ["parameters"]
     nb.cells = [
         params,
-        nbformat.v4.new_code_cell(f"import time\nimport matplotlib\nmatplotlib.use('agg')\n"
+        nbformat.v4.new_code_cell(f"import signal, time\nimport matplotlib\nmatplotlib.use('agg')\n"
                                   f"import matplotlib.pyplot as plt\nfrom stewart import results\n"
-                                  f"run = results.start({name!r}, dict(value=value, fail=fail, sleep=sleep))"),
+                                  "def deaf_sleep(s):  # SIGINT ignored meanwhile (ipykernel restores its handler after the cell)\n"
+                                  "    signal.signal(signal.SIGINT, signal.SIG_IGN)\n    time.sleep(s)\n"
+                                  f"run = results.start({name!r}, dict(value=value, fail=fail, sleep=sleep, deaf=deaf))"),
         nbformat.v4.new_code_cell("fig = plt.figure(); plt.plot([0, value]); run.savefig(fig, 'fig_' + run.notebook)"),
-        nbformat.v4.new_code_cell("time.sleep(sleep)\nif fail:\n    raise ValueError('late failure, on purpose')"),
+        nbformat.v4.new_code_cell("time.sleep(sleep) if not deaf else deaf_sleep(sleep)\nif fail:\n    raise ValueError('late failure, on purpose')"),
         nbformat.v4.new_code_cell("run.write({'value': value})\nrun.commit()"),
     ]
     nbformat.write(nb, path)
@@ -126,8 +129,9 @@ def project(tmp_path):
     return tmp_path
 
 
-def _pipeline(project, *args, wait=True):
+def _pipeline(project, *args, wait=True, **extra_env):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("STEWART_", "NUMBA_"))}
+    env.update(extra_env)
     env["PYTHONPATH"] = str(project)
     cmd = [sys.executable, "-m", "stewart.pipeline", *args]
     p = subprocess.Popen(cmd, cwd=project, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -159,7 +163,7 @@ def test_reproduce_is_all_or_nothing_on_a_late_failure(project):
     rc, out, err = _pipeline(project, "reproduce", *nbs)
     assert rc == 1
     lines = err.splitlines()  # the notebook, the failing cell's first line, the exception, the copy
-    assert lines[0] == "FAILED toy_b.ipynb: cell 4: time.sleep(sleep)"
+    assert lines[0] == "FAILED toy_b.ipynb: cell 4: time.sleep(sleep) if not deaf else deaf_sleep(sleep)"
     assert lines[1].strip() == "ValueError: late failure, on purpose"
     assert lines[2].strip() == "executed copy: build/notebooks/toy_b.failed.ipynb"
     assert re.match(r"INCOMPLETE: [01] of 2 notebooks reproduced; nothing moved", out.splitlines()[-1])
@@ -170,20 +174,23 @@ def test_reproduce_is_all_or_nothing_on_a_late_failure(project):
     assert (project / "build" / "notebooks" / "toy_b.failed.ipynb").exists()
 
 
-def test_reproduce_interrupted_changes_nothing_but_says_so(project):
+def _interrupt_toy_b_asleep(project, deaf=False, **extra_env):
+    """Reproduce both toys with toy_b asleep in its last-but-one cell, SIGTERM it there: (rc, out, err)."""
     nbs = ["notebooks/toy_a.ipynb", "notebooks/toy_b.ipynb"]
     assert _pipeline(project, "reproduce", *nbs)[0] == 0
     good = _tree(project)
     nb = nbformat.read(project / "notebooks" / "toy_b.ipynb", 4)
-    nb.cells[0].source = nb.cells[0].source.replace("sleep: float = 0.0", "sleep: float = 60.0")
+    nb.cells[0].source = nb.cells[0].source.replace("sleep: float = 0.0", "sleep: float = 600.0").replace(
+        "deaf: bool = False", f"deaf: bool = {deaf}")
     nbformat.write(nb, project / "notebooks" / "toy_b.ipynb")
-    p = _pipeline(project, "reproduce", *nbs, wait=False)
+    p = _pipeline(project, "reproduce", *nbs, wait=False, **extra_env)
     deadline = time.time() + 120
     while not list((project / "build" / "staging").glob("reproduce-*/executed/toy_b.partial.ipynb")):
         assert time.time() < deadline and p.poll() is None
         time.sleep(0.2)
     time.sleep(3)  # toy_b is in its sleep
     p.send_signal(signal.SIGTERM)
+    # toy_b sleeps 600 s: a pipeline that waited for the cell to end would hit this hang guard
     out, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     # two notebooks run at a time: toy_a may or may not have finished when the signal came
@@ -191,6 +198,17 @@ def test_reproduce_interrupted_changes_nothing_but_says_so(project):
     after = _tree(project)
     assert re.search(r"interrupted during (toy_a, )?toy_b", after.pop("results/INCOMPLETE").decode())
     assert after == good
+    return p.returncode, out, err
+
+
+def test_reproduce_interrupted_changes_nothing_but_says_so(project):
+    _interrupt_toy_b_asleep(project)
+
+
+def test_a_kernel_that_ignores_the_interrupt_is_killed_after_the_grace(project):
+    # the same state a lost interrupt leaves (ipykernel: "KeyboardInterrupt caught in kernel.", no reply)
+    _, _, err = _interrupt_toy_b_asleep(project, deaf=True, STEWART_INTERRUPT_GRACE="2")
+    assert re.search(r"kernel \d+ did not answer the interrupt within 2 s: killed", err), err
 
 
 def test_papermill_run_with_other_parameters_writes_under_build_runs(project):
