@@ -110,11 +110,13 @@ def _toy_notebook(path: Path, name: str, sleep_s: float = 0.0):
         params,
         nbformat.v4.new_code_cell(f"import signal, time\nimport matplotlib\nmatplotlib.use('agg')\n"
                                   f"import matplotlib.pyplot as plt\nfrom stewart import results\n"
+                                  "def asleep():  # tells the test that the sleep has begun\n"
+                                  f"    open({str(path.parent.parent / 'build' / ('asleep_' + name))!r}, 'w').close()\n"
                                   "def deaf_sleep(s):  # SIGINT ignored meanwhile (ipykernel restores its handler after the cell)\n"
-                                  "    signal.signal(signal.SIGINT, signal.SIG_IGN)\n    time.sleep(s)\n"
+                                  "    signal.signal(signal.SIGINT, signal.SIG_IGN)\n    asleep()\n    time.sleep(s)\n"
                                   f"run = results.start({name!r}, dict(value=value, fail=fail, sleep=sleep, deaf=deaf))"),
         nbformat.v4.new_code_cell("fig = plt.figure(); plt.plot([0, value]); run.savefig(fig, 'fig_' + run.notebook)"),
-        nbformat.v4.new_code_cell("time.sleep(sleep) if not deaf else deaf_sleep(sleep)\nif fail:\n    raise ValueError('late failure, on purpose')"),
+        nbformat.v4.new_code_cell("(asleep(), time.sleep(sleep)) if not deaf else deaf_sleep(sleep)\nif fail:\n    raise ValueError('late failure, on purpose')"),
         nbformat.v4.new_code_cell("run.write({'value': value})\nrun.commit()"),
     ]
     nbformat.write(nb, path)
@@ -163,7 +165,7 @@ def test_reproduce_is_all_or_nothing_on_a_late_failure(project):
     rc, out, err = _pipeline(project, "reproduce", *nbs)
     assert rc == 1
     lines = err.splitlines()  # the notebook, the failing cell's first line, the exception, the copy
-    assert lines[0] == "FAILED toy_b.ipynb: cell 4: time.sleep(sleep) if not deaf else deaf_sleep(sleep)"
+    assert lines[0] == "FAILED toy_b.ipynb: cell 4: (asleep(), time.sleep(sleep)) if not deaf else deaf_sleep(sleep)"
     assert lines[1].strip() == "ValueError: late failure, on purpose"
     assert lines[2].strip() == "executed copy: build/notebooks/toy_b.failed.ipynb"
     assert re.match(r"INCOMPLETE: [01] of 2 notebooks reproduced; nothing moved", out.splitlines()[-1])
@@ -183,12 +185,12 @@ def _interrupt_toy_b_asleep(project, deaf=False, **extra_env):
     nb.cells[0].source = nb.cells[0].source.replace("sleep: float = 0.0", "sleep: float = 600.0").replace(
         "deaf: bool = False", f"deaf: bool = {deaf}")
     nbformat.write(nb, project / "notebooks" / "toy_b.ipynb")
+    (project / "build" / "asleep_toy_b").unlink()  # the first run's
     p = _pipeline(project, "reproduce", *nbs, wait=False, **extra_env)
     deadline = time.time() + 120
-    while not list((project / "build" / "staging").glob("reproduce-*/executed/toy_b.partial.ipynb")):
+    while not (project / "build" / "asleep_toy_b").exists():  # toy_b is in its sleep (deaf, if asked)
         assert time.time() < deadline and p.poll() is None
         time.sleep(0.2)
-    time.sleep(3)  # toy_b is in its sleep
     p.send_signal(signal.SIGTERM)
     # toy_b sleeps 600 s: a pipeline that waited for the cell to end would hit this hang guard
     out, err = p.communicate(timeout=120)
