@@ -7,7 +7,9 @@ mean anything on a noisy machine.
   the model's structure written out, no pow), at ``-O2 -march=native`` and ``-O3 -march=native``;
   the old literal translation (``closed_loop.c``: dense, ``pow``, precomputed wind) as a second line;
 * the same loop with dense matrices (``dense.c``) for the derived, coupled model;
-* ``simulate()`` end to end on both, recording every step like the C loops (fresh arrays each call);
+* ``simulate()`` end to end on both, recording every step like the C loops (fresh arrays each call):
+  at T = 35 it takes the one-lane loop written for the run's structure (:mod:`stewart.specialize`);
+  the generic one-body loop (``kernels.run_linear``) is the line below it;
 * ``simulate_ensemble``: 1,000 runs of T = 35 against the fastest C loop on all cores;
 * ``solve_ivp``, Levant's differentiator against per-sample Python loops, and the first-call time.
 """
@@ -27,7 +29,7 @@ import numpy as np
 from stewart import control, ensemble, kernels, paths
 from stewart.model import derived_model, paper_model
 from stewart.observers import differentiate, nonrecursive_gains, second_order_gains, third_order_gains
-from stewart.simulation import RECORD_WIDTHS, X0_PAPER, simulate
+from stewart.simulation import RECORD_WIDTHS, X0_PAPER, RunSpec, simulate
 
 HERE = Path(__file__).resolve().parent
 P = ctypes.POINTER(ctypes.c_double)
@@ -105,6 +107,15 @@ def _literal_call(lib, m, dt, n):
                         _ptr(np.ascontiguousarray(ks)), _ptr(np.ascontiguousarray(kt)), ctypes.c_double(math.sqrt(dt)),
                         ctypes.c_int(1), ctypes.c_int(1), *(_ptr(r) for r in rec),
                         where.ctypes.data_as(ctypes.POINTER(ctypes.c_long)))
+    return call
+
+
+def _generic_call(model, T, dt, K=None, record_every=1):
+    """simulate()'s work through the generic loop instead of the specialized one (no Trajectory)."""
+    spec = RunSpec.build(model, T=T, dt=dt, K=K, record_every=record_every)
+
+    def call():
+        spec.kernel_inputs().run(kernels.run_linear, spec)
     return call
 
 
@@ -219,6 +230,8 @@ def main():
         "C literal translation (-O2, pow)": _literal_call(literal, m, dt, n),
         "simulate() end to end": lambda: simulate(m, T=T, dt=dt),
         "compiled loop, no records": lambda: simulate(m, T=T, dt=dt, record_every=n),
+        "generic loop end to end": _generic_call(m, T, dt),
+        "generic loop, no records": _generic_call(m, T, dt, record_every=n),
     }
     t = _race(cands, 5)
     c_best = min(t["C fast -O2 -march=native"], t["C fast -O3 -march=native"])
@@ -241,6 +254,7 @@ def main():
         "C dense -O2 -march=native": _dense_call(dense["O2"], D, KD, dt, n, 1),
         "C dense -O3 -march=native": _dense_call(dense["O3"], D, KD, dt, n, 1),
         "simulate() end to end": lambda: simulate(D, T=T, dt=dt, K=KD),
+        "generic loop end to end": _generic_call(D, T, dt, K=KD),
     }
     t = _race(cands, 5)
     c_dense = min(t["C dense -O2 -march=native"], t["C dense -O3 -march=native"])

@@ -26,7 +26,8 @@ from .disturbances import SinusoidalWind, UniformNoise, paper_wind
 from .model import LinearModel, to_seconds
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
-           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "CHUNK", "RECORD_BYTES", "memory_budget"]
+           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "CHUNK", "RECORD_BYTES", "memory_budget",
+           "SPECIALIZE_MIN_STEPS", "one_run_kernel"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
@@ -373,6 +374,35 @@ class RunSpec:
         return [(k, min(k + step, self.nsteps + 1)) for k in range(0, self.nsteps + 1, step)]
 
 
+#: Runs of at least this many steps take the one-lane loop written for their map structure
+#: (:mod:`stewart.specialize`: the same numbers to the last bit, about a fifth faster); shorter ones
+#: the generic loop, since a structure met for the first time compiles for about 7 s (once per
+#: machine: the compiled module is cached), which a run of under 100,000 steps (~10 ms) never repays.
+SPECIALIZE_MIN_STEPS = 100_000
+
+
+def one_run_kernel(spec: RunSpec, maps: kernels.LinearMaps):
+    """The compiled loop :func:`simulate` calls for ``spec``: specialized to ``maps`` when the run is long.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run (its number of steps decides, see :data:`SPECIALIZE_MIN_STEPS`).
+    maps : LinearMaps
+        Its triplets (:meth:`RunSpec.maps`).
+
+    Returns
+    -------
+    callable
+        :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of ``maps``.
+    """
+    if spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS:
+        from .specialize import one_lane
+
+        return one_lane(maps)
+    return kernels.run_linear
+
+
 def initial_state(x0s) -> np.ndarray:
     """The loop's array V for one run per initial state: the plant at x0, the observers at y(0)
     with zero velocities, z and filter at 0 (Section VI's conventions)."""
@@ -565,7 +595,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
                          gains_second=gains_second, gains_third=gains_third, noise=noise,
                          memory_budget_bytes=memory_budget_bytes)
     inp = spec.kernel_inputs()
-    inp.run(kernels.run_linear, spec)
+    inp.run(one_run_kernel(spec, inp.maps), spec)
     return _trajectory(spec, inp, model.name, model.params)
 
 

@@ -521,27 +521,9 @@ def _nonlinear_source() -> str:
 
 @functools.lru_cache(maxsize=None)
 def _nonlinear_module():
-    import importlib.util
+    from .specialize import load_generated
 
-    from . import paths
-
-    f = paths.CACHE / f"nonlinear_{_module_key()}.py"
-    if not f.exists():
-        f.parent.mkdir(parents=True, exist_ok=True)
-        tmp = f.with_suffix(".tmp")
-        tmp.write_text(_nonlinear_source())
-        tmp.replace(f)
-    import sys
-
-    name = f"stewart_generated_{f.stem}"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, f)
-    mod = importlib.util.module_from_spec(spec)
-    # Numba's on-disk cache re-imports the module by name: it must be in sys.modules
-    sys.modules[name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_generated(f"nonlinear_{_module_key()}", _nonlinear_source)
 
 
 class CompiledPlant(NamedTuple):

@@ -2,7 +2,7 @@
 
 Numba's on-disk cache checks only the file that defines a cached function. Every kernel the loops
 call lives in stewart/kernels.py, so an edit there must reach the next process; the generated
-nonlinear module is named by a hash that covers kernels.py. The test edits a temporary copy of the
+nonlinear module and the one-lane loops (stewart.specialize) are named by hashes that cover kernels.py. The test edits a temporary copy of the
 package, so the repository's own caches are never touched.
 """
 import os
@@ -16,9 +16,13 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 PROBE = (
-    "from stewart import model, simulation, symbolic;"
+    "from stewart import model, simulation, specialize, symbolic;"
     "tr = simulation.simulate(model.paper_model(), T=0.05, dt=1e-3);"
-    "print(float(abs(tr.zeq_second).max()), symbolic._module_key())"
+    "spec = simulation.RunSpec.build(model.paper_model(), T=0.05, dt=1e-3);"
+    "inp = spec.kernel_inputs(); inp.run(specialize.one_lane(inp.maps), spec);"  # the one-lane loop too
+    "one = float(abs(inp.records.zeq).max());"
+    "assert one == float(abs(tr.zeq_second).max()), one;"
+    "print(one, symbolic._module_key())"
 )
 
 

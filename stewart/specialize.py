@@ -1,0 +1,354 @@
+"""The one-run closed loop, derived from :func:`stewart.kernels.closed_loop` by partial evaluation.
+
+:func:`~stewart.kernels.closed_loop` is the one body of the closed loop: its state lives in a flat
+array ``V`` that the sparse triplets of :class:`~stewart.kernels.LinearMaps` update through
+indices known only at run time. For many lanes that is what vectorizes; for one lane it keeps
+every state in memory, and because any store to ``V`` may alias any later load, the compiler
+reloads them all at every step (``make bench``: 1.9x the fastest C loop, which keeps its state in
+registers). This module writes the one-lane loop of a given map *structure* mechanically from
+``closed_loop``'s own source, so there is still one body to read and edit:
+
+* ``lanes`` is 1 and the integer constants of :mod:`stewart.kernels` are literals;
+* a loop over a constant range is unrolled (one whose body breaks or continues out of it is kept
+  as a single pass), and a local that is a constant in each unrolled copy is propagated;
+* each ``V[constant]`` becomes a local ``V<row>``, read once at entry and written back at return;
+* each ``apply_maps`` call becomes the straight-line sum of its triplets (their rows are the
+  structure, written into the source; their values are read from ``maps.vals`` once per call);
+* the linear plant's call, which does nothing, is dropped.
+
+The operations and their order are those of ``closed_loop`` with one lane, so the result is the
+same to the last bit (tested). The generated module lives in the cache directory under a name
+that hashes its own text and ``kernels.py``, whose helpers it inlines; one structure (a model's
+zero pattern, the gains', the feedback and the compensation) is one module, compiled once.
+"""
+from __future__ import annotations
+
+import ast
+import builtins
+import copy
+import functools
+import hashlib
+import importlib.util
+import inspect
+import os
+import sys
+import textwrap
+import threading
+from pathlib import Path
+
+from . import kernels, paths
+
+__all__ = ["one_lane_source", "one_lane", "load_generated"]
+
+#: Arguments of the generated function: :func:`~stewart.kernels.closed_loop`'s, without ``lanes``.
+ARGS = ("V", "k_start", "k_stop", "cfg", "maps", "wind", "noise", "rec", "met", "status", "wk", "pdata")
+
+
+def load_generated(stem: str, source) -> object:
+    """Import the module ``<cache>/<stem>.py``, writing it from ``source()`` first if it is missing.
+
+    The file is written whole (to a temporary name, then renamed) so that a concurrent process
+    never imports half of it.
+
+    Parameters
+    ----------
+    stem : str
+        The module's file name without ``.py``; it must carry a hash of everything the module
+        compiles, since Numba's cache of it is keyed on its own file only.
+    source : callable
+        Returns the module's text; called only when the file is missing.
+
+    Returns
+    -------
+    module
+        The imported module, registered in ``sys.modules`` as ``stewart_generated_<stem>``.
+    """
+    f = paths.CACHE / f"{stem}.py"
+    if not f.exists():
+        f.parent.mkdir(parents=True, exist_ok=True)
+        tmp = f.with_name(f"{f.stem}.{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp.write_text(source())
+        tmp.replace(f)
+    name = f"stewart_generated_{stem}"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, f)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # Numba's on-disk cache re-imports the module by name
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _constants() -> dict:
+    """The integer constants of kernels.py, by name (what becomes a literal)."""
+    return {k: v for k, v in vars(kernels).items()
+            if isinstance(v, int) and not isinstance(v, bool) and not k.startswith("__")}
+
+
+def _is_literal(node) -> bool:
+    return all(not isinstance(n, (ast.Name, ast.Call, ast.Subscript, ast.Attribute, ast.Starred))
+               for n in ast.walk(node))
+
+
+def _literal(node):
+    return ast.copy_location(ast.Constant(eval(compile(ast.Expression(node), "<fold>", "eval"), {})), node)
+
+
+def _jumps_out(body) -> bool:
+    """Does ``body`` break or continue the loop it is the body of (not an inner loop's)?"""
+    todo = list(body)
+    while todo:
+        n = todo.pop()
+        if isinstance(n, (ast.Break, ast.Continue)):
+            return True
+        if not isinstance(n, (ast.For, ast.While, ast.FunctionDef)):
+            todo.extend(ast.iter_child_nodes(n))
+    return False
+
+
+def _constant_locals(fn, constants) -> set:
+    """Locals that are a constant wherever they are assigned, once the constant loops are unrolled.
+
+    Such a local is only ever assigned by ``name = expr``, where ``expr`` involves nothing but
+    literals, the module's constants, the targets of loops over constant ranges and other such
+    locals (``pos = 2 * j``, ``xh = ROW_XS if o == 0 else ROW_XT``).
+    """
+    known = set(constants) | {"lanes"}
+    for n in ast.walk(fn):
+        if isinstance(n, ast.For) and isinstance(n.iter, (ast.Call, ast.Tuple)):
+            free = {m.id for m in ast.walk(n.iter) if isinstance(m, ast.Name)} - {"range"}
+            if free <= known:
+                known |= {m.id for m in ast.walk(n.target) if isinstance(m, ast.Name)}
+    rhs: dict[str, list] = {}
+    other = set()
+    for n in ast.walk(fn):
+        if isinstance(n, ast.Assign) and len(n.targets) == 1 and isinstance(n.targets[0], ast.Name):
+            rhs.setdefault(n.targets[0].id, []).append(n.value)
+        elif isinstance(n, (ast.Assign, ast.AugAssign, ast.AnnAssign, ast.For)):
+            targets = n.targets if isinstance(n, ast.Assign) else [n.target]
+            other |= {t.id for tg in targets for t in ast.walk(tg) if isinstance(t, ast.Name) and isinstance(t.ctx, ast.Store)}
+    pure: set = set()
+    while True:
+        new = {name for name, values in rhs.items() if name not in other | pure and all(
+            not any(isinstance(m, (ast.Call, ast.Subscript, ast.Attribute)) for m in ast.walk(v))
+            and {m.id for m in ast.walk(v) if isinstance(m, ast.Name)} <= known | pure for v in values)}
+        if not new:
+            return pure
+        pure |= new
+
+
+class _Specializer(ast.NodeTransformer):
+    def __init__(self, structure):
+        self.dst, self.src, self.scale, self.bounds = structure
+        self.env = _constants()
+        self.env["lanes"] = 1
+        self.rows: set[int] = set()
+        self.vals: set[int] = set()
+        self.propagate: set[str] = set()
+
+    # --- expressions: substitute, fold, and turn V[row] into a local
+    def visit_Name(self, node):
+        if isinstance(node.ctx, ast.Load) and node.id in self.env:
+            return ast.copy_location(ast.Constant(self.env[node.id]), node)
+        return node
+
+    def _fold(self, node):
+        self.generic_visit(node)
+        return _literal(node) if _is_literal(node) else node
+
+    visit_BinOp = visit_UnaryOp = visit_Compare = visit_BoolOp = _fold
+
+    def visit_IfExp(self, node):
+        test = self.visit(node.test)
+        if isinstance(test, ast.Constant):
+            return self.visit(node.body if test.value else node.orelse)
+        node.test, node.body, node.orelse = test, self.visit(node.body), self.visit(node.orelse)
+        return node
+
+    def visit_Subscript(self, node):
+        self.generic_visit(node)
+        if isinstance(node.value, ast.Name) and node.value.id == "V":
+            if not (isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int)):
+                raise ValueError(f"V indexed by {ast.unparse(node.slice)!r}, not a constant: cannot specialize")
+            self.rows.add(node.slice.value)
+            return ast.copy_location(ast.Name(f"V{node.slice.value}", node.ctx), node)
+        return node
+
+    # --- statements
+    def block(self, stmts, scoped=True):
+        saved = dict(self.env) if scoped else None
+        out = []
+        for s in stmts:
+            r = self.visit(s)
+            out.extend(r if isinstance(r, list) else ([r] if r is not None else []))
+            if (isinstance(r, ast.Assign) and isinstance(r.targets[0], ast.Name) and r.targets[0].id in self.propagate
+                    and isinstance(r.value, ast.Constant)):
+                self.env[r.targets[0].id] = r.value.value  # a constant in this copy of the body
+        if scoped:
+            self.env = saved
+        return out
+
+    def visit_Assign(self, node):
+        if len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "lanes":
+            return None  # lanes = constant(lanes): lanes is the literal 1 here
+        self.generic_visit(node)
+        return node
+
+    def visit_Expr(self, node):
+        call = node.value
+        if isinstance(call, ast.Call) and isinstance(call.func, ast.Name):
+            if call.func.id == "plant":
+                if kernels.plant is not kernels.linear_plant:
+                    raise ValueError("only the linear plant's loop is specialized")
+                return None  # linear_plant does nothing
+            if call.func.id == "apply_maps":
+                return self._triplets(call)
+        self.generic_visit(node)
+        return node
+
+    def _triplets(self, call):
+        lo, hi, scaled = (self.visit(a) for a in call.args[5:8])
+        index = [a.slice.value if isinstance(a, ast.Subscript) and isinstance(a.slice, ast.Constant) else None
+                 for a in (lo, hi)]
+        if None in index or not isinstance(scaled, ast.Constant):
+            raise ValueError(f"apply_maps({ast.unparse(call)}): bounds not of the form bnd[constant]")
+        out = []
+        for n in range(self.bounds[index[0]], self.bounds[index[1]]):
+            d, s, c = int(self.dst[n]), int(self.src[n]), int(self.scale[n])
+            self.rows.update((d, s, c) if scaled.value else (d, s))
+            self.vals.add(n)
+            term = f"val{n} * V{s} * V{c}" if scaled.value else f"val{n} * V{s}"
+            out.append(ast.parse(f"V{d} += {term}").body[0])
+        return out
+
+    def visit_If(self, node):
+        test = self.visit(node.test)
+        if isinstance(test, ast.Constant):
+            return self.block(node.body if test.value else node.orelse, scoped=False) or None
+        node.test, node.body, node.orelse = test, self.block(node.body), self.block(node.orelse)
+        return node
+
+    def visit_While(self, node):
+        node.test, node.body = self.visit(node.test), self.block(node.body)
+        return node
+
+    def visit_For(self, node):
+        node.iter = self.visit(node.iter)
+        values = self._values(node.iter)
+        if values is None:
+            node.body = self.block(node.body)
+            return node
+        if _jumps_out(node.body):
+            if len(values) != 1:
+                raise ValueError(f"for {ast.unparse(node.target)}: a loop that breaks is unrolled only for one pass")
+            body = self._bound(node.target, values[0], node.body)
+            return ast.For(target=ast.Name("_", ast.Store()), iter=ast.parse("range(1)").body[0].value,
+                           body=body or [ast.Pass()], orelse=[])
+        out = []
+        for v in values:
+            out.extend(self._bound(node.target, v, node.body))
+        return out
+
+    @staticmethod
+    def _values(it):
+        if isinstance(it, ast.Call) and isinstance(it.func, ast.Name) and it.func.id == "range" \
+                and all(isinstance(a, ast.Constant) for a in it.args):
+            return list(range(*(a.value for a in it.args)))
+        if isinstance(it, ast.Tuple) and _is_literal(it):
+            return list(ast.literal_eval(it))
+        return None
+
+    def _bound(self, target, value, body):
+        saved = dict(self.env)
+        names = [target] if isinstance(target, ast.Name) else list(target.elts)
+        for name, v in zip(names, [value] if isinstance(target, ast.Name) else value):
+            self.env[name.id] = v
+        out = self.block(copy.deepcopy(body), scoped=False)
+        self.env = saved
+        return out
+
+
+@functools.lru_cache(maxsize=1)
+def _loop_tree():
+    return ast.parse(textwrap.dedent(inspect.getsource(kernels.closed_loop.py_func))).body[0]
+
+
+def one_lane_source(maps: kernels.LinearMaps) -> str:
+    """Python source of the one-lane closed loop for the structure of ``maps`` (see the module).
+
+    Parameters
+    ----------
+    maps : LinearMaps
+        The run's triplets; only their rows and bounds enter the source, not their values.
+
+    Returns
+    -------
+    str
+        A module defining ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk,
+        pdata)``, which does what :func:`stewart.kernels.run_linear` does.
+    """
+    fn = copy.deepcopy(_loop_tree())
+    sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds))
+    sp.propagate = _constant_locals(fn, sp.env)
+    body = fn.body[1:]
+    doc = ast.Expr(ast.Constant("stewart.kernels.closed_loop with one lane, for one map structure "
+                                "(generated by stewart.specialize)."))
+    body = sp.block(body)
+    loop = next(i for i, s in enumerate(body) if isinstance(s, ast.For) and getattr(s.target, "id", "") == "k")
+    rows = sorted(sp.rows)
+    load = [ast.parse(f"V{r} = V[{r}]").body[0] for r in rows]
+    vals = [ast.parse(f"val{n} = val[{n}]").body[0] for n in sorted(sp.vals)]
+    store = [ast.parse(f"V[{r}] = V{r}").body[0] for r in rows]
+    body = body[:loop] + vals + body[loop:]
+    if not isinstance(body[-1], ast.Return) or any(isinstance(n, ast.Return) for s in body[:-1] for n in ast.walk(s)):
+        raise ValueError("closed_loop must end in its only return")
+    fn.body = [doc] + load + body[:-1] + store + body[-1:]
+    fn.name = "run"
+    fn.args.args = [ast.arg(a) for a in ARGS]
+    fn.decorator_list = [ast.parse('numba.njit(nogil=True, cache=True, error_model="numpy")').body[0].value]
+    fn = ast.fix_missing_locations(fn)
+    stored = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+    loaded = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+    imports = sorted(loaded - stored - set(ARGS) - set(dir(builtins)) - {"math", "numba"})
+    text = ast.unparse(fn)
+    return (f"# generated by stewart.specialize from stewart.kernels.closed_loop: do not edit\n"
+            f"import math\n\nimport numba\n\nfrom stewart.kernels import {', '.join(imports)}\n\n\n{text}\n")
+
+
+def _key(text: str) -> str:
+    # kernels.py too: the helpers the module inlines (cbrt, sign, implicit_step) are compiled into it
+    return hashlib.sha256(text.encode() + Path(kernels.__file__).read_bytes()).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(structure: tuple):
+    dst, src, scale, bounds = (tuple(int(v) for v in a) for a in structure)
+    maps = kernels.LinearMaps(dst=dst, src=src, scale=scale, vals=(), bounds=bounds)
+    text = one_lane_source(maps)
+    return load_generated(f"one_lane_{_key(text)}", lambda: text).run
+
+
+def one_lane(maps: kernels.LinearMaps):
+    """The compiled one-lane loop for the structure of ``maps`` (generated and compiled once).
+
+    Parameters
+    ----------
+    maps : LinearMaps
+        The run's triplets, with row offsets for one lane.
+
+    Returns
+    -------
+    callable
+        ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)``, the same
+        call as :func:`stewart.kernels.run_linear`, bit for bit.
+
+    Examples
+    --------
+    >>> from stewart.model import paper_model
+    >>> from stewart.simulation import linear_maps
+    >>> from stewart.control import paper_gains
+    >>> run = one_lane(linear_maps(paper_model(), paper_gains()))
+    >>> run.__name__
+    'run'
+    """
+    return _compiled(tuple(tuple(int(v) for v in a) for a in (maps.dst, maps.src, maps.scale, maps.bounds)))

@@ -1,0 +1,116 @@
+"""The one-lane loop written from closed_loop's source does what closed_loop does, to the last bit.
+
+The reference is the generic compiled loop itself (:func:`stewart.kernels.run_linear`), which the
+engine-vs-pure-Python tests of test_simulation.py check independently: whatever the specialized
+loop computes differently, in any branch (scheme, noise, wind, divergence, chunks, records,
+metrics), shows as a differing bit here.
+"""
+import ast
+
+import numpy as np
+import pytest
+
+from stewart import control, kernels, simulation, specialize
+from stewart.disturbances import SinusoidalWind, UniformNoise
+from stewart.model import derived_model, paper_model
+
+PAPER = paper_model()
+
+
+def _both(spec, metrics=False):
+    """(generic, specialized) kernel inputs after running ``spec`` through each loop."""
+    out = []
+    for kern in (kernels.run_linear, specialize.one_lane(spec.maps())):
+        inp = spec.kernel_inputs()
+        if metrics:
+            M = np.zeros(kernels.NMET)
+            M[kernels.MET_LAST_BAD * 6:(kernels.MET_LAST_BAD + 1) * 6] = -1.0
+            inp.metrics = kernels.Metrics(on=True, tol=1e-2, klo=spec.nsteps // 2, khi=spec.nsteps, M=M)
+        inp.run(kern, spec)
+        out.append(inp)
+    return out
+
+
+def _assert_identical(a, b, samples=None):
+    """Same state, status, metrics and records (the first ``samples`` of them: the rest is unwritten)."""
+    assert np.array_equal(a.V, b.V, equal_nan=True)
+    assert np.array_equal(a.status, b.status)
+    assert np.array_equal(a.metrics.M, b.metrics.M)
+    for ra, rb, width in zip(a.records, b.records, simulation.RECORD_WIDTHS):
+        n = ra.size if samples is None else samples * width
+        assert n > 0 and np.array_equal(ra[:n], rb[:n], equal_nan=True)
+
+
+@pytest.mark.parametrize("kw", [
+    dict(),
+    dict(scheme="implicit"),
+    dict(noise=UniformNoise(1e-3, seed=3)),
+    dict(noise=lambda t: 1e-3 * np.sin(np.outer(t, [1.0, 2.0, 3.0]))),  # sampled per chunk
+    dict(wind=SinusoidalWind.in_V(v0=0.6, w0=0.6, seed=2)),  # four modes per axis
+    dict(wind=lambda t: np.stack([np.sin(t), np.cos(2 * t)], axis=1)),  # sampled per chunk
+    dict(feedback="second", compensate=False, record_every=7),
+    dict(L=3.0, tau=0.05),
+], ids=["paper", "implicit", "uniform-noise", "noise-callable", "wind-in-V", "wind-callable",
+        "second-uncompensated", "L-tau"])
+def test_specialized_loop_is_bit_identical_to_the_generic_one(kw):
+    spec = simulation.RunSpec.build(PAPER, T=8.0, dt=1e-4, **kw)
+    _assert_identical(*_both(spec))
+
+
+def test_specialized_loop_with_on_the_fly_metrics_on_the_dense_derived_model():
+    D = derived_model()
+    K = control.optimize_gains(D, "Q_tilde", seed=0, n_starts=1).K  # dense: every triplet present
+    spec = simulation.RunSpec.build(D, T=6.0, dt=1e-4, K=K)
+    a, b = _both(spec, metrics=True)
+    assert np.isfinite(a.metrics.M).all() and (a.metrics.M[kernels.MET_VEL * 6:(kernels.MET_VEL + 1) * 6] > 0).all()
+    _assert_identical(a, b)
+
+
+def test_specialized_loop_reports_the_same_divergence():
+    K = np.zeros((3, 6))
+    K[0, 1] = -20.0  # positive velocity feedback: unstable (test_simulation's case)
+    spec = simulation.RunSpec.build(PAPER, T=50.0, dt=1e-3, K=K, compensate=False)
+    a, b = _both(spec)
+    assert a.status[0, 0] == 1 and a.status[2, 0] == 1  # the plant, x2
+    _assert_identical(a, b, samples=int(a.status[1, 0]))  # recorded: the samples before the diverged step
+
+
+def test_the_source_has_no_array_state_and_one_term_per_triplet():
+    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    src = specialize.one_lane_source(maps)
+    fn = next(n for n in ast.parse(src).body if isinstance(n, ast.FunctionDef))
+    loop = next(n for n in ast.walk(fn) if isinstance(n, ast.For) and getattr(n.target, "id", "") == "k")
+    in_loop = [n for n in ast.walk(loop) if isinstance(n, ast.Subscript) and getattr(n.value, "id", "") == "V"]
+    assert in_loop == []  # V is read before the loop and written after it, never inside
+    terms = [n for n in ast.walk(loop) if isinstance(n, ast.Name) and n.id.startswith("val")]
+    # every apply_maps call of the loop body, once per triplet; the known terms' and own maps twice (F_s, F_t)
+    assert {int(n.id[3:]) for n in terms} == set(range(len(maps.vals)))
+    assert "lanes" not in {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
+
+
+def test_a_different_zero_pattern_is_a_different_module_and_values_are_not_baked_in():
+    K = control.paper_gains()
+    m1 = simulation.linear_maps(PAPER, K)
+    m2 = simulation.linear_maps(PAPER, 2.0 * K)  # same pattern, other values
+    K3 = K.copy()
+    K3[0, 0] = 0.5  # one more triplet
+    m3 = simulation.linear_maps(PAPER, K3)
+    assert specialize.one_lane(m1) is specialize.one_lane(m2)
+    assert specialize.one_lane(m1) is not specialize.one_lane(m3)
+    assert specialize.one_lane_source(m1) == specialize.one_lane_source(m2)
+    assert repr(float(K[0, 1])) not in specialize.one_lane_source(m1)
+
+
+def test_simulate_takes_the_specialized_loop_only_for_long_runs():
+    short = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-4)
+    long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
+    assert short.nsteps + 1 < simulation.SPECIALIZE_MIN_STEPS <= long.nsteps + 1
+    assert simulation.one_run_kernel(short, short.maps()) is kernels.run_linear
+    assert simulation.one_run_kernel(long, long.maps()) is specialize.one_lane(long.maps())
+
+
+def test_a_loop_that_cannot_be_specialized_is_refused_by_name():
+    tree = ast.parse("def f(V, i):\n    V[i] = 1.0\n    return 0\n").body[0]
+    sp = specialize._Specializer(((), (), (), (0,) * 12))
+    with pytest.raises(ValueError, match="V indexed by 'i', not a constant"):
+        sp.block(tree.body)
