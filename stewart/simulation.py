@@ -381,25 +381,26 @@ class RunSpec:
 SPECIALIZE_MIN_STEPS = 100_000
 
 
-def one_run_kernel(spec: RunSpec, maps: kernels.LinearMaps):
-    """The compiled loop :func:`simulate` calls for ``spec``: specialized to ``maps`` when the run is long.
+def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
+    """The compiled loop :func:`simulate` calls for ``spec``: specialized to its inputs when the run is long.
 
     Parameters
     ----------
     spec : RunSpec
         The run (its number of steps decides, see :data:`SPECIALIZE_MIN_STEPS`).
-    maps : LinearMaps
-        Its triplets (:meth:`RunSpec.maps`).
+    inputs : KernelInputs
+        Its kernel inputs (:meth:`RunSpec.kernel_inputs`): their maps' structure and their wind's
+        number of modes make the specialized loop.
 
     Returns
     -------
     callable
-        :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of ``maps``.
+        :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of those inputs.
     """
     if spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS:
         from .specialize import one_lane
 
-        return one_lane(maps)
+        return one_lane(inputs.maps, inputs.wind.modes_per_axis)
     return kernels.run_linear
 
 
@@ -595,7 +596,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
                          gains_second=gains_second, gains_third=gains_third, noise=noise,
                          memory_budget_bytes=memory_budget_bytes)
     inp = spec.kernel_inputs()
-    inp.run(one_run_kernel(spec, inp.maps), spec)
+    inp.run(one_run_kernel(spec, inp), spec)
     return _trajectory(spec, inp, model.name, model.params)
 
 

@@ -11,7 +11,8 @@ registers). This module writes the one-lane loop of a given map *structure* mech
 * ``lanes`` is 1 and the integer constants of :mod:`stewart.kernels` are literals;
 * a loop over a constant range is unrolled (one whose body breaks or continues out of it is kept
   as a single pass), and a local that is a constant in each unrolled copy is propagated;
-* each ``V[constant]`` becomes a local ``V<row>``, read once at entry and written back at return;
+* each ``V[constant]`` becomes a local ``V<row>``, read once at entry and written back at return,
+  and so do the wind's sinusoids and offsets (the number of modes per axis is a literal too);
 * each ``apply_maps`` call becomes the straight-line sum of its triplets (their rows are the
   structure, written into the source; their values are read from ``maps.vals`` once per call);
 * the linear plant's call, which does nothing, is dropped.
@@ -19,7 +20,8 @@ registers). This module writes the one-lane loop of a given map *structure* mech
 The operations and their order are those of ``closed_loop`` with one lane, so the result is the
 same to the last bit (tested). The generated module lives in the cache directory under a name
 that hashes its own text and ``kernels.py``, whose helpers it inlines; one structure (a model's
-zero pattern, the gains', the feedback and the compensation) is one module, compiled once.
+zero pattern, the gains', the feedback and the compensation) and one number of wind modes is one
+module, compiled once.
 """
 from __future__ import annotations
 
@@ -137,12 +139,19 @@ def _constant_locals(fn, constants) -> set:
         pure |= new
 
 
+#: Arrays whose elements become locals wherever their index is a constant: the loop's state and
+#: work rows, and the wind's sinusoids (advanced by rotation at every step) and offsets.
+REGISTERS = ("V", "w_modes", "w_off")
+
+
 class _Specializer(ast.NodeTransformer):
-    def __init__(self, structure):
+    def __init__(self, structure, fixed):
         self.dst, self.src, self.scale, self.bounds = structure
         self.env = _constants()
-        self.env["lanes"] = 1
-        self.rows: set[int] = set()
+        self.fixed = dict(fixed)  # locals that are literals here (lanes = 1, the wind's modes per axis)
+        self.env.update(self.fixed)
+        self.used: dict[str, set] = {a: set() for a in REGISTERS}
+        self.stored: set[str] = set()
         self.vals: set[int] = set()
         self.propagate: set[str] = set()
 
@@ -167,12 +176,19 @@ class _Specializer(ast.NodeTransformer):
 
     def visit_Subscript(self, node):
         self.generic_visit(node)
-        if isinstance(node.value, ast.Name) and node.value.id == "V":
+        if isinstance(node.value, ast.Name) and node.value.id in REGISTERS:
+            name = node.value.id
             if not (isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int)):
-                raise ValueError(f"V indexed by {ast.unparse(node.slice)!r}, not a constant: cannot specialize")
-            self.rows.add(node.slice.value)
-            return ast.copy_location(ast.Name(f"V{node.slice.value}", node.ctx), node)
+                raise ValueError(f"{name} indexed by {ast.unparse(node.slice)!r}, not a constant: cannot specialize")
+            self.used[name].add(node.slice.value)
+            if isinstance(node.ctx, ast.Store):
+                self.stored.add(name)
+            return ast.copy_location(ast.Name(self.local(name, node.slice.value), node.ctx), node)
         return node
+
+    @staticmethod
+    def local(array: str, i: int) -> str:
+        return f"{array}{i}" if array == "V" else f"{array}_{i}"
 
     # --- statements
     def block(self, stmts, scoped=True):
@@ -189,8 +205,8 @@ class _Specializer(ast.NodeTransformer):
         return out
 
     def visit_Assign(self, node):
-        if len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "lanes":
-            return None  # lanes = constant(lanes): lanes is the literal 1 here
+        if len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) and node.targets[0].id in self.fixed:
+            return None  # lanes = constant(lanes), nm = wind.modes_per_axis: literals here
         self.generic_visit(node)
         return node
 
@@ -215,7 +231,7 @@ class _Specializer(ast.NodeTransformer):
         out = []
         for n in range(self.bounds[index[0]], self.bounds[index[1]]):
             d, s, c = int(self.dst[n]), int(self.src[n]), int(self.scale[n])
-            self.rows.update((d, s, c) if scaled.value else (d, s))
+            self.used["V"].update((d, s, c) if scaled.value else (d, s))
             self.vals.add(n)
             term = f"val{n} * V{s} * V{c}" if scaled.value else f"val{n} * V{s}"
             out.append(ast.parse(f"V{d} += {term}").body[0])
@@ -273,36 +289,41 @@ def _loop_tree():
     return ast.parse(textwrap.dedent(inspect.getsource(kernels.closed_loop.py_func))).body[0]
 
 
-def one_lane_source(maps: kernels.LinearMaps) -> str:
+def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1) -> str:
     """Python source of the one-lane closed loop for the structure of ``maps`` (see the module).
 
     Parameters
     ----------
     maps : LinearMaps
         The run's triplets; only their rows and bounds enter the source, not their values.
+    modes_per_axis : int
+        Sinusoids per wind axis (:attr:`stewart.kernels.WindState.modes_per_axis`; 0 for a
+        sampled wind).
 
     Returns
     -------
     str
         A module defining ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk,
-        pdata)``, which does what :func:`stewart.kernels.run_linear` does.
+        pdata)``, which does what :func:`stewart.kernels.run_linear` does for such a run.
     """
     fn = copy.deepcopy(_loop_tree())
-    sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds))
+    sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds), {"lanes": 1, "nm": int(modes_per_axis)})
     sp.propagate = _constant_locals(fn, sp.env)
-    body = fn.body[1:]
+    body = sp.block(fn.body[1:])
     doc = ast.Expr(ast.Constant("stewart.kernels.closed_loop with one lane, for one map structure "
                                 "(generated by stewart.specialize)."))
-    body = sp.block(body)
     loop = next(i for i, s in enumerate(body) if isinstance(s, ast.For) and getattr(s.target, "id", "") == "k")
-    rows = sorted(sp.rows)
-    load = [ast.parse(f"V{r} = V[{r}]").body[0] for r in rows]
-    vals = [ast.parse(f"val{n} = val[{n}]").body[0] for n in sorted(sp.vals)]
-    store = [ast.parse(f"V[{r}] = V{r}").body[0] for r in rows]
-    body = body[:loop] + vals + body[loop:]
     if not isinstance(body[-1], ast.Return) or any(isinstance(n, ast.Return) for s in body[:-1] for n in ast.walk(s)):
         raise ValueError("closed_loop must end in its only return")
-    fn.body = [doc] + load + body[:-1] + store + body[-1:]
+    stmt = lambda text: ast.parse(text).body[0]  # noqa: E731
+    # V is an argument: read at entry; the wind's arrays and the values are unpacked before the loop
+    load_v = [stmt(f"V{i} = V[{i}]") for i in sorted(sp.used["V"])]
+    load = [stmt(f"{sp.local(a, i)} = {a}[{i}]") for a in REGISTERS[1:] for i in sorted(sp.used[a])]
+    load += [stmt(f"val{n} = val[{n}]") for n in sorted(sp.vals)]
+    store = [stmt(f"{a}[{i}] = {sp.local(a, i)}") for a in REGISTERS if a in sp.stored for i in sorted(sp.used[a])]
+    guard = stmt(f"if wind.modes_per_axis != {int(modes_per_axis)}:\n"
+                 f"    raise ValueError('this loop was written for a wind of {int(modes_per_axis)} modes per axis')")
+    fn.body = [doc, guard] + load_v + body[:loop] + load + body[loop:-1] + store + body[-1:]
     fn.name = "run"
     fn.args.args = [ast.arg(a) for a in ARGS]
     fn.decorator_list = [ast.parse('numba.njit(nogil=True, cache=True, error_model="numpy")').body[0].value]
@@ -321,26 +342,28 @@ def _key(text: str) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(structure: tuple):
-    dst, src, scale, bounds = (tuple(int(v) for v in a) for a in structure)
+def _compiled(structure: tuple, modes_per_axis: int):
+    dst, src, scale, bounds = structure
     maps = kernels.LinearMaps(dst=dst, src=src, scale=scale, vals=(), bounds=bounds)
-    text = one_lane_source(maps)
+    text = one_lane_source(maps, modes_per_axis)
     return load_generated(f"one_lane_{_key(text)}", lambda: text).run
 
 
-def one_lane(maps: kernels.LinearMaps):
+def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1):
     """The compiled one-lane loop for the structure of ``maps`` (generated and compiled once).
 
     Parameters
     ----------
     maps : LinearMaps
         The run's triplets, with row offsets for one lane.
+    modes_per_axis : int
+        Sinusoids per wind axis of the runs it will take (:func:`one_lane_source`).
 
     Returns
     -------
     callable
         ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)``, the same
-        call as :func:`stewart.kernels.run_linear`, bit for bit.
+        call as :func:`stewart.kernels.run_linear`, bit for bit, for a wind with that many modes.
 
     Examples
     --------
@@ -351,4 +374,5 @@ def one_lane(maps: kernels.LinearMaps):
     >>> run.__name__
     'run'
     """
-    return _compiled(tuple(tuple(int(v) for v in a) for a in (maps.dst, maps.src, maps.scale, maps.bounds)))
+    return _compiled(tuple(tuple(int(v) for v in a) for a in (maps.dst, maps.src, maps.scale, maps.bounds)),
+                     int(modes_per_axis))

@@ -20,8 +20,9 @@ PAPER = paper_model()
 def _both(spec, metrics=False):
     """(generic, specialized) kernel inputs after running ``spec`` through each loop."""
     out = []
-    for kern in (kernels.run_linear, specialize.one_lane(spec.maps())):
+    for one in (False, True):
         inp = spec.kernel_inputs()
+        kern = specialize.one_lane(inp.maps, inp.wind.modes_per_axis) if one else kernels.run_linear
         if metrics:
             M = np.zeros(kernels.NMET)
             M[kernels.MET_LAST_BAD * 6:(kernels.MET_LAST_BAD + 1) * 6] = -1.0
@@ -82,6 +83,8 @@ def test_the_source_has_no_array_state_and_one_term_per_triplet():
     loop = next(n for n in ast.walk(fn) if isinstance(n, ast.For) and getattr(n.target, "id", "") == "k")
     in_loop = [n for n in ast.walk(loop) if isinstance(n, ast.Subscript) and getattr(n.value, "id", "") == "V"]
     assert in_loop == []  # V is read before the loop and written after it, never inside
+    wind = [n for n in ast.walk(loop) if isinstance(n, ast.Subscript) and getattr(n.value, "id", "") in ("w_modes", "w_off")]
+    assert wind == []  # nor the wind's sinusoids
     terms = [n for n in ast.walk(loop) if isinstance(n, ast.Name) and n.id.startswith("val")]
     # every apply_maps call of the loop body, once per triplet; the known terms' and own maps twice (F_s, F_t)
     assert {int(n.id[3:]) for n in terms} == set(range(len(maps.vals)))
@@ -105,12 +108,20 @@ def test_simulate_takes_the_specialized_loop_only_for_long_runs():
     short = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-4)
     long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
     assert short.nsteps + 1 < simulation.SPECIALIZE_MIN_STEPS <= long.nsteps + 1
-    assert simulation.one_run_kernel(short, short.maps()) is kernels.run_linear
-    assert simulation.one_run_kernel(long, long.maps()) is specialize.one_lane(long.maps())
+    assert simulation.one_run_kernel(short, short.kernel_inputs()) is kernels.run_linear
+    assert simulation.one_run_kernel(long, long.kernel_inputs()) is specialize.one_lane(long.maps(), 1)
+
+
+def test_a_loop_written_for_one_wind_refuses_another():
+    spec = simulation.RunSpec.build(PAPER, T=0.1, dt=1e-3, wind=SinusoidalWind.in_V(v0=0.6, w0=0.6))
+    inp = spec.kernel_inputs()
+    assert inp.wind.modes_per_axis == 4
+    with pytest.raises(ValueError, match="written for a wind of 1 modes per axis"):
+        inp.run(specialize.one_lane(inp.maps, 1), spec)
 
 
 def test_a_loop_that_cannot_be_specialized_is_refused_by_name():
     tree = ast.parse("def f(V, i):\n    V[i] = 1.0\n    return 0\n").body[0]
-    sp = specialize._Specializer(((), (), (), (0,) * 12))
+    sp = specialize._Specializer(((), (), (), (0,) * 12), {"lanes": 1})
     with pytest.raises(ValueError, match="V indexed by 'i', not a constant"):
         sp.block(tree.body)

@@ -19,7 +19,7 @@ PROBE = (
     "from stewart import model, simulation, specialize, symbolic;"
     "tr = simulation.simulate(model.paper_model(), T=0.05, dt=1e-3);"
     "spec = simulation.RunSpec.build(model.paper_model(), T=0.05, dt=1e-3);"
-    "inp = spec.kernel_inputs(); inp.run(specialize.one_lane(inp.maps), spec);"  # the one-lane loop too
+    "inp = spec.kernel_inputs(); inp.run(specialize.one_lane(inp.maps, 1), spec);"  # the one-lane loop too
     "one = float(abs(inp.records.zeq).max());"
     "assert one == float(abs(tr.zeq_second).max()), one;"
     "print(one, symbolic._module_key())"
