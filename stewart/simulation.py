@@ -27,7 +27,7 @@ from .model import LinearModel, to_seconds
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
            "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "CHUNK", "RECORD_BYTES", "memory_budget",
-           "SPECIALIZE_MIN_STEPS", "one_run_kernel"]
+           "SPECIALIZE_MIN_STEPS", "one_run_kernel", "one_lane_kernel"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
@@ -397,11 +397,32 @@ def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     callable
         :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of those inputs.
     """
-    if spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS:
-        from .specialize import one_lane
+    return one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS else kernels.run_linear
 
-        return one_lane(inputs.maps, inputs.wind.modes_per_axis)
-    return kernels.run_linear
+
+def one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
+    """The one-lane loop written for this run: its maps' structure, wind modes and switches.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    inputs : KernelInputs
+        Its kernel inputs, as they will be passed (records and metrics included).
+
+    Returns
+    -------
+    callable
+        :func:`stewart.specialize.one_lane` with every switch of :data:`stewart.specialize.SWITCHES`
+        decided.
+    """
+    from .specialize import one_lane
+
+    return one_lane(inputs.maps, inputs.wind.modes_per_axis, implicit=bool(inputs.config.implicit),
+                    recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
+                    sampled_wind=not isinstance(spec.wind, SinusoidalWind),
+                    sampled_noise=spec.noise is not None and not isinstance(spec.noise, UniformNoise),
+                    uniform=inputs.noise.eps.size > 0)
 
 
 def initial_state(x0s) -> np.ndarray:

@@ -15,7 +15,10 @@ registers). This module writes the one-lane loop of a given map *structure* mech
   and so do the wind's sinusoids and offsets (the number of modes per axis is a literal too);
 * each ``apply_maps`` call becomes the straight-line sum of its triplets (their rows are the
   structure, written into the source; their values are read from ``maps.vals`` once per call);
-* the linear plant's call, which does nothing, is dropped.
+* the linear plant's call, which does nothing, is dropped;
+* optionally, the loop's run-time switches (scheme, records, metrics, kinds of wind and noise) are
+  literals, their untaken branches gone; the assignment of each fixed local becomes a check that
+  raises ``ValueError`` for a run it was not written for.
 
 The operations and their order are those of ``closed_loop`` with one lane, so the result is the
 same to the last bit (tested). The generated module lives in the cache directory under a name
@@ -40,7 +43,7 @@ from pathlib import Path
 
 from . import kernels, paths
 
-__all__ = ["one_lane_source", "one_lane", "load_generated"]
+__all__ = ["one_lane_source", "one_lane", "load_generated", "SWITCHES", "REGISTERS"]
 
 #: Arguments of the generated function: :func:`~stewart.kernels.closed_loop`'s, without ``lanes``.
 ARGS = ("V", "k_start", "k_stop", "cfg", "maps", "wind", "noise", "rec", "met", "status", "wk", "pdata")
@@ -205,10 +208,28 @@ class _Specializer(ast.NodeTransformer):
         return out
 
     def visit_Assign(self, node):
-        if len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) and node.targets[0].id in self.fixed:
-            return None  # lanes = constant(lanes), nm = wind.modes_per_axis: literals here
+        # a fixed local's assignment becomes a check that the run is the one this loop was written for
+        target = node.targets[0] if len(node.targets) == 1 else None
+        if isinstance(target, ast.Name) and target.id in self.fixed:
+            return self._guard(target.id, node.value)
+        if isinstance(target, ast.Tuple) and isinstance(node.value, ast.Tuple):
+            pairs = list(zip(target.elts, node.value.elts))
+            fixed = [(t.id, v) for t, v in pairs if isinstance(t, ast.Name) and t.id in self.fixed]
+            if fixed:
+                rest = [(t, v) for t, v in pairs if not (isinstance(t, ast.Name) and t.id in self.fixed)]
+                node.targets = [ast.Tuple([t for t, _ in rest], ast.Store())]
+                node.value = ast.Tuple([v for _, v in rest], ast.Load())
+                self.generic_visit(node)
+                return [node] + [g for g in (self._guard(n, v) for n, v in fixed) if g is not None]
         self.generic_visit(node)
         return node
+
+    def _guard(self, name, value):
+        if name == "lanes":
+            return None  # lanes = constant(lanes): not an argument here
+        v = self.fixed[name]
+        return ast.parse(f"if ({ast.unparse(value)}) != {v!r}:\n"
+                         f"    raise ValueError('this loop was written for {name} = {v!r}')").body[0]
 
     def visit_Expr(self, node):
         call = node.value
@@ -289,7 +310,11 @@ def _loop_tree():
     return ast.parse(textwrap.dedent(inspect.getsource(kernels.closed_loop.py_func))).body[0]
 
 
-def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1) -> str:
+#: The closed loop's run-time switches that a one-lane loop may have fixed (see :func:`one_lane_source`).
+SWITCHES = ("implicit", "recording", "tracking", "sampled_wind", "sampled_noise", "uniform")
+
+
+def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches: dict | None = None) -> str:
     """Python source of the one-lane closed loop for the structure of ``maps`` (see the module).
 
     Parameters
@@ -299,6 +324,10 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1) -> str:
     modes_per_axis : int
         Sinusoids per wind axis (:attr:`stewart.kernels.WindState.modes_per_axis`; 0 for a
         sampled wind).
+    switches : dict, optional
+        Values of some of :data:`SWITCHES` (``closed_loop``'s locals of those names: the implicit
+        scheme, records, metrics, a sampled wind, sampled or uniform noise); their branches are
+        decided in the source, and the loop refuses, naming the switch, a run that differs.
 
     Returns
     -------
@@ -307,7 +336,12 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1) -> str:
         pdata)``, which does what :func:`stewart.kernels.run_linear` does for such a run.
     """
     fn = copy.deepcopy(_loop_tree())
-    sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds), {"lanes": 1, "nm": int(modes_per_axis)})
+    switches = dict(switches or {})
+    unknown = set(switches) - set(SWITCHES)
+    if unknown:
+        raise ValueError(f"switches: {sorted(unknown)} are not among {SWITCHES}")
+    fixed = {"lanes": 1, "nm": int(modes_per_axis), **{k: bool(v) for k, v in switches.items()}}
+    sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds), fixed)
     sp.propagate = _constant_locals(fn, sp.env)
     body = sp.block(fn.body[1:])
     doc = ast.Expr(ast.Constant("stewart.kernels.closed_loop with one lane, for one map structure "
@@ -321,9 +355,7 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1) -> str:
     load = [stmt(f"{sp.local(a, i)} = {a}[{i}]") for a in REGISTERS[1:] for i in sorted(sp.used[a])]
     load += [stmt(f"val{n} = val[{n}]") for n in sorted(sp.vals)]
     store = [stmt(f"{a}[{i}] = {sp.local(a, i)}") for a in REGISTERS if a in sp.stored for i in sorted(sp.used[a])]
-    guard = stmt(f"if wind.modes_per_axis != {int(modes_per_axis)}:\n"
-                 f"    raise ValueError('this loop was written for a wind of {int(modes_per_axis)} modes per axis')")
-    fn.body = [doc, guard] + load_v + body[:loop] + load + body[loop:-1] + store + body[-1:]
+    fn.body = [doc] + load_v + body[:loop] + load + body[loop:-1] + store + body[-1:]
     fn.name = "run"
     fn.args.args = [ast.arg(a) for a in ARGS]
     fn.decorator_list = [ast.parse('numba.njit(nogil=True, cache=True, error_model="numpy")').body[0].value]
@@ -342,14 +374,14 @@ def _key(text: str) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(structure: tuple, modes_per_axis: int):
+def _compiled(structure: tuple, modes_per_axis: int, switches: tuple):
     dst, src, scale, bounds = structure
     maps = kernels.LinearMaps(dst=dst, src=src, scale=scale, vals=(), bounds=bounds)
-    text = one_lane_source(maps, modes_per_axis)
+    text = one_lane_source(maps, modes_per_axis, dict(switches))
     return load_generated(f"one_lane_{_key(text)}", lambda: text).run
 
 
-def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1):
+def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1, **switches):
     """The compiled one-lane loop for the structure of ``maps`` (generated and compiled once).
 
     Parameters
@@ -358,21 +390,23 @@ def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1):
         The run's triplets, with row offsets for one lane.
     modes_per_axis : int
         Sinusoids per wind axis of the runs it will take (:func:`one_lane_source`).
+    **switches : bool
+        Values of :data:`SWITCHES` to decide in the source (:func:`one_lane_source`).
 
     Returns
     -------
     callable
         ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)``, the same
-        call as :func:`stewart.kernels.run_linear`, bit for bit, for a wind with that many modes.
+        call as :func:`stewart.kernels.run_linear`, bit for bit, for the runs it was written for.
 
     Examples
     --------
     >>> from stewart.model import paper_model
     >>> from stewart.simulation import linear_maps
     >>> from stewart.control import paper_gains
-    >>> run = one_lane(linear_maps(paper_model(), paper_gains()))
+    >>> run = one_lane(linear_maps(paper_model(), paper_gains()), 1, implicit=False)
     >>> run.__name__
     'run'
     """
     return _compiled(tuple(tuple(int(v) for v in a) for a in (maps.dst, maps.src, maps.scale, maps.bounds)),
-                     int(modes_per_axis))
+                     int(modes_per_axis), tuple(sorted((k, bool(v)) for k, v in switches.items())))

@@ -17,16 +17,25 @@ from stewart.model import derived_model, paper_model
 PAPER = paper_model()
 
 
-def _both(spec, metrics=False):
-    """(generic, specialized) kernel inputs after running ``spec`` through each loop."""
+def _both(spec, metrics=False, switches=True):
+    """(generic, specialized) kernel inputs after running ``spec`` through each loop.
+
+    ``switches``: the specialized loop has the run's switches decided in its source (what
+    simulate() takes), or keeps them as run-time branches.
+    """
     out = []
     for one in (False, True):
         inp = spec.kernel_inputs()
-        kern = specialize.one_lane(inp.maps, inp.wind.modes_per_axis) if one else kernels.run_linear
         if metrics:
             M = np.zeros(kernels.NMET)
             M[kernels.MET_LAST_BAD * 6:(kernels.MET_LAST_BAD + 1) * 6] = -1.0
             inp.metrics = kernels.Metrics(on=True, tol=1e-2, klo=spec.nsteps // 2, khi=spec.nsteps, M=M)
+        if not one:
+            kern = kernels.run_linear
+        elif switches:
+            kern = simulation.one_lane_kernel(spec, inp)
+        else:
+            kern = specialize.one_lane(inp.maps, inp.wind.modes_per_axis)
         inp.run(kern, spec)
         out.append(inp)
     return out
@@ -56,6 +65,13 @@ def _assert_identical(a, b, samples=None):
 def test_specialized_loop_is_bit_identical_to_the_generic_one(kw):
     spec = simulation.RunSpec.build(PAPER, T=8.0, dt=1e-4, **kw)
     _assert_identical(*_both(spec))
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(scheme="implicit", noise=UniformNoise(1e-3, seed=3))],
+                         ids=["paper", "implicit-uniform-noise"])
+def test_with_its_switches_left_to_run_time_too(kw):
+    spec = simulation.RunSpec.build(PAPER, T=3.0, dt=1e-4, **kw)
+    _assert_identical(*_both(spec, switches=False))
 
 
 def test_specialized_loop_with_on_the_fly_metrics_on_the_dense_derived_model():
@@ -109,15 +125,27 @@ def test_simulate_takes_the_specialized_loop_only_for_long_runs():
     long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
     assert short.nsteps + 1 < simulation.SPECIALIZE_MIN_STEPS <= long.nsteps + 1
     assert simulation.one_run_kernel(short, short.kernel_inputs()) is kernels.run_linear
-    assert simulation.one_run_kernel(long, long.kernel_inputs()) is specialize.one_lane(long.maps(), 1)
+    inp = long.kernel_inputs()
+    assert simulation.one_run_kernel(long, inp) is simulation.one_lane_kernel(long, inp) is specialize.one_lane(
+        long.maps(), 1, implicit=False, recording=True, tracking=False, sampled_wind=False, sampled_noise=False,
+        uniform=False)
 
 
 def test_a_loop_written_for_one_wind_refuses_another():
     spec = simulation.RunSpec.build(PAPER, T=0.1, dt=1e-3, wind=SinusoidalWind.in_V(v0=0.6, w0=0.6))
     inp = spec.kernel_inputs()
     assert inp.wind.modes_per_axis == 4
-    with pytest.raises(ValueError, match="written for a wind of 1 modes per axis"):
+    with pytest.raises(ValueError, match="this loop was written for nm = 1"):
         inp.run(specialize.one_lane(inp.maps, 1), spec)
+
+
+def test_a_loop_written_for_one_scheme_refuses_the_other():
+    spec = simulation.RunSpec.build(PAPER, T=0.1, dt=1e-3, scheme="implicit")
+    inp = spec.kernel_inputs()
+    with pytest.raises(ValueError, match="this loop was written for implicit = False"):
+        inp.run(specialize.one_lane(inp.maps, 1, implicit=False), spec)
+    with pytest.raises(ValueError, match=r"switches: \['scheme'\] are not among"):
+        specialize.one_lane_source(inp.maps, 1, {"scheme": True})
 
 
 def test_a_loop_that_cannot_be_specialized_is_refused_by_name():
