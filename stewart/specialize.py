@@ -41,6 +41,7 @@ import textwrap
 import threading
 from pathlib import Path
 
+from . import _validate as check
 from . import kernels, paths
 
 __all__ = ["one_lane_source", "one_lane", "load_generated", "SWITCHES", "REGISTERS"]
@@ -335,12 +336,14 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
         A module defining ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk,
         pdata)``, which does what :func:`stewart.kernels.run_linear` does for such a run.
     """
-    fn = copy.deepcopy(_loop_tree())
+    modes_per_axis = check.integer("modes_per_axis", modes_per_axis, minimum=0)
     switches = dict(switches or {})
     unknown = set(switches) - set(SWITCHES)
     if unknown:
         raise ValueError(f"switches: {sorted(unknown)} are not among {SWITCHES}")
-    fixed = {"lanes": 1, "nm": int(modes_per_axis), **{k: bool(v) for k, v in switches.items()}}
+    switches = {k: check.boolean(f"switches[{k!r}]", v) for k, v in switches.items()}
+    fn = copy.deepcopy(_loop_tree())
+    fixed = {"lanes": 1, "nm": modes_per_axis, **switches}
     sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds), fixed)
     sp.propagate = _constant_locals(fn, sp.env)
     body = sp.block(fn.body[1:])
@@ -409,4 +412,4 @@ def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1, **switches):
     'run'
     """
     return _compiled(tuple(tuple(int(v) for v in a) for a in (maps.dst, maps.src, maps.scale, maps.bounds)),
-                     int(modes_per_axis), tuple(sorted((k, bool(v)) for k, v in switches.items())))
+                     modes_per_axis, tuple(sorted(switches.items())))

@@ -146,6 +146,10 @@ def test_a_loop_written_for_one_scheme_refuses_the_other():
         inp.run(specialize.one_lane(inp.maps, 1, implicit=False), spec)
     with pytest.raises(ValueError, match=r"switches: \['scheme'\] are not among"):
         specialize.one_lane_source(inp.maps, 1, {"scheme": True})
+    with pytest.raises(TypeError, match=r"switches\['implicit'\] must be"):
+        specialize.one_lane_source(inp.maps, 1, {"implicit": "yes"})
+    with pytest.raises(ValueError, match="modes_per_axis"):
+        specialize.one_lane_source(inp.maps, -1)
 
 
 def test_a_loop_that_cannot_be_specialized_is_refused_by_name():
