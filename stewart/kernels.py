@@ -35,6 +35,9 @@ from numba.extending import intrinsic, overload
 __all__ = [
     "LANES",
     "BLOWUP",
+    "ABS_BITS",
+    "BLOWUP_BITS",
+    "float_bits",
     "NSTATE",
     "NV",
     "STATE_ROWS",
@@ -98,6 +101,10 @@ STATUS = {0: "ok", 1: "plant state x", 2: "second-order observer state xhat_seco
           3: "third-order observer state xhat_third", 4: "constraint solve of the nonlinear plant"}
 #: A state (plant or observer) beyond this magnitude counts as divergence.
 BLOWUP = 1e6
+#: All but the sign bit of a float64, and the bits of BLOWUP: |x| <= BLOWUP exactly when
+#: ``float_bits(x) & ABS_BITS <= BLOWUP_BITS``, NaN included (tests/test_simulation.py).
+ABS_BITS = 0x7FFFFFFFFFFFFFFF
+BLOWUP_BITS = 0x412E848000000000
 
 # --- the engine's data, as typed tuples ------------------------------------------------------------
 #: Sparse linear maps of eq. (2) and of the control as (rows, cols, vals) triplets: only the
@@ -165,6 +172,10 @@ def _f2u(typingctx, x):
     def codegen(context, builder, sig, args):
         return builder.bitcast(args[0], ir.IntType(64))
     return types.uint64(types.float64), codegen
+
+
+#: The bits of a float64 as a uint64, in compiled code.
+float_bits = _f2u
 
 
 @intrinsic
@@ -816,11 +827,14 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                         V[(ROW_XT + pos + 1) * lanes + l] = z3[1]
                         V[(ROW_ZT + j) * lanes + l] = z3[2]
             # divergence: a non-finite state, or one beyond BLOWUP
-            worst = 0.0  # 1 when some lane holds a state beyond BLOWUP, or NaN (the test fails for NaN)
+            # |x| <= BLOWUP exactly when the bits of |x| are at most BLOWUP's (IEEE order), and a NaN's
+            # are above: an integer max, which may be reassociated (a float max may not), so it
+            # vectorizes over lanes and is a short tree for one lane
+            worst = numba.uint64(0)
             for i in range(18):
                 for l in range(lanes):
-                    worst = max(worst, 0.0 if abs(V[i * lanes + l]) <= BLOWUP else 1.0)
-            if worst > 0.0:
+                    worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
+            if worst > numba.uint64(BLOWUP_BITS):
                 for l in range(lanes):
                     if status[0, l] != 0:
                         continue

@@ -232,3 +232,18 @@ def test_schemes_is_a_deprecated_alias(module, new):
         assert mod.SCHEMES == getattr(mod, new)
     with pytest.raises(AttributeError, match="no attribute 'NOSUCH'"):
         mod.NOSUCH
+
+
+def test_the_divergence_test_on_bits_is_the_test_on_magnitudes():
+    # the loop flags |x| > BLOWUP or NaN through an integer max of the bits of |x|: the same set,
+    # since positive float64 are ordered as their bit patterns, with inf and every NaN above
+    from stewart import kernels
+
+    B = kernels.BLOWUP
+    rng = np.random.default_rng(0)
+    x = np.concatenate([[0.0, -0.0, B, -B, np.nextafter(B, np.inf), np.nextafter(B, 0), np.inf, -np.inf, np.nan,
+                         -np.nan, 5e-324, np.finfo(float).max],
+                        rng.standard_normal(1000) * 10.0 ** rng.integers(-300, 300, 1000)])
+    bits = x.view(np.uint64) & np.uint64(kernels.ABS_BITS)
+    assert np.array_equal(bits <= np.uint64(kernels.BLOWUP_BITS), np.abs(x) <= B)
+    assert np.float64(B).view(np.uint64) == kernels.BLOWUP_BITS
