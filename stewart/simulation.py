@@ -366,11 +366,19 @@ class RunSpec:
                             wind=wind_state([self.wind], self.dt), noise=noise_spec([self.noise]), records=rec,
                             metrics=no_metrics(1), status=np.zeros((3, 1), dtype=np.int64), work=kernels.work(1))
 
+    @property
+    def wind_sampled(self) -> bool:
+        """The wind is a callable or an array, sampled per chunk (not sinusoids advanced in the loop)."""
+        return not isinstance(self.wind, SinusoidalWind)
+
+    @property
+    def noise_sampled(self) -> bool:
+        """The noise is a callable or an array, sampled per chunk (not None, not uniform from its seed)."""
+        return self.noise is not None and not isinstance(self.noise, UniformNoise)
+
     def chunks(self):
         """(k_start, k_stop) of each call: one call unless a callable or array must be sampled."""
-        sampled = not isinstance(self.wind, SinusoidalWind) or not (self.noise is None
-                                                                     or isinstance(self.noise, UniformNoise))
-        step = CHUNK if sampled else self.nsteps + 1
+        step = CHUNK if self.wind_sampled or self.noise_sampled else self.nsteps + 1
         return [(k, min(k + step, self.nsteps + 1)) for k in range(0, self.nsteps + 1, step)]
 
 
@@ -420,8 +428,7 @@ def one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
 
     return one_lane(inputs.maps, inputs.wind.modes_per_axis, implicit=bool(inputs.config.implicit),
                     recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
-                    sampled_wind=not isinstance(spec.wind, SinusoidalWind),
-                    sampled_noise=spec.noise is not None and not isinstance(spec.noise, UniformNoise),
+                    sampled_wind=spec.wind_sampled, sampled_noise=spec.noise_sampled,
                     uniform=inputs.noise.eps.size > 0)
 
 
@@ -459,9 +466,9 @@ class KernelInputs:
         for k0, k1 in first.chunks():
             wind = self.wind
             noise = self.noise
-            if not isinstance(first.wind, SinusoidalWind):
+            if first.wind_sampled:
                 wind = wind._replace(samples=_sample(first.wind, "wind", k0, k1, first, 2), k0=k0)
-            if first.noise is not None and not isinstance(first.noise, UniformNoise):
+            if first.noise_sampled:
                 noise = noise._replace(samples=_sample(first.noise, "noise", k0, min(k1 + 1, first.nsteps + 1),
                                                        first, 3), k0=k0)
             alive = kernel(self.V, k0, k1, self.config, self.maps, wind, noise, self.records, self.metrics,
