@@ -251,16 +251,21 @@ def error_vs_dt(points, theory):
 
     schemes = sorted({p.scheme for p in points})
     fig, axes = plt.subplots(1, len(schemes) + 1, figsize=(4.2 * (len(schemes) + 1), 3.8), constrained_layout=True)
+    # one colour per quantity in every panel, and a legend in each: the schemes report different sets
+    quantities = list(dict.fromkeys(q for scheme in schemes for q in theory[scheme]))
     for ax, scheme in zip(axes, schemes):
         pts = sorted((p for p in points if p.scheme == scheme), key=lambda p: p.dt)
         dts = np.array([p.dt for p in pts])
-        for k, (q, order) in enumerate(theory[scheme].items()):
+        for q, order in theory[scheme].items():
+            i = quantities.index(q)
+            c = f"C{i}"
             e = np.array([getattr(p.errors, q) for p in pts])
-            ax.loglog(dts, e, "o-", color=f"C{k}", label=LABELS[q])
-            ax.loglog(dts, e[-1] * (dts / dts[-1]) ** order, ":", color=f"C{k}", lw=0.8)
+            # a marker per quantity too: two that coincide (the implicit scheme's raw and (17)) stay visible
+            ax.loglog(dts, e, "-", marker="osDv^"[i % 5], mfc="none" if i % 2 else c, color=c, label=LABELS[q])
+            ax.loglog(dts, e[-1] * (dts / dts[-1]) ** order, ":", color=c, lw=0.8)
         ax.set_title(f"{scheme}: steady errors (dotted: dt^order)")
         ax.set_xlabel("dt (normalized)")
-    axes[0].legend(fontsize=7)
+        ax.legend(fontsize=7)
     ax = axes[-1]
     for k, scheme in enumerate(schemes):
         pts = sorted((p for p in points if p.scheme == scheme), key=lambda p: p.dt)
@@ -271,7 +276,16 @@ def error_vs_dt(points, theory):
     ax.set_title("chattering amplitude of the estimates")
     ax.set_xlabel("dt (normalized)")
     ax.legend(fontsize=7)
+    for ax in axes:
+        _label_dt_ticks(ax, dts)
     return fig
+
+
+def _label_dt_ticks(ax, dts):
+    """Ticks at the step sizes run, labelled '1e-04'; on a span of about a decade matplotlib's own
+    log ticks label the minor ticks too, and those labels overlap."""
+    ax.set_xticks(dts, [f"{d:.0e}" for d in dts])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
 
 
 @_styled
