@@ -10,7 +10,8 @@ of ``symbolic.py`` and of the SymPy version, so its cache is keyed on everything
 
 Contents
 --------
-* elementary functions: :func:`cbrt` (vectorizable, within 1 ulp), :func:`sign`, :func:`root`;
+* elementary functions: :func:`fma` (fused multiply-add), :func:`cbrt` (vectorizable, within
+  1 ulp), :func:`sign`, :func:`root`;
 * the implicit (set-valued) corrections: :func:`implicit_solve`, :func:`implicit_step`;
 * signal kernels: :func:`differentiate_explicit`, :func:`differentiate_implicit`, :func:`lowpass`;
 * the closed loop of Sections III-VI: one body, :func:`closed_loop`, with the plant passed in and
@@ -19,7 +20,11 @@ Contents
   entry points for the linear plant, :func:`run_linear` and :func:`run_linear_lanes`.
 
 Every kernel uses ``error_model="numpy"``: IEEE semantics for division, no Python exception
-checks in the loops.
+checks in the loops. The closed loop writes each Euler update, each sum of products and the cube
+root's polynomial as explicit fused multiply-adds (:func:`fma`, one rounding): on every path
+(one lane generic or specialized, many lanes) the same fusions happen in the same places, so
+their results agree to the last bit, which a compiler left to contract (``-ffp-contract``)
+would not promise.
 """
 from __future__ import annotations
 
@@ -55,6 +60,7 @@ __all__ = [
     "Metrics",
     "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
     "constant",
+    "fma",
     "cbrt",
     "sign",
     "root",
@@ -65,6 +71,7 @@ __all__ = [
     "lowpass",
     "splitmix",
     "apply_maps",
+    "diverged_lanes",
     "Work",
     "work",
     "linear_plant",
@@ -185,6 +192,34 @@ def _u2f(typingctx, x):
     return types.float64(types.uint64), codegen
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):
+    def codegen(context, builder, sig, args):
+        return builder.fma(*args)  # llvm.fma.f64: one instruction where the CPU has FMA, else libm's fma
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@numba.njit(inline="always", **_JIT)
+def fma(a, b, c):
+    """a * b + c with one rounding (IEEE 754 fusedMultiplyAdd), in compiled code.
+
+    Correctly rounded on every machine: one instruction where the CPU has FMA (x86-64 since
+    Haswell and Zen; ``make bench`` runs on one), a call to libm's ``fma`` elsewhere. The closed
+    loop fuses explicitly, in the order written, rather than letting the compiler contract
+    (which would make the result depend on how each path was compiled).
+
+    Parameters
+    ----------
+    a, b, c : float
+
+    Examples
+    --------
+    >>> float(fma(0.1, 10.0, -1.0))  # a * b + c rounds 1.0000000000000000555 to 1.0 first
+    5.551115123125783e-17
+    """
+    return _fma(float(a), float(b), float(c))
+
+
 _P0, _P1, _P2 = 1.87595182427177009643, -1.88497979543377169875, 1.621429720105354466140
 _P3, _P4 = -0.758397934778766047437, 0.145996192886612446982
 
@@ -194,7 +229,8 @@ def cbrt(x):
     """Cube root of x >= 0 (finite, normal or zero), within 1 ulp of libm's.
 
     Bruce Evans' algorithm of FreeBSD's msun ``s_cbrt.c``: a 5-bit estimate from the exponent
-    bits, a degree-4 polynomial to 23 bits, one Newton step to 53 bits (error < 0.667 ulp).
+    bits, a degree-4 polynomial to 23 bits (evaluated with :func:`fma`), one Newton step to 53
+    bits (error < 0.667 ulp; tests/test_kernels.py checks it against libm).
     Unlike libm's ``cbrt`` it has no branches and no calls, so the ensemble kernel vectorizes it
     across runs; :func:`~stewart.simulation.simulate` uses it too, so both give the same numbers.
 
@@ -212,12 +248,12 @@ def cbrt(x):
     # hx // 3 as a 64-bit multiply (hx < 2**32): vectorizes where integer division does not
     t = _u2f((((hx * numba.uint64(0xAAAAAAAB)) >> numba.uint64(33)) + numba.uint64(715094163)) << numba.uint64(32))
     r = (t * t) * (t / x)
-    t = t * ((_P0 + r * (_P1 + r * _P2)) + ((r * r) * r) * (_P3 + r * _P4))
+    t = t * fma((r * r) * r, fma(r, _P4, _P3), fma(r, fma(r, _P2, _P1), _P0))
     t = _u2f((_f2u(t) + numba.uint64(0x80000000)) & numba.uint64(0xFFFFFFFFC0000000))
     s = t * t
     r = x / s
     r = (r - t) / ((t + t) + r)
-    t = t + t * r
+    t = fma(t, r, t)
     return 0.0 if x == 0.0 else t
 
 
@@ -537,9 +573,42 @@ def uniform_noise_block(seed, start, n, eps):
     return out
 
 
+@numba.njit(**_JIT)
+def diverged_lanes(V, status, k, lanes):
+    """Flag and zero the lanes whose state left |x| <= BLOWUP at step k; returns how many.
+
+    The first offender in the order x, xhat_second, xhat_third of each coordinate is recorded:
+    ``status[:, l]`` = (code, k, index) with the codes of :data:`STATUS`. A lane already flagged
+    is left alone.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array (NV x lanes).
+    status : ndarray (3, lanes) int64
+        Per-lane status, updated.
+    k : int
+        The step.
+    lanes : int
+    """
+    lost = 0
+    for l in range(lanes):
+        if status[0, l] != 0:
+            continue
+        for i in range(6):
+            for code, row in ((1, ROW_X), (2, ROW_XS), (3, ROW_XT)):
+                if status[0, l] == 0 and not (abs(V[(row + i) * lanes + l]) <= BLOWUP):
+                    status[0, l], status[1, l], status[2, l] = code, k, i
+        if status[0, l] != 0:
+            lost += 1
+            for i in range(NSTATE):
+                V[i * lanes + l] = 0.0
+    return lost
+
+
 @numba.njit(inline="always", **_JIT)
 def apply_maps(V, dst, src, scl, val, lo, hi, scaled, lanes, T):
-    """V[d + l] += v * V[s + l] (times V[c + l] when ``scaled``) for the triplets lo..hi-1, every lane l.
+    """V[d + l] += v * V[s + l] (times V[c + l] when ``scaled``), one :func:`fma`, for the triplets lo..hi-1.
 
     Several lanes go through the scratch T (all loads, then all stores), because the compiler
     cannot prove that a triplet's destination and source rows differ and would not vectorize the
@@ -568,13 +637,13 @@ def apply_maps(V, dst, src, scl, val, lo, hi, scaled, lanes, T):
         c = scl[n]
         v = val[n]
         if lanes == 1:
-            V[d] += (v * V[s] * V[c]) if scaled else (v * V[s])
+            V[d] = fma(v * V[s], V[c], V[d]) if scaled else fma(v, V[s], V[d])
         else:
             for l in range(lanes):
                 ul = numba.uint64(l)
-                T[l] = (v * V[s + ul] * V[c + ul]) if scaled else (v * V[s + ul])
+                T[l] = fma(v * V[s + ul], V[c + ul], V[d + ul]) if scaled else fma(v, V[s + ul], V[d + ul])
             for l in range(lanes):
-                V[d + numba.uint64(l)] += T[l]
+                V[d + numba.uint64(l)] = T[l]
 
 
 @numba.njit(**_JIT)
@@ -590,8 +659,13 @@ def linear_plant(pdata, V, lanes, fail):
     lanes : int
     fail : ndarray (lanes,)
         Failure flags (never set).
+
+    Returns
+    -------
+    int
+        The number of lanes whose plant failed this step: none.
     """
-    return
+    return 0
 
 
 def constraints(q, p, phi, J):
@@ -697,7 +771,13 @@ def nonlinear_plant(pdata, V, lanes, fail):
     lanes : int
     fail : ndarray (lanes,)
         Output: 1 where the constraint solve failed.
+
+    Returns
+    -------
+    int
+        The number of lanes whose constraint solve failed this step.
     """
+    failed = 0
     xl = np.empty(6)
     ul = np.empty(3)
     wl = np.empty(2)
@@ -712,11 +792,13 @@ def nonlinear_plant(pdata, V, lanes, fail):
         wl[0] = V[(ROW_W) * lanes + l]
         wl[1] = V[(ROW_W + 1) * lanes + l]
         fail[l] = nonlinear_rhs(xl, ul, wl, pdata, dl, dxl)
+        failed += fail[l]
         for i in range(3):
             V[(ROW_DEP + i) * lanes + l] = dl[i]
         for i in range(6):
             V[(ROW_DX + i) * lanes + l] = dxl[i]
             V[(ROW_G + i) * lanes + l] = dxl[i]
+    return failed
 
 
 @numba.njit(**_JIT)
@@ -732,7 +814,8 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     forward Euler and forms the observers' known terms of step k. Whatever a step leaves pending
     lives in V, so a run can be cut into chunks of steps at any k.
 
-    The plant is the module-level name ``plant``, ``plant(pdata, V, lanes, fail)``, called after
+    The plant is the module-level name ``plant``, ``failed = plant(pdata, V, lanes, fail)`` (the
+    number of lanes whose plant failed, each flagged in ``fail``), called after
     g and dx are zeroed and before the plant's triplets are added: here :func:`linear_plant`;
     the generated module of the nonlinear plant compiles this same source with
     ``plant = nonlinear_plant`` (a plant passed as an argument would make the loop uncacheable).
@@ -777,6 +860,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     uniform = n_eps.size > 0
     nm = wind.modes_per_axis
     alive = 0
+    k_bad = -1
     for l in range(lanes):
         V[ROW_ONE * lanes + l] = 1.0
         alive += status[0, l] == 0
@@ -793,7 +877,8 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             # step k - 1 of the filter (12) and the observers (7), (14)
             for j in range(3):
                 for l in range(lanes):
-                    V[(ROW_ZS + j) * lanes + l] += gain_f * (V[(ROW_ZEQ + j) * lanes + l] - V[(ROW_ZS + j) * lanes + l])
+                    zs = V[(ROW_ZS + j) * lanes + l]
+                    V[(ROW_ZS + j) * lanes + l] = fma(gain_f, V[(ROW_ZEQ + j) * lanes + l] - zs, zs)
             if not implicit:
                 for j in range(3):
                     pos = 2 * j
@@ -804,23 +889,28 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                         ss = sign(es)
                         st = sign(et)
                         r = cbrt(abs(et))
-                        V[(ROW_XS + pos) * lanes + l] += dt * (V[(ROW_XS + pos + 1) * lanes + l] + ks0 * ss * math.sqrt(abs(es)))
-                        V[(ROW_XS + pos + 1) * lanes + l] += dt * (V[(ROW_FS + j) * lanes + l] + V[(ROW_ZEQ + j) * lanes + l])
-                        V[(ROW_XT + pos) * lanes + l] += dt * (V[(ROW_XT + pos + 1) * lanes + l] + kt0 * st * (r * r))
-                        V[(ROW_XT + pos + 1) * lanes + l] += dt * (V[(ROW_FT + j) * lanes + l] + kt1 * st * r + V[(ROW_ZT + j) * lanes + l])
-                        V[(ROW_ZT + j) * lanes + l] += dt * kt2 * st
+                        xs0 = V[(ROW_XS + pos) * lanes + l]
+                        xs1 = V[(ROW_XS + pos + 1) * lanes + l]
+                        xt0 = V[(ROW_XT + pos) * lanes + l]
+                        xt1 = V[(ROW_XT + pos + 1) * lanes + l]
+                        zt = V[(ROW_ZT + j) * lanes + l]
+                        V[(ROW_XS + pos) * lanes + l] = fma(dt, fma(ks0 * ss, math.sqrt(abs(es)), xs1), xs0)
+                        V[(ROW_XS + pos + 1) * lanes + l] = fma(dt, V[(ROW_FS + j) * lanes + l] + V[(ROW_ZEQ + j) * lanes + l], xs1)
+                        V[(ROW_XT + pos) * lanes + l] = fma(dt, fma(kt0 * st, r * r, xt1), xt0)
+                        V[(ROW_XT + pos + 1) * lanes + l] = fma(dt, fma(kt1 * st, r, V[(ROW_FT + j) * lanes + l]) + zt, xt1)
+                        V[(ROW_ZT + j) * lanes + l] = fma(dt * kt2, st, zt)
             else:
                 for j in range(3):
                     pos = 2 * j
                     for l in range(lanes):
-                        pred2[0] = V[(ROW_XS + pos) * lanes + l] + dt * V[(ROW_XS + pos + 1) * lanes + l]
-                        pred2[1] = V[(ROW_XS + pos + 1) * lanes + l] + dt * V[(ROW_FS + j) * lanes + l]
+                        pred2[0] = fma(dt, V[(ROW_XS + pos + 1) * lanes + l], V[(ROW_XS + pos) * lanes + l])
+                        pred2[1] = fma(dt, V[(ROW_FS + j) * lanes + l], V[(ROW_XS + pos + 1) * lanes + l])
                         sig = implicit_step(pred2, V[(ROW_YNEW + j) * lanes + l], ks, W2, dt, z2, c2, h3)
                         V[(ROW_XS + pos) * lanes + l] = z2[0]
                         V[(ROW_XS + pos + 1) * lanes + l] = z2[1]
                         V[(ROW_ZEQ + j) * lanes + l] = ks1 * sig
-                        pred3[0] = V[(ROW_XT + pos) * lanes + l] + dt * V[(ROW_XT + pos + 1) * lanes + l]
-                        pred3[1] = V[(ROW_XT + pos + 1) * lanes + l] + dt * (V[(ROW_FT + j) * lanes + l] + V[(ROW_ZT + j) * lanes + l])
+                        pred3[0] = fma(dt, V[(ROW_XT + pos + 1) * lanes + l], V[(ROW_XT + pos) * lanes + l])
+                        pred3[1] = fma(dt, V[(ROW_FT + j) * lanes + l] + V[(ROW_ZT + j) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l])
                         pred3[2] = V[(ROW_ZT + j) * lanes + l]
                         implicit_step(pred3, V[(ROW_YNEW + j) * lanes + l], kt, W3, dt, z3, c3, h4)
                         V[(ROW_XT + pos) * lanes + l] = z3[0]
@@ -835,19 +925,15 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                 for l in range(lanes):
                     worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
             if worst > numba.uint64(BLOWUP_BITS):
-                for l in range(lanes):
-                    if status[0, l] != 0:
-                        continue
-                    for i in range(6):
-                        for code, row in ((1, ROW_X), (2, ROW_XS), (3, ROW_XT)):
-                            if status[0, l] == 0 and not (abs(V[(row + i) * lanes + l]) <= BLOWUP):
-                                status[0, l], status[1, l], status[2, l] = code, k, i
-                    if status[0, l] != 0:
-                        alive -= 1
-                        for i in range(NSTATE):
-                            V[i * lanes + l] = 0.0
-                if alive == 0:
+                # sorted out by a call, so the step's code stays small; one lane that gets here has
+                # diverged (the test is exact, a dead lane's state is zero): sorted out after the loop
+                if lanes == 1:
+                    k_bad = k
                     break
+                else:
+                    alive -= diverged_lanes(V, status, k, lanes)
+                    if alive == 0:
+                        break
         for j in range(3):
             for l in range(lanes):
                 V[(ROW_Y + j) * lanes + l] = V[(ROW_YNEW + j) * lanes + l]
@@ -871,9 +957,11 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                     for l in range(lanes):
                         sn = w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l]
                         cs = w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l]
-                        V[(ROW_W + a) * lanes + l] += w_modes[((WIND_AMP * 2 + a) * nm + m) * lanes + l] * sn
-                        w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l] = sn * w_modes[((WIND_CD * 2 + a) * nm + m) * lanes + l] + cs * w_modes[((WIND_SD * 2 + a) * nm + m) * lanes + l]
-                        w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = cs * w_modes[((WIND_CD * 2 + a) * nm + m) * lanes + l] - sn * w_modes[((WIND_SD * 2 + a) * nm + m) * lanes + l]
+                        cd = w_modes[((WIND_CD * 2 + a) * nm + m) * lanes + l]
+                        sd = w_modes[((WIND_SD * 2 + a) * nm + m) * lanes + l]
+                        V[(ROW_W + a) * lanes + l] = fma(w_modes[((WIND_AMP * 2 + a) * nm + m) * lanes + l], sn, V[(ROW_W + a) * lanes + l])
+                        w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l] = fma(sn, cd, cs * sd)
+                        w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = fma(cs, cd, -(sn * sd))
         # control (6), (30) u = K xhat - B^+ zhat; the plant's g and dx (eqs. (2), (4))
         for i in range(ROW_U, ROW_U + 3):
             for l in range(lanes):
@@ -882,34 +970,38 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             for l in range(lanes):
                 V[i * lanes + l] = 0.0
         apply_maps(V, dst, src, scl, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], False, lanes, T)
-        plant(pdata, V, lanes, fail)
+        failed = plant(pdata, V, lanes, fail)
         apply_maps(V, dst, src, scl, val, bnd[MAP_WIND], bnd[MAP_WIND + 1], True, lanes, T)
         apply_maps(V, dst, src, scl, val, bnd[MAP_PLANT], bnd[MAP_PLANT + 1], False, lanes, T)
         if not implicit:  # the injection (11)
             for j in range(3):
                 for l in range(lanes):
                     V[(ROW_ZEQ + j) * lanes + l] = ks1 * sign(V[(ROW_Y + j) * lanes + l] - V[(ROW_XS + 2 * j) * lanes + l])
-        for l in range(lanes):
+        for l in range(lanes if failed > 0 else 0):  # the linear plant never fails: no test per step
             if fail[l] and status[0, l] == 0:
                 status[0, l], status[1, l], status[2, l] = 4, k, -1
                 alive -= 1
                 for i in range(NSTATE):
                     V[i * lanes + l] = 0.0
-        if recording and k % every == 0:
-            r = k // every
+        # unsigned record offsets: a signed index costs a negative-index test on each store
+        if recording and numba.uint64(k) % numba.uint64(every) == numba.uint64(0):
+            r = numba.uint64(k) // numba.uint64(every)
+            r6, r3, r2 = r * numba.uint64(6 * lanes), r * numba.uint64(3 * lanes), r * numba.uint64(2 * lanes)
             for l in range(lanes):
                 for i in range(6):
-                    rx[(r * 6 + i) * lanes + l] = V[(ROW_X + i) * lanes + l]
-                    rxs[(r * 6 + i) * lanes + l] = V[(ROW_XS + i) * lanes + l]
-                    rxt[(r * 6 + i) * lanes + l] = V[(ROW_XT + i) * lanes + l]
+                    ro = r6 + numba.uint64(i * lanes + l)
+                    rx[ro] = V[(ROW_X + i) * lanes + l]
+                    rxs[ro] = V[(ROW_XS + i) * lanes + l]
+                    rxt[ro] = V[(ROW_XT + i) * lanes + l]
                 for j in range(3):
-                    ru[(r * 3 + j) * lanes + l] = V[(ROW_U + j) * lanes + l]
-                    rg[(r * 3 + j) * lanes + l] = V[(ROW_G + 2 * j + 1) * lanes + l]
-                    rzs[(r * 3 + j) * lanes + l] = V[(ROW_ZS + j) * lanes + l]
-                    rzeq[(r * 3 + j) * lanes + l] = V[(ROW_ZEQ + j) * lanes + l]
-                    rzt[(r * 3 + j) * lanes + l] = V[(ROW_ZT + j) * lanes + l]
-                rw[(r * 2 + 0) * lanes + l] = V[ROW_W * lanes + l]
-                rw[(r * 2 + 1) * lanes + l] = V[(ROW_W + 1) * lanes + l]
+                    ro = r3 + numba.uint64(j * lanes + l)
+                    ru[ro] = V[(ROW_U + j) * lanes + l]
+                    rg[ro] = V[(ROW_G + 2 * j + 1) * lanes + l]
+                    rzs[ro] = V[(ROW_ZS + j) * lanes + l]
+                    rzeq[ro] = V[(ROW_ZEQ + j) * lanes + l]
+                    rzt[ro] = V[(ROW_ZT + j) * lanes + l]
+                rw[r2 + numba.uint64(l)] = V[ROW_W * lanes + l]
+                rw[r2 + numba.uint64(lanes + l)] = V[(ROW_W + 1) * lanes + l]
         if tracking:  # one array, branch-free per lane, so the lanes vectorize
             inwin = klo <= k <= khi
             for o in range(2):
@@ -939,7 +1031,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
         # positions, estimated velocities, u), used when step k completes
         for i in range(6):
             for l in range(lanes):
-                V[(ROW_X + i) * lanes + l] += dt * V[(ROW_DX + i) * lanes + l]
+                V[(ROW_X + i) * lanes + l] = fma(dt, V[(ROW_DX + i) * lanes + l], V[(ROW_X + i) * lanes + l])
         for i in range(ROW_FS, ROW_FS + 3):
             for l in range(lanes):
                 V[i * lanes + l] = 0.0
@@ -948,6 +1040,8 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             for l in range(lanes):
                 V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
         apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
+    if lanes == 1 and k_bad >= 0:
+        alive -= diverged_lanes(V, status, k_bad, lanes)
     return alive
 
 

@@ -335,7 +335,9 @@ class RunSpec:
 
     def t_record(self) -> np.ndarray:
         """Normalized times of the records (k dt for the recorded steps k)."""
-        return np.arange(0, self.nsteps + 1, self.record_every) * self.dt
+        t = np.arange(0, self.nsteps + 1, self.record_every, dtype=float)  # exact integers
+        t *= self.dt  # in place: the same k * dt as an integer arange times dt, one array, not two
+        return t
 
     def settings(self) -> dict:
         """The run's arguments as plain values (what :attr:`Trajectory.settings` holds)."""

@@ -15,7 +15,8 @@ registers). This module writes the one-lane loop of a given map *structure* mech
   and so do the wind's sinusoids and offsets (the number of modes per axis is a literal too);
 * each ``apply_maps`` call becomes the straight-line sum of its triplets (their rows are the
   structure, written into the source; their values are read from ``maps.vals`` once per call);
-* the linear plant's call, which does nothing, is dropped;
+* the linear plant's call, which does nothing and never fails, is dropped, and so is the test of
+  its failures;
 * optionally, the loop's run-time switches (scheme, records, metrics, kinds of wind and noise) are
   literals, their untaken branches gone; the assignment of each fixed local becomes a check that
   raises ``ValueError`` for a run it was not written for.
@@ -190,6 +191,10 @@ class _Specializer(ast.NodeTransformer):
             return ast.copy_location(ast.Name(self.local(name, node.slice.value), node.ctx), node)
         return node
 
+    def local_names(self) -> set:
+        """The locals that stand for array elements."""
+        return {self.local(a, i) for a in REGISTERS for i in self.used[a]}
+
     @staticmethod
     def local(array: str, i: int) -> str:
         return f"{array}{i}" if array == "V" else f"{array}_{i}"
@@ -209,8 +214,16 @@ class _Specializer(ast.NodeTransformer):
         return out
 
     def visit_Assign(self, node):
-        # a fixed local's assignment becomes a check that the run is the one this loop was written for
         target = node.targets[0] if len(node.targets) == 1 else None
+        # failed = plant(...): the linear plant does nothing and never fails
+        if isinstance(node.value, ast.Call) and isinstance(node.value.func, ast.Name) and node.value.func.id == "plant":
+            if kernels.plant is not kernels.linear_plant:
+                raise ValueError("only the linear plant's loop is specialized")
+            if not isinstance(target, ast.Name):
+                raise ValueError(f"{ast.unparse(node)}: the plant's result must be one name")
+            self.env[target.id] = 0
+            return None
+        # a fixed local's assignment becomes a check that the run is the one this loop was written for
         if isinstance(target, ast.Name) and target.id in self.fixed:
             return self._guard(target.id, node.value)
         if isinstance(target, ast.Tuple) and isinstance(node.value, ast.Tuple):
@@ -235,10 +248,6 @@ class _Specializer(ast.NodeTransformer):
     def visit_Expr(self, node):
         call = node.value
         if isinstance(call, ast.Call) and isinstance(call.func, ast.Name):
-            if call.func.id == "plant":
-                if kernels.plant is not kernels.linear_plant:
-                    raise ValueError("only the linear plant's loop is specialized")
-                return None  # linear_plant does nothing
             if call.func.id == "apply_maps":
                 return self._triplets(call)
         self.generic_visit(node)
@@ -255,8 +264,9 @@ class _Specializer(ast.NodeTransformer):
             d, s, c = int(self.dst[n]), int(self.src[n]), int(self.scale[n])
             self.used["V"].update((d, s, c) if scaled.value else (d, s))
             self.vals.add(n)
-            term = f"val{n} * V{s} * V{c}" if scaled.value else f"val{n} * V{s}"
-            out.append(ast.parse(f"V{d} += {term}").body[0])
+            # apply_maps' one-lane line, V[d] = fma(v * V[s], V[c], V[d]) or fma(v, V[s], V[d])
+            term = f"val{n} * V{s}, V{c}" if scaled.value else f"val{n}, V{s}"
+            out.append(ast.parse(f"V{d} = fma({term}, V{d})").body[0])
         return out
 
     def visit_If(self, node):
@@ -358,7 +368,11 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     load = [stmt(f"{sp.local(a, i)} = {a}[{i}]") for a in REGISTERS[1:] for i in sorted(sp.used[a])]
     load += [stmt(f"val{n} = val[{n}]") for n in sorted(sp.vals)]
     store = [stmt(f"{a}[{i}] = {sp.local(a, i)}") for a in REGISTERS if a in sp.stored for i in sorted(sp.used[a])]
-    fn.body = [doc] + load_v + body[:loop] + load + body[loop:-1] + store + body[-1:]
+    # written back as the step loop ends: what follows it (the one run's divergence) takes V whole
+    after = body[loop + 1:-1]
+    if any(isinstance(n, ast.Name) and n.id in sp.local_names() for s in after for n in ast.walk(s)):
+        raise ValueError("closed_loop reads a state row after its step loop: cannot specialize")
+    fn.body = [doc] + load_v + body[:loop] + load + [body[loop]] + store + after + body[-1:]
     fn.name = "run"
     fn.args.args = [ast.arg(a) for a in ARGS]
     fn.decorator_list = [ast.parse('numba.njit(nogil=True, cache=True, error_model="numpy")').body[0].value]

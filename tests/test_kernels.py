@@ -1,0 +1,63 @@
+"""The closed loop's elementary functions against exact rational arithmetic."""
+from fractions import Fraction
+
+import numba
+import numpy as np
+import pytest
+
+from stewart import kernels
+
+
+@numba.njit(cache=False, error_model="numpy")  # as the kernels: IEEE division
+def _fma_all(a, b, c):
+    out = np.empty(a.size)
+    for i in range(a.size):
+        out[i] = kernels.fma(a[i], b[i], c[i])
+    return out
+
+
+@numba.njit(cache=False, error_model="numpy")  # as the kernels: IEEE division
+def _cbrt_all(x):
+    out = np.empty(x.size)
+    for i in range(x.size):
+        out[i] = kernels.cbrt(x[i])
+    return out
+
+
+def test_fma_rounds_once():
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(-2, 2, 2000), rng.uniform(-2, 2, 2000)
+    # c near -a b, where a separate rounding of a b loses the most: cancellation
+    c = -(a * b) * (1 + rng.uniform(-1e-8, 1e-8, 2000))
+    got = _fma_all(a, b, c)
+    exact = np.array([float(Fraction(x) * Fraction(y) + Fraction(z)) for x, y, z in zip(a, b, c)])
+    np.testing.assert_array_equal(got, exact)  # float(Fraction) rounds correctly: the one rounding
+    assert np.any(got != a * b + c)  # and it is not the unfused product-then-sum
+
+
+def test_fma_examples_and_special_values():
+    assert kernels.fma(0.1, 10.0, -1.0) == float(Fraction(0.1) * 10 - 1) == 2.0**-54
+    assert np.isnan(kernels.fma(np.inf, 0.0, 1.0))
+    assert kernels.fma(2.0, 3.0, 4.0) == 10.0
+
+
+def _ulp(y):
+    return Fraction(np.spacing(y))
+
+
+@pytest.mark.parametrize("lo, hi", [(1e-300, 1e-290), (1e-20, 1e-10), (1e-6, 1.0), (0.5, 8.0), (1e3, 1e12),
+                                    (1e290, 1e300)])
+def test_cbrt_is_within_two_thirds_of_an_ulp(lo, hi):
+    rng = np.random.default_rng(1)
+    x = np.exp(rng.uniform(np.log(lo), np.log(hi), 400))
+    y = _cbrt_all(x)
+    for xi, yi in zip(x, y):
+        u = Fraction(2, 3) * _ulp(yi)  # the true root lies within 0.667 ulp of yi (Evans' bound)
+        assert (Fraction(yi) - u) ** 3 <= Fraction(xi) <= (Fraction(yi) + u) ** 3, (xi, yi)
+    assert np.max(np.abs(y - np.cbrt(x)) / np.spacing(y)) <= 1.0  # within 1 ulp of libm's
+
+
+def test_cbrt_of_exact_cubes_and_zero():
+    k = np.arange(1.0, 2000.0)
+    np.testing.assert_array_equal(_cbrt_all(k**3), k)
+    assert _cbrt_all(np.array([0.0]))[0] == 0.0
