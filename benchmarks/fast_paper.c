@@ -3,7 +3,11 @@
  * by rotation and recomputed every 4096 steps, the FreeBSD cube root), with eq. (31)'s structure
  * written out: decoupled channels, five gains, three wind terms. No pow, no zero products.
  * Records every `every`-th step into nine caller-provided row-major arrays (none when every = 0).
- * Built by benchmarks/run.py with gcc at -O2 -march=native and -O3 -march=native.
+ * Built by benchmarks/run.py with gcc at -O2 -march=native and -O3 -march=native; GNU C contracts
+ * a * b + c into fused multiply-adds by default (-ffp-contract=fast), where it pleases. The engine
+ * fuses explicitly (stewart.kernels.fma), not always in the same places, so the two agree to
+ * round-off (amplified by the chattering), not to the bit. A third build, -ffp-contract=off, is
+ * reported as what the fusions are worth.
  * dense.c repeats the cube root, the observers' update and the recording on purpose: each baseline
  * is one self-contained file, so that a reader can check it whole. */
 #include <math.h>

@@ -5,7 +5,8 @@ mean anything on a noisy machine.
 
 * the fastest C written for eq. (31)'s closed loop (``fast_paper.c``: the engine's algorithm with
   the model's structure written out, no pow), at ``-O2 -march=native`` and ``-O3 -march=native``;
-  the old literal translation (``closed_loop.c``: dense, ``pow``, precomputed wind) as a second line;
+  the old literal translation (``closed_loop.c``: dense, ``pow``, precomputed wind) as a second line,
+  and the fast loop with ``-ffp-contract=off`` (no fused multiply-adds) for what fusing is worth;
 * the same loop with dense matrices (``dense.c``) for the derived, coupled model;
 * ``simulate()`` end to end on both, recording every step like the C loops (fresh arrays each call):
   at T = 35 it takes the one-lane loop written for the run's structure (:mod:`stewart.specialize`);
@@ -218,6 +219,7 @@ def main():
     KD = control.optimize_gains(D, "Q_tilde", seed=0, n_starts=2).K
     prm = _fast_params(m, Kp, dt)
     fast = {f: _lib("fast_paper", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
+    unfused = _lib("fast_paper", ["-O3", "-march=native", "-ffp-contract=off"])
     dense = {f: _lib("dense", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
     literal = _lib("closed_loop", ["-O2"])
 
@@ -227,6 +229,7 @@ def main():
         "C fast -O2 -march=native": _fast_call(fast["O2"], prm, dt, n, 1),
         "C fast -O3 -march=native": _fast_call(fast["O3"], prm, dt, n, 1),
         "C fast, no records (-O3)": _fast_call(fast["O3"], prm, dt, n, 0),
+        "C fast -O3, -ffp-contract=off": _fast_call(unfused, prm, dt, n, 1),
         "C literal translation (-O2, pow)": _literal_call(literal, m, dt, n),
         "simulate() end to end": lambda: simulate(m, T=T, dt=dt),
         "compiled loop, no records": lambda: simulate(m, T=T, dt=dt, record_every=n),
@@ -239,7 +242,7 @@ def main():
     print("eq. (31), the paper's model:")
     for k, v in t.items():
         extra = ""
-        if not k.startswith("C fast") or k.endswith("(-O3)"):
+        if k not in ("C fast -O2 -march=native", "C fast -O3 -march=native"):
             extra = f"   {v / c_best:.2f}x fastest C, {v / lit:.2f}x literal C"
         print(f"  {k:36s} {ns(v):7.1f} ns/step{extra}")
     ratio_paper = t["simulate() end to end"] / c_best
