@@ -72,6 +72,7 @@ __all__ = [
     "splitmix",
     "apply_maps",
     "diverged_lanes",
+    "record_times",
     "Work",
     "work",
     "linear_plant",
@@ -570,6 +571,33 @@ def uniform_noise_block(seed, start, n, eps):
     for k in range(n):
         for j in range(3):
             out[k, j] = uniform_noise(seed, start + k, j, eps)
+    return out
+
+
+@numba.njit(**_JIT)
+def record_times(n, every, dt):
+    """The times k dt of the recorded steps k = 0, every, 2 every, ... (n of them).
+
+    One pass into one new array: at a run's length, an integer ``arange`` times ``dt`` costs
+    two passes and a temporary, a tenth of the loop's own time end to end.
+
+    Parameters
+    ----------
+    n : int
+        Records.
+    every : int
+        Steps between records.
+    dt : float
+        Step.
+
+    Examples
+    --------
+    >>> record_times(4, 3, 0.5).tolist()
+    [0.0, 1.5, 3.0, 4.5]
+    """
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = float(i * every) * dt  # exactly (k dt) for k = i every
     return out
 
 

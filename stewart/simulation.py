@@ -335,9 +335,7 @@ class RunSpec:
 
     def t_record(self) -> np.ndarray:
         """Normalized times of the records (k dt for the recorded steps k)."""
-        t = np.arange(0, self.nsteps + 1, self.record_every, dtype=float)  # exact integers
-        t *= self.dt  # in place: the same k * dt as an integer arange times dt, one array, not two
-        return t
+        return kernels.record_times(self.n_records, self.record_every, self.dt)
 
     def settings(self) -> dict:
         """The run's arguments as plain values (what :attr:`Trajectory.settings` holds)."""
