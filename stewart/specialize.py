@@ -4,7 +4,7 @@
 array ``V`` that the sparse triplets of :class:`~stewart.kernels.LinearMaps` update through
 indices known only at run time. For many lanes that is what vectorizes; for one lane it keeps
 every state in memory, and because any store to ``V`` may alias any later load, the compiler
-reloads them all at every step (``make bench``: 1.9x the fastest C loop, which keeps its state in
+reloads them all at every step (``make bench``: 1.7x the fastest C loop, which keeps its state in
 registers). This module writes the one-lane loop of a given map *structure* mechanically from
 ``closed_loop``'s own source, so there is still one body to read and edit:
 
