@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -172,7 +173,29 @@ def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: b
       estimated velocities (the common part, then each observer's velocity terms).
 
     Only non-zero entries are kept; rows are stored as offsets row * lanes into the loop's flat V.
+    The triplets of the last few (model, gains, settings) are kept, keyed on the matrices' values:
+    built anew they cost about 0.1 ms, up to 0.5 ms right after a long run has streamed its records
+    through the caches, 1.5 ns per step of a T = 35 run. Each call returns arrays of its own.
     """
+    if plant not in ("linear", "nonlinear"):
+        raise ValueError(f"plant must be 'linear' or 'nonlinear', got {plant!r}")
+    mats = tuple(np.asarray(M, dtype=float) for M in (model.A, model.B, model.Gw, model.Gwx, K))
+    key = (feedback, bool(compensate), plant, int(lanes)) + tuple((M.shape, M.tobytes()) for M in mats)
+    maps = _MAPS.get(key)
+    if maps is None:
+        maps = _MAPS[key] = _build_maps(model, mats[-1], feedback, compensate, plant, lanes)
+        while len(_MAPS) > _MAPS_KEPT:
+            _MAPS.popitem(last=False)
+    else:
+        _MAPS.move_to_end(key)
+    return kernels.LinearMaps(*(a.copy() for a in maps))
+
+
+_MAPS: "OrderedDict[tuple, kernels.LinearMaps]" = OrderedDict()
+_MAPS_KEPT = 32
+
+
+def _build_maps(model, K, feedback, compensate, plant, lanes) -> kernels.LinearMaps:
     R = kernels.STATE_ROWS
     one = R["one"]
     xh, zh = ((R["xhat_third"], R["z_third"]) if feedback == "third" else (R["xhat_second"], R["z_second"]))
@@ -191,11 +214,9 @@ def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: b
                 for t in block(M, dst, R["x"], scale)]
         rest = [t for dst in (R["g"], R["dx"]) for t in block(model.Gw, dst, R["w"])]
         rest += block(A, R["dx"], R["x"]) + block(B, R["dx"], R["u"])
-    elif plant == "nonlinear":
+    else:  # "nonlinear"
         wind = []
         rest = block(A, R["g"], R["x"], sign=-1.0) + block(B, R["g"], R["u"], sign=-1.0)
-    else:
-        raise ValueError(f"plant must be 'linear' or 'nonlinear', got {plant!r}")
     known = block(A[1::2, 0::2], R["F_second"], R["y"]) + block(B[1::2], R["F_second"], R["u"])
     own = (block(A[1::2, 1::2], R["F_second"], R["xhat_second"] + 1, src_step=2)
            + block(A[1::2, 1::2], R["F_third"], R["xhat_third"] + 1, src_step=2))

@@ -247,3 +247,18 @@ def test_the_divergence_test_on_bits_is_the_test_on_magnitudes():
     bits = x.view(np.uint64) & np.uint64(kernels.ABS_BITS)
     assert np.array_equal(bits <= np.uint64(kernels.BLOWUP_BITS), np.abs(x) <= B)
     assert np.float64(B).view(np.uint64) == kernels.BLOWUP_BITS
+
+
+def test_linear_maps_are_keyed_on_values_and_owned_by_the_caller():
+    K = paper_gains()
+    m1 = sim.linear_maps(PAPER, K)
+    m1.vals[:] = 0.0  # a caller's arrays are its own: the next call does not see this
+    m2 = sim.linear_maps(PAPER, K.copy())
+    assert np.all(m2.vals != 0.0)
+    m3 = sim.linear_maps(PAPER, 2.0 * K)  # other values, same pattern: other triplet values
+    np.testing.assert_array_equal(m3.dst, m2.dst)
+    assert not np.array_equal(m3.vals, m2.vals)
+    fresh = sim._build_maps(PAPER, K, "third", True, "linear", 1)
+    for a, b in zip(m2, fresh):
+        np.testing.assert_array_equal(a, b)
+    assert len(sim._MAPS) <= sim._MAPS_KEPT
