@@ -45,6 +45,7 @@ __all__ = [
     "float_bits",
     "NSTATE",
     "NV",
+    "SCRATCH_ROWS",
     "STATE_ROWS",
     "RESYNC",
     "STATUS",
@@ -101,6 +102,11 @@ STATE_ROWS = {"x": 0, "xhat_second": 6, "xhat_third": 12, "z_second": 18, "z_thi
               "F_second": 54, "F_third": 57}
 NSTATE = 30
 NV = 60
+#: Rows that every call writes before it reads them (y(k + 1), u, w, the ones, g, dx): nothing
+#: carries them from one call to the next, so the one-lane loop keeps them in registers and does
+#: not write them back (tests/test_simulation.py poisons them between chunks). The rest of V, the
+#: state and the pending y(k) and F_j, is what a call leaves for the next.
+SCRATCH_ROWS = tuple(range(STATE_ROWS["y_next"], STATE_ROWS["dx"] + 6))
 #: The wind's sinusoids are advanced by rotation and recomputed exactly every RESYNC steps, so
 #: their rounding drift stays below ~1e-13 at any horizon.
 RESYNC = 4096

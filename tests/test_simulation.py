@@ -262,3 +262,33 @@ def test_linear_maps_are_keyed_on_values_and_owned_by_the_caller():
     for a, b in zip(m2, fresh):
         np.testing.assert_array_equal(a, b)
     assert len(sim._MAPS) <= sim._MAPS_KEPT
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(scheme="implicit"), dict(noise=sim.UniformNoise(1e-3, seed=1)),
+                                dict(feedback="second", compensate=False)], ids=["euler", "implicit", "noise", "second"])
+def test_no_call_reads_the_scratch_rows_a_previous_call_left(kw):
+    # kernels.SCRATCH_ROWS may be left stale by a call (the one-lane loop does): poisoning them
+    # with NaN before every call of a chunked run must change nothing
+    from stewart import kernels
+
+    spec = sim.RunSpec.build(PAPER, T=0.5, dt=1e-3, **kw)
+    whole = spec.kernel_inputs()
+    whole.run(kernels.run_linear, spec)
+    cut = spec.kernel_inputs()
+    rows = np.array(kernels.SCRATCH_ROWS)
+    for k0, k1 in ((0, 1), (1, 137), (137, 138), (138, spec.nsteps + 1)):
+        cut.V[rows] = np.nan
+        kernels.run_linear(cut.V, k0, k1, cut.config, cut.maps, cut.wind, cut.noise, cut.records, cut.metrics,
+                           cut.status, cut.work, 0)
+    assert not np.any(cut.status)
+    carried = np.setdiff1d(np.arange(kernels.NV), rows)
+    np.testing.assert_array_equal(cut.V[carried], whole.V[carried])
+    for a, b in zip(cut.records, whole.records):
+        np.testing.assert_array_equal(a, b)
+    # and the poison test has teeth: a pending row (F_j of step k, read by the next step's observers) matters
+    bad = spec.kernel_inputs()
+    for k0, k1 in ((0, 137), (137, spec.nsteps + 1)):
+        bad.V[kernels.STATE_ROWS["F_second"]] = np.nan
+        kernels.run_linear(bad.V, k0, k1, bad.config, bad.maps, bad.wind, bad.noise, bad.records, bad.metrics,
+                           bad.status, bad.work, 0)
+    assert not np.array_equal(bad.records.x, whole.records.x, equal_nan=True)

@@ -42,8 +42,14 @@ def _both(spec, metrics=False, switches=True):
 
 
 def _assert_identical(a, b, samples=None):
-    """Same state, status, metrics and records (the first ``samples`` of them: the rest is unwritten)."""
-    assert np.array_equal(a.V, b.V, equal_nan=True)
+    """Same state, status, metrics and records (the first ``samples`` of them: the rest is unwritten).
+
+    V's scratch rows are left out: the one-lane loop does not write them back (no call reads them
+    from the last; tests/test_simulation.py checks that).
+    """
+    carried = np.setdiff1d(np.arange(kernels.NV), kernels.SCRATCH_ROWS)
+    assert set(range(kernels.NSTATE)) <= set(carried)  # the state is always compared
+    assert np.array_equal(a.V[carried], b.V[carried], equal_nan=True)
     assert np.array_equal(a.status, b.status)
     assert np.array_equal(a.metrics.M, b.metrics.M)
     for ra, rb, width in zip(a.records, b.records, simulation.RECORD_WIDTHS):
