@@ -12,8 +12,8 @@ registers). This module writes the one-lane loop of a given map *structure* mech
 * a loop over a constant range is unrolled (one whose body breaks or continues out of it is kept
   as a single pass), and a local that is a constant in each unrolled copy is propagated;
 * each ``V[constant]`` becomes a local ``V<row>``, read once at entry and written back when the
-  step loop ends (but the :data:`~stewart.kernels.SCRATCH_ROWS`, which no call reads from the
-  last), and so do the wind's sinusoids and offsets (the number of modes per axis is a literal too);
+  step loop ends (the :data:`~stewart.kernels.SCRATCH_ROWS`, which no call reads from the last,
+  neither), and so do the wind's sinusoids and offsets (the number of modes per axis is a literal too);
 * each ``apply_maps`` call becomes the straight-line sum of its triplets (their rows are the
   structure, written into the source; their values are read from ``maps.vals`` once per call);
 * the linear plant's call, which does nothing and never fails, is dropped, and so is the test of
@@ -23,10 +23,10 @@ registers). This module writes the one-lane loop of a given map *structure* mech
   raises ``ValueError`` for a run it was not written for.
 
 The operations and their order are those of ``closed_loop`` with one lane, so the result (all of
-``V`` but its scratch rows, the records, status and metrics) is the same to the last bit (tested). The generated module lives in the cache directory under a name
-that hashes its own text and ``kernels.py``, whose helpers it inlines; one structure (a model's
-zero pattern, the gains', the feedback and the compensation) and one number of wind modes is one
-module, compiled once.
+``V`` but its scratch rows, the records, status and metrics) is the same to the last bit (tested).
+The generated module lives in the cache directory under a name that hashes its own text and
+``kernels.py``, whose helpers it inlines; one structure (a model's zero pattern, the gains', the
+feedback and the compensation) and one number of wind modes is one module, compiled once.
 """
 from __future__ import annotations
 
@@ -365,13 +365,14 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
         raise ValueError("closed_loop must end in its only return")
     stmt = lambda text: ast.parse(text).body[0]  # noqa: E731
     # V is an argument: read at entry; the wind's arrays and the values are unpacked before the loop
-    load_v = [stmt(f"V{i} = V[{i}]") for i in sorted(sp.used["V"])]
+    # scratch rows are neither read nor written back: a value kept for the write-back would stay
+    # live across every step
+    carried = [i for i in sorted(sp.used["V"]) if i not in kernels.SCRATCH_ROWS]
+    load_v = [stmt(f"V{i} = V[{i}]") for i in carried]
     load = [stmt(f"{sp.local(a, i)} = {a}[{i}]") for a in REGISTERS[1:] for i in sorted(sp.used[a])]
     load += [stmt(f"val{n} = val[{n}]") for n in sorted(sp.vals)]
-    # scratch rows are not written back: a value kept for that would stay live across every step
-    keep = lambda a, i: a != "V" or i not in kernels.SCRATCH_ROWS  # noqa: E731
-    store = [stmt(f"{a}[{i}] = {sp.local(a, i)}") for a in REGISTERS if a in sp.stored
-             for i in sorted(sp.used[a]) if keep(a, i)]
+    store = [stmt(f"V[{i}] = V{i}") for i in carried if "V" in sp.stored]
+    store += [stmt(f"{a}[{i}] = {sp.local(a, i)}") for a in REGISTERS[1:] if a in sp.stored for i in sorted(sp.used[a])]
     # written back as the step loop ends: what follows it (the one run's divergence) takes V whole
     after = body[loop + 1:-1]
     if any(isinstance(n, ast.Name) and n.id in sp.local_names() for s in after for n in ast.walk(s)):
