@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = ["real", "positive", "nonnegative", "in_range", "integer", "boolean", "choice", "array",
-           "interval", "each", "optional"]
+           "executor", "interval", "each", "optional"]
 
 
 # Each check's docstring repeats the same two Parameters entries (name, value): numpydoc, help() and
@@ -189,8 +189,13 @@ def array(name: str, value, shape: tuple, *, positive: bool = False) -> np.ndarr
         raise TypeError(f"{name} must be an array of numbers with shape {_fmt_shape(shape)}, "
                         f"got {type(value).__name__} {_show(value)}")
     try:
+        raw = np.asarray(value)
+        if np.iscomplexobj(raw):  # float() would drop the imaginary part with a mere warning
+            raise TypeError(f"{name} must be real, got complex entries {_show(value)}")
         a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError) as exc:
+        if "must be real" in str(exc):
+            raise
         raise TypeError(f"{name} must be an array of numbers with shape {_fmt_shape(shape)}, "
                         f"got {_show(value)}") from None
     if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
@@ -200,6 +205,22 @@ def array(name: str, value, shape: tuple, *, positive: bool = False) -> np.ndarr
     if positive and not np.all(a > 0):
         raise ValueError(f"{name} must be positive, got {_show(value)}")
     return a
+
+
+def executor(name: str, value):
+    """None, or an object with a callable ``submit`` (a ``concurrent.futures.Executor``, dask's included).
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the message.
+    value : object
+        What was given.
+    """
+    if value is not None and not callable(getattr(value, "submit", None)):
+        raise TypeError(f"{name} must be None or an executor with a submit() method "
+                        f"(concurrent.futures.Executor), got {type(value).__name__}")
+    return value
 
 
 def interval(name: str, value, within: tuple[float, float] | None = None) -> tuple[float, float]:

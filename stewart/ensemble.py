@@ -250,15 +250,10 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window, within=(0.0, spec.T))
     klo, khi = _window_steps(window, spec.dt, spec.nsteps)
     every = None if record_every is None else check.integer("record_every", record_every, minimum=1)
-    if every is not None:
-        need = N * (spec.nsteps // every + 1) * sum(RECORD_WIDTHS) * 8
-        from .simulation import memory_budget
-
-        if need > memory_budget():
-            raise ValueError(f"record_every={every} would record {need / 1e9:.3g} GB for {N} runs, more than the "
-                             f"memory budget of {memory_budget() / 1e9:.3g} GB: use a larger record_every")
-    winds = _winds(wind, N)
+    executor = check.executor("executor", executor)
     workers = (os.cpu_count() or 1) if workers is None else check.integer("workers", workers, minimum=1)
+    _check_memory(N, spec.nsteps, every)
+    winds = _winds(wind, N)
     LN = kernels.LANES
     if chunk_runs is None:  # an executor gets about 4 tasks, threads one block each at a time
         chunk = max(LN, math.ceil(N / (4 * LN)) * LN) if executor is not None else LN
@@ -277,6 +272,24 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
             blocks = [b for chunk_blocks in pool.map(lambda a: _chunk(*a), args) for b in chunk_blocks]
     return _assemble(blocks, spec, x0, tol, window, every, workers if executor is None else None,
                      time.perf_counter() - t0)
+
+
+#: Bytes one run holds without records: its wind object, its slice of every metric array and the assembled
+#: copies. Measured as tracemalloc's peak over N = 2e4 and 4e4 runs with WindInV winds: 2.87 kB a run,
+#: rounded up.
+RUN_BYTES = 3000
+
+
+def _check_memory(N: int, nsteps: int, every: int | None) -> None:
+    """Refuse, before any work, an ensemble whose memory (records or not) exceeds the budget."""
+    from .simulation import memory_budget
+
+    per_run = RUN_BYTES + ((nsteps // every + 1) * sum(RECORD_WIDTHS) * 8 if every else 0)
+    need, budget = N * per_run, memory_budget()
+    if need > budget:
+        hint = "use a larger record_every or fewer runs" if every else "split x0 into smaller ensembles"
+        raise ValueError(f"x0 holds N = {N} runs, which would take {need / 1e9:.3g} GB ({per_run} bytes a run), "
+                         f"more than the memory budget of {budget / 1e9:.3g} GB (STEWART_MEMORY_BUDGET): {hint}")
 
 
 def _winds(wind, N):
@@ -324,8 +337,12 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
     if every:
         parts = [b["records"] for b in blocks]
         records = {"t": np.arange(0, nsteps + 1, every) * dt}
+        # a diverged lane is zeroed and goes on with the others: what it records from then on is not
+        # the run, so from its divergence step each of its records is NaN (never zeros, never a restart)
+        after = np.arange(0, nsteps + 1, every)[None, :] >= np.where(diverged, status[1], nsteps + 1)[:, None]
         for i, name in enumerate(_FIELDS):
             records[name] = np.concatenate([p[i] for p in parts], axis=0)
+            records[name][after] = np.nan
     settings = dict(spec.settings(), tol=tol, window=tuple(window), n_runs=N, lanes=kernels.LANES, workers=workers,
                     wall_seconds=wall)
     settings.pop("x0", None)

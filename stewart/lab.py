@@ -6,6 +6,12 @@ extension manager), with Lab's user settings and workspaces under ``build/lab/``
 user's home. ``--allow-root`` is passed only when the uid is 0. The committed notebooks stay clean
 whatever is saved: see :func:`stewart.pipeline.clean_filter`.
 
+The token travels in the environment (``JUPYTER_TOKEN``, which only the process's owner can read
+in ``/proc``), never on the command line (``/proc/<pid>/cmdline`` is world-readable). Nothing is
+written under ``$HOME``: IPython's profile, Jupyter's data and runtime files, npm's cache and logs
+(jupyter-lsp runs ``npm prefix -g``) and Matplotlib's cache all live under ``build/lab/``. A port
+that is not a number or is already taken is refused in one line before any URL is printed.
+
 Usage: ``python -m stewart.lab [--port N] [--root DIR] [--token T]``
 """
 from __future__ import annotations
@@ -13,15 +19,53 @@ from __future__ import annotations
 import argparse
 import os
 import secrets
+import socket
 import sys
 from pathlib import Path
 
 from . import _validate as check
 from . import paths
 
-__all__ = ["command", "main"]
+__all__ = ["command", "check_port", "state_dirs", "main"]
 
 SETTINGS = paths.ROOT / "lab"
+STATE = paths.BUILD / "lab"
+
+
+def state_dirs() -> dict:
+    """The environment variables that keep every piece of Lab's state under ``build/lab/``, not ``$HOME``."""
+    return dict(JUPYTERLAB_SETTINGS_DIR=str(STATE / "user-settings"),
+                JUPYTERLAB_WORKSPACES_DIR=str(STATE / "workspaces"),
+                JUPYTER_RUNTIME_DIR=str(STATE / "runtime"), JUPYTER_DATA_DIR=str(STATE / "data"),
+                JUPYTER_CONFIG_DIR=str(STATE / "config"), IPYTHONDIR=str(STATE / "ipython"),
+                NPM_CONFIG_CACHE=str(STATE / "npm"), MPLCONFIGDIR=str(STATE / "matplotlib"))
+
+
+def check_port(port) -> int:
+    """``port`` as an integer in 1024..65535 that nothing on 127.0.0.1 listens on yet.
+
+    Parameters
+    ----------
+    port : int or str
+        What was given (``make lab PORT=...`` passes a string).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Not an integer, out of range, or in use, with the port named.
+    """
+    if isinstance(port, str):
+        try:
+            port = int(port.strip())
+        except ValueError:
+            raise ValueError(f"port must be an integer in 1024..65535, got {port!r}") from None
+    port = check.integer("port", port, minimum=1024, maximum=65535)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            raise ValueError(f"port {port} on 127.0.0.1 is in use: choose another (make lab PORT=N)") from None
+    return port
 
 
 def command(*, port: int = 8888, root: Path = paths.NOTEBOOKS, token: str | None = None,
@@ -44,7 +88,8 @@ def command(*, port: int = 8888, root: Path = paths.NOTEBOOKS, token: str | None
     -------
     argv : list of str
     env : dict
-        ``os.environ`` plus the repository-local Lab settings.
+        ``os.environ`` plus the repository-local Lab settings and state directories
+        (:func:`state_dirs`) and the token (``JUPYTER_TOKEN``).
     url : str
         ``http://127.0.0.1:<port>/lab?token=<token>``.
     """
@@ -54,14 +99,13 @@ def command(*, port: int = 8888, root: Path = paths.NOTEBOOKS, token: str | None
         raise ValueError(f"token must be letters and digits, got {token!r}")
     argv = [python, "-m", "jupyter", "lab", "--no-browser", "--ip=127.0.0.1", f"--port={port}",
             "--ServerApp.port_retries=0", f"--ServerApp.root_dir={Path(root).resolve()}",
-            f"--IdentityProvider.token={token}", f"--LabApp.app_settings_dir={SETTINGS}",
+            f"--LabApp.app_settings_dir={SETTINGS}",
             "--MappingKernelManager.default_kernel_name=stewart"]
     if os.geteuid() == 0:
         argv.append("--allow-root")
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}  # make exports agg; kernels draw inline
-    env.update(JUPYTERLAB_SETTINGS_DIR=str(paths.BUILD / "lab" / "user-settings"),
-               JUPYTERLAB_WORKSPACES_DIR=str(paths.BUILD / "lab" / "workspaces"),
-               JUPYTER_RUNTIME_DIR=str(paths.BUILD / "lab" / "runtime"))
+    env.update(state_dirs(), JUPYTER_TOKEN=token)
+    env.pop("JUPYTER_TOKEN_FILE", None)
     return argv, env, f"http://127.0.0.1:{port}/lab?token={token}"
 
 
@@ -74,11 +118,18 @@ def main(argv=None) -> int:
         ``--port N`` (default ``$PORT`` or 8888), ``--root DIR``, ``--token T``; ``sys.argv`` by default.
     """
     ap = argparse.ArgumentParser(description="this project's JupyterLab")
-    ap.add_argument("--port", type=int, default=int(os.environ.get("PORT") or 8888))
+    ap.add_argument("--port", default=os.environ.get("PORT") or "8888")
     ap.add_argument("--root", type=Path, default=paths.NOTEBOOKS)
     ap.add_argument("--token", default=None)
     args = ap.parse_args(argv)
-    cmd, env, url = command(port=args.port, root=args.root, token=args.token)
+    try:
+        port = check_port(args.port)
+    except (TypeError, ValueError) as exc:
+        print(f"make lab: {exc}", file=sys.stderr)
+        return 2
+    cmd, env, url = command(port=port, root=args.root, token=args.token)
+    for d in state_dirs().values():
+        Path(d).mkdir(parents=True, exist_ok=True)
     print(f"JupyterLab for this project: {url}\n(stop with Ctrl-C)", flush=True)
     os.execvpe(cmd[0], cmd, env)
 

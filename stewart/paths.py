@@ -6,9 +6,13 @@
   ``build/runs/<notebook>-<hash of its parameters>/``.
 * ``STEWART_OUTPUT_DIR`` sends any run elsewhere; a relative value is relative to the
   repository root, wherever the process runs.
-* Outputs are staged (``build/staging/``) and move into place only when the run completes
-  (:class:`stewart.results.Run`); ``STEWART_STAGE_DIR`` makes a default run commit into a batch's
-  own staging instead, which ``make reproduce`` moves into place once every notebook succeeded.
+* Outputs are staged on the destination's own filesystem (:func:`staging_root`: ``build/staging/``
+  for the repository, ``<destination>/.staging/`` elsewhere), so the final moves are renames, and
+  move into place only when the run completes (:class:`stewart.results.Run`);
+  ``STEWART_STAGE_DIR`` makes a default run commit into a batch's own staging instead, which
+  ``make reproduce`` moves into place once every notebook succeeded.
+* Wall times and dates are not reproduced numbers: they go to ``build/timings/`` (:func:`timings_file`),
+  never into ``results/``, so two reproductions compare equal byte for byte.
 """
 from __future__ import annotations
 
@@ -20,7 +24,8 @@ from pathlib import Path
 
 __all__ = ["ROOT", "NOTEBOOKS", "BUILD", "CACHE", "RUNS", "STAGING", "FIGURES", "RESULTS", "REPORT",
            "SCREENSHOTS", "output_dir_from_env", "resolve", "notebook_defaults", "parameters_hash", "run_dir",
-           "is_default", "destination", "check_writable", "summary_file", "incomplete_file"]
+           "is_default", "destination", "check_writable", "check_destination", "staging_root", "summary_file",
+           "incomplete_file", "timings_file", "TIMINGS", "atomic_write"]
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
@@ -32,6 +37,7 @@ FIGURES = ROOT / "figures"
 RESULTS = ROOT / "results"
 REPORT = BUILD / "report"
 SCREENSHOTS = BUILD / "screenshots"
+TIMINGS = BUILD / "timings"
 
 
 def resolve(path) -> Path:
@@ -147,6 +153,48 @@ def check_writable(directory: Path) -> Path:
     return directory
 
 
+def check_destination(root: Path) -> Path:
+    """Prove both halves of a destination writable, ``figures/`` and ``results/``, before any work.
+
+    A run commits into both: checking only the root would let the figures move and the results fail.
+
+    Parameters
+    ----------
+    root : Path
+        The directory that receives ``figures/`` and ``results/``.
+    """
+    for sub in ("figures", "results"):
+        check_writable(root / sub)
+    return root
+
+
+def staging_root(root: Path) -> Path:
+    """Where a run bound for ``root`` stages its files: on ``root``'s filesystem, so committing renames.
+
+    ``build/staging`` for the repository itself; ``<root>/.staging`` for any other destination (a run
+    directory, ``STEWART_OUTPUT_DIR`` on a tmpfs, a batch's stage), which a rename into ``root``
+    never crosses a device from.
+
+    Parameters
+    ----------
+    root : Path
+    """
+    return STAGING if Path(root).resolve() == ROOT else Path(root) / ".staging"
+
+
+def timings_file(name: str, root: Path = ROOT) -> Path:
+    """``<root>/build/timings/<name>.json``: a run's wall times (not part of the reproduction).
+
+    Parameters
+    ----------
+    name : str
+        A notebook's stem, or ``reproduce`` for the batch.
+    root : Path
+        The reproduction's (or a run's) root.
+    """
+    return root / "build" / "timings" / f"{name}.json"
+
+
 # summary_file and incomplete_file have the same shape (one file under <root>/results): kept as two
 # named functions so that every caller says which file it means.
 def summary_file(root: Path = ROOT) -> Path:
@@ -169,3 +217,39 @@ def incomplete_file(root: Path = ROOT) -> Path:
         The reproduction's root.
     """
     return root / "results" / "INCOMPLETE"
+
+
+def _umask() -> int:
+    """The process's umask, read without changing it (``os.umask`` sets it, racing other threads)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    return 0o022
+
+
+def atomic_write(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same directory and ``os.replace``:
+    a reader sees the old file or the new one, never a part.
+
+    The file gets the usual mode (0644 under umask 022), not the 0600 of a temporary file.
+
+    Parameters
+    ----------
+    path : Path
+    text : str
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

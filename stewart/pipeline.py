@@ -123,16 +123,36 @@ class NotebookFailed(RuntimeError):
     """A notebook of a batch failed: the message says where and why, in three lines."""
 
 
-def _describe_failure(exc, executed: Path, name: str) -> str:
+def _describe_failure(exc, executed: Path | None, name: str) -> str:
     cell = getattr(exc, "source", "") or ""
     first = next((ln for ln in cell.splitlines() if ln.strip() and not ln.strip().startswith("#")), cell.strip())
     last = f"{getattr(exc, 'ename', type(exc).__name__)}: {getattr(exc, 'evalue', str(exc))}".strip()
-    where = f"cell {getattr(exc, 'exec_count', '?')}: {first}" if cell else "before any cell"
+    # papermill's own errors (a full disk writing the copy, a dead kernel) carry no cell: say so, not "before"
+    where = f"cell {getattr(exc, 'exec_count', '?')}: {first}" if cell else "outside the notebook's cells"
+    if executed is None:
+        copy = "no executed copy (it could not be written whole)"
+    else:
+        try:
+            executed = executed.relative_to(paths.ROOT)
+        except ValueError:
+            pass
+        copy = f"executed copy: {executed}"
+    return f"FAILED {name}: {where}\n  {last.splitlines()[-1] if last else ''}\n  {copy}"
+
+
+def _keep_failed(partial: Path, failed: Path) -> Path | None:
+    """Keep papermill's partial copy as ``failed`` if it is a whole notebook; else remove it (None)."""
+    import nbformat
+
+    if not partial.exists():
+        return None
     try:
-        executed = executed.relative_to(paths.ROOT)
-    except ValueError:
-        pass
-    return f"FAILED {name}: {where}\n  {last.splitlines()[-1] if last else ''}\n  executed copy: {executed}"
+        nbformat.read(partial, as_version=4)  # a disk that filled up mid-write leaves truncated JSON
+    except Exception:
+        partial.unlink(missing_ok=True)
+        return None
+    os.replace(partial, failed)
+    return failed
 
 
 def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | None = None,
@@ -157,11 +177,10 @@ def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | No
                             cwd=str(paths.NOTEBOOKS), progress_bar=False, log_output=False,
                             kernel_manager_class=kernel_manager_class(), shutdown_kernel="immediate")
     except BaseException as exc:
-        if partial.exists():
-            os.replace(partial, failed)
+        kept = _keep_failed(partial, failed)
         if isinstance(exc, KeyboardInterrupt) or _INTERRUPTED:
             raise KeyboardInterrupt from None
-        raise NotebookFailed(_describe_failure(exc, failed, src.name)) from None
+        raise NotebookFailed(_describe_failure(exc, kept, src.name)) from None
     finally:
         for k, v in saved.items():
             if v is None:
@@ -169,29 +188,27 @@ def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | No
             else:
                 os.environ[k] = v
     if _INTERRUPTED:  # the signal came between two cells, or the cell ignored the interrupt
-        os.replace(partial, failed)
+        _keep_failed(partial, failed)
         raise KeyboardInterrupt
     os.replace(partial, dst)
     return time.perf_counter() - t0
 
 
-def _move_tree(src: Path, dst: Path) -> None:
-    for f in sorted(p for p in src.rglob("*") if p.is_file()):
-        target = dst / f.relative_to(src)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(f, target)
-
-
-def _incomplete(done: list[str], missing: list[str], why: str) -> Path:
+def _incomplete(done: list[str], missing: list[str], why: str) -> Path | None:
+    """Write ``results/INCOMPLETE``; where it cannot be written (a full disk), say so on stderr: None."""
     from .results import atomic_write
 
     f = paths.incomplete_file()
-    stamp = datetime.datetime.now().isoformat(timespec="seconds")
-    text = (f"make reproduce of {stamp} did not complete: {why}\n"
+    text = (f"make reproduce did not complete: {why}\n"
             f"not reproduced: {', '.join(missing)}\n"
             f"reproduced in that run but not moved into place: {', '.join(done) or 'none'}\n"
             "figures/ and results/ still hold the previous complete reproduction, if any.\n")
-    return atomic_write(f, text)
+    try:
+        return atomic_write(f, text)
+    except OSError as exc:
+        print(f"could not write {f.relative_to(paths.ROOT)} ({exc.strerror or exc}); it would have said: "
+              f"{text.splitlines()[0]}", file=sys.stderr, flush=True)
+        return None
 
 
 def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
@@ -204,11 +221,9 @@ def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
     """
     import concurrent.futures as cf
 
-    from .results import atomic_write, write_summary
-
     jobs = jobs or int(os.environ.get("STEWART_JOBS", 0)) or os.cpu_count() or 1
-    paths.check_writable(paths.RESULTS)
-    paths.check_writable(paths.FIGURES)
+    paths.check_destination(paths.ROOT)
+    paths.check_writable(paths.BUILD / "notebooks")
     paths.STAGING.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=paths.STAGING, prefix="reproduce-"))
     names = [Path(nb).stem for nb in notebooks]
@@ -218,52 +233,79 @@ def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
     os.environ["STEWART_STAGE_DIR"] = str(stage)  # every kernel inherits it
 
     def one(src):
-        return src, execute(src, stage / "executed" / src.name,
+        return src, execute(src, stage / "build" / "notebooks" / src.name,
                             failed=paths.BUILD / "notebooks" / f"{src.stem}.failed.ipynb")
+
+    def incomplete(why: str, code: int) -> int:
+        f = _incomplete(done, [n for n in names if n not in done], why)
+        where = f"see {f.relative_to(paths.ROOT)}" if f else "results/INCOMPLETE could not be written"
+        print(f"INCOMPLETE: {len(done)} of {len(names)} notebooks reproduced; nothing moved into figures/ or "
+              f"results/; {where}", flush=True)
+        return code
 
     # Ctrl-C and SIGTERM (a CI timeout, a kill) interrupt the running cells; then the same cleanup
     previous = {sig: signal.signal(sig, _on_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     pool = cf.ThreadPoolExecutor(max_workers=jobs)
     try:
-        # resolved here, not in the threads: papermill changes the process's directory while it runs one
-        futures = {pool.submit(one, Path(nb).resolve()): nb for nb in notebooks}
-        for f in cf.as_completed(futures):
-            src, seconds = f.result()
-            times[src.stem] = seconds
-            done.append(src.stem)
-            print(f"{src.name:32s} {seconds:7.1f} s (wall)", flush=True)
-    except (NotebookFailed, KeyboardInterrupt) as exc:
-        _on_interrupt(None, None)  # stop the other notebooks' cells too
-        pool.shutdown(wait=True, cancel_futures=True)
-        missing = [n for n in names if n not in done]
-        why = str(exc).splitlines()[0] if isinstance(exc, NotebookFailed) else \
-            f"interrupted during {', '.join(missing[:jobs])}"
-        if isinstance(exc, NotebookFailed):
-            print(exc, file=sys.stderr)
-        f = _incomplete(done, missing, why)
-        shutil.rmtree(stage, ignore_errors=True)
-        print(f"INCOMPLETE: {len(done)} of {len(names)} notebooks reproduced; nothing moved into figures/ or "
-              f"results/; see {f.relative_to(paths.ROOT)}", flush=True)
-        return 130 if isinstance(exc, KeyboardInterrupt) else 1
+        try:
+            # resolved here, not in the threads: papermill changes the process's directory while it runs one
+            futures = {pool.submit(one, Path(nb).resolve()): nb for nb in notebooks}
+            for f in cf.as_completed(futures):
+                src, seconds = f.result()
+                times[src.stem] = seconds
+                done.append(src.stem)
+                print(f"{src.name:32s} {seconds:7.1f} s (wall)", flush=True)
+        except (NotebookFailed, KeyboardInterrupt) as exc:
+            _on_interrupt(None, None)  # stop the other notebooks' cells too
+            pool.shutdown(wait=True, cancel_futures=True)
+            if isinstance(exc, NotebookFailed):
+                print(exc, file=sys.stderr)
+                return incomplete(str(exc).splitlines()[0], 1)
+            running = [n for n in names if n not in done][:jobs]
+            return incomplete(f"interrupted during {', '.join(running)}", 130)
+        finally:
+            pool.shutdown(wait=True)
+            _end_interrupt()
+            if saved_stage is None:
+                os.environ.pop("STEWART_STAGE_DIR", None)
+            else:
+                os.environ["STEWART_STAGE_DIR"] = saved_stage
+        # every notebook succeeded: one move of everything (signals wait until it is over)
+        deferred: list[int] = []
+        for sig in previous:
+            signal.signal(sig, lambda signum, frame: deferred.append(signum))
+        try:
+            _finish(stage, names, times, jobs)
+        except OSError as exc:
+            print(f"the final move failed ({exc}); figures/ and results/ are as they were", file=sys.stderr)
+            return incomplete(f"the final move failed: {exc.strerror or exc}", 1)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     finally:
-        pool.shutdown(wait=True)
-        _end_interrupt()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if saved_stage is None:
-            os.environ.pop("STEWART_STAGE_DIR", None)
-        else:
-            os.environ["STEWART_STAGE_DIR"] = saved_stage
-    _move_tree(stage / "executed", paths.BUILD / "notebooks")  # the executed copies of these outputs
-    _move_tree(stage, paths.ROOT)
-    shutil.rmtree(stage, ignore_errors=True)
-    atomic_write(paths.RESULTS / "timings.json", json.dumps(
+        shutil.rmtree(stage, ignore_errors=True)
+    paths.incomplete_file().unlink(missing_ok=True)
+    print(f"summary: {paths.summary_file().relative_to(paths.ROOT)}   {len(names)} notebooks, {jobs} at a time",
+          flush=True)
+    if deferred:
+        print(f"signal {deferred[0]} came during the final move, which completed: the reproduction is whole",
+              file=sys.stderr, flush=True)
+        return 128 + deferred[0]
+    return 0
+
+
+def _finish(stage: Path, names: list[str], times: dict, jobs: int) -> None:
+    """Stage the summary and the batch's wall times beside the outputs, then move it all into place."""
+    from .results import atomic_write, move_tree, summary_text
+
+    atomic_write(paths.timings_file("reproduce", stage), json.dumps(
         {"date": datetime.datetime.now().isoformat(timespec="seconds"), "jobs": jobs,
          "wall_seconds": {n: times[n] for n in names}}, indent=1) + "\n")
-    summary = write_summary()
-    paths.incomplete_file().unlink(missing_ok=True)
-    print(f"summary: {summary.relative_to(paths.ROOT)}   {len(names)} notebooks, {jobs} at a time", flush=True)
-    return 0
+    # the summary covers every results file once this batch is in place: the old ones it does not replace
+    files = {p.name: p for p in sorted(paths.RESULTS.glob("*.json"))}
+    files.update({p.name: p for p in sorted((stage / "results").glob("*.json"))})
+    atomic_write(paths.summary_file(stage), summary_text([files[k] for k in sorted(files)]))
+    move_tree(stage, paths.ROOT)
 
 
 def full_parameters(notebook: str, overrides: dict) -> dict:

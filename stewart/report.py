@@ -30,7 +30,8 @@ from pathlib import Path
 
 from . import paths
 
-__all__ = ["notebook_sources", "stale", "math_to_mathml", "figures_of", "build", "main"]
+__all__ = ["notebook_sources", "stale", "check_inputs", "ReportInputError", "math_to_mathml", "figures_of", "build",
+           "main"]
 
 TEMPLATES = Path(__file__).parent / "templates"
 OUT = paths.BUILD / "report"
@@ -66,7 +67,71 @@ def stale(root: Path = paths.ROOT) -> list[str]:
         made = [root / "build" / "notebooks" / src.name, root / "results" / f"{src.stem}.json"]
         if any(not f.exists() or f.stat().st_mtime < src.stat().st_mtime for f in made):
             out.append(src.stem)
+    if not out and not paths.summary_file(root).exists():
+        out.append("summary")  # written last by make reproduce: without it the batch never finished
     return out
+
+
+class ReportInputError(ValueError):
+    """An input of the report is missing or unreadable: the message names the file and what to run."""
+
+
+def check_inputs(sources, figures: dict, root: Path = paths.ROOT) -> dict:
+    """Read and check every input of the report before building anything; returns the timings.
+
+    Parameters
+    ----------
+    sources : list of Path
+        The source notebooks.
+    figures : dict
+        ``{source: [(figure name, caption), ...]}``.
+    root : Path
+        The repository.
+
+    Raises
+    ------
+    ReportInputError
+        Naming the first file that is missing, empty or not what it should be, and ``make reproduce``.
+    """
+    import nbformat
+
+    def bad(f: Path, what: str):
+        return ReportInputError(f"{f.relative_to(root)} {what}: run make reproduce (or make clean first)")
+
+    for src in sources:
+        executed = root / "build" / "notebooks" / src.name
+        try:
+            nbformat.read(executed, as_version=4)
+        except FileNotFoundError:
+            raise bad(executed, "is missing") from None
+        except Exception as exc:
+            raise bad(executed, f"is not a whole notebook ({type(exc).__name__})") from None
+        res = root / "results" / f"{src.stem}.json"
+        try:
+            data = json.loads(res.read_text())
+        except FileNotFoundError:
+            raise bad(res, "is missing") from None
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise bad(res, f"is not valid JSON ({exc})") from None
+        if not isinstance(data, dict) or data.get("notebook") != src.stem or "results" not in data:
+            raise bad(res, "is not this notebook's results file")
+        for name, _ in figures[src]:
+            png = root / "figures" / f"{name}.png"
+            if not png.exists() or png.read_bytes()[:8] != b"\x89PNG\r\n\x1a\n":
+                raise bad(png, "is missing or not a PNG")
+    summary = paths.summary_file(root)
+    if not summary.exists() or not summary.read_text().startswith("# "):
+        raise bad(summary, "is missing or empty")
+    timings = paths.timings_file("reproduce", root)
+    if not timings.exists():
+        return {}
+    try:
+        out = json.loads(timings.read_text())
+        if not isinstance(out, dict):
+            raise ValueError("not an object")
+        return out
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise bad(timings, f"is not valid JSON ({exc})") from None
 
 
 #: ``run.savefig(fig, "name")``: how a notebook saves a figure (the name is its first group).
@@ -187,7 +252,7 @@ def _index(sources, figures: dict, timings: dict):
     import nbformat
 
     md = nbformat.v4.new_markdown_cell
-    summary = (paths.RESULTS / "summary.md").read_text().split("\n", 1)[1]  # drop its own title
+    summary = paths.summary_file().read_text().split("\n", 1)[1]  # drop its own title
     cells = [md("# Position stabilization of a Stewart platform: the reproduction\n\n"
                 "An executable reproduction of *Position Stabilization of a Stewart Platform: High-Order "
                 "Sliding Mode Observers Based Approach*. Built by `make report` from the outputs of "
@@ -227,11 +292,7 @@ def build(out: Path = OUT) -> Path:
 
     sources = notebook_sources()
     figures = {src: figures_of(nbformat.read(src, as_version=4)) for src in sources}
-    missing = [s.stem for s in sources if not (EXECUTED / s.name).exists()]
-    if missing:
-        raise FileNotFoundError(f"no executed copy of {', '.join(missing)} in {EXECUTED}: run make reproduce")
-    timings_file = paths.RESULTS / "timings.json"
-    timings = json.loads(timings_file.read_text()) if timings_file.exists() else {}
+    timings = check_inputs(sources, figures)
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
     try:
@@ -279,7 +340,11 @@ def main(argv=None) -> int:
         rc = pipeline.reproduce([str(s) for s in notebook_sources()])
         if rc:
             return rc
-    index = build()
+    try:
+        index = build()
+    except ReportInputError as exc:
+        print(f"report: {exc}", file=sys.stderr)
+        return 1
     size = sum(f.stat().st_size for f in index.parent.rglob("*") if f.is_file())
     print(f"report: {index.relative_to(paths.ROOT)} ({len(list(index.parent.glob('*.html')))} pages, "
           f"{size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")

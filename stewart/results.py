@@ -1,6 +1,7 @@
 """A notebook run's outputs (staged, then committed), its JSON results and the summary table."""
 from __future__ import annotations
 
+import ast
 import dataclasses
 import json
 import math
@@ -13,9 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from . import paths
+from .paths import atomic_write
 
-__all__ = ["Record", "Claim", "Run", "start", "atomic_write", "results_json", "read_results", "summary_table", "write_summary",
-           "markdown_table", "FIGURE_METADATA", "CheckFailed", "require"]
+__all__ = ["Record", "Claim", "Run", "start", "atomic_write", "move_tree", "results_json", "read_results",
+           "summary_table", "summary_text", "write_summary", "markdown_table", "FIGURE_METADATA", "CheckFailed",
+           "require", "injected_parameters"]
 
 
 class Record:
@@ -95,27 +98,6 @@ def _clean(obj):
     return obj
 
 
-def atomic_write(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same directory and ``os.replace``:
-    a reader sees the old file or the new one, never a part.
-
-    Parameters
-    ----------
-    path : Path
-    text : str
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def results_json(notebook: str, data: dict, claims=(), errata=()) -> str:
     """The results file's text (sorted keys, so runs are byte-comparable).
 
@@ -130,6 +112,77 @@ def results_json(notebook: str, data: dict, claims=(), errata=()) -> str:
     payload = {"notebook": notebook, "claims": [_clean(c) for c in claims],
                "errata": [e.as_dict() for e in errata], "results": _clean(data)}
     return json.dumps(payload, indent=1, sort_keys=True) + "\n"
+
+
+def move_tree(src: Path, dst: Path) -> list[Path]:
+    """Move every file under ``src`` to the same place under ``dst``: all of them, or none.
+
+    Each move is a rename (``src`` must be on ``dst``'s filesystem: :func:`stewart.paths.staging_root`);
+    a file it replaces is first renamed aside. If any step fails or is interrupted, the files already
+    moved go back to ``src`` and the replaced ones are restored, then the error is raised: the
+    destination holds the old set or the new one, never a mix. ``*.json`` files move last, so a
+    results file present means its figures are. ``src`` itself is left for the caller to remove.
+
+    Parameters
+    ----------
+    src, dst : Path
+
+    Returns
+    -------
+    list of Path
+        The files now under ``dst``.
+    """
+    # hidden top-level entries are the mechanism's own (.backup-*, a batch's runs' .staging)
+    files = sorted(f for f in src.rglob("*") if f.is_file() and not f.relative_to(src).parts[0].startswith("."))
+    files.sort(key=lambda f: f.suffix == ".json")
+    backup = Path(tempfile.mkdtemp(dir=src, prefix=".backup-"))
+    done: list[tuple[Path, Path, bool]] = []  # (staged, target, had an old file)
+    try:
+        for f in files:
+            rel = f.relative_to(src)
+            target = dst / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            old = target.exists()
+            if old:
+                (backup / rel).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(target, backup / rel)
+            try:
+                os.replace(f, target)
+            except BaseException:
+                if old:
+                    os.replace(backup / rel, target)
+                raise
+            done.append((f, target, old))
+    except BaseException:
+        for f, target, old in reversed(done):
+            os.replace(target, f)
+            if old:
+                os.replace(backup / f.relative_to(src), target)
+        raise
+    finally:
+        shutil.rmtree(backup, ignore_errors=True)
+    return [t for _, t, _ in done]
+
+
+def injected_parameters() -> list[str] | None:
+    """The names papermill injected into this kernel (its ``# Parameters`` cell), or None without one.
+
+    Papermill only warns about a name the parameters cell lacks and runs on, so a misspelled knob
+    (``-p Tt 5``) would give a default run; :class:`Run` refuses it by name instead. Read from the
+    kernel's own input history: the injected cell is executed like any other.
+    """
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover - IPython ships with every kernel of ours
+        return None
+    ip = get_ipython()
+    if ip is None:
+        return None
+    for src in ip.history_manager.input_hist_raw:
+        if src.startswith("# Parameters\n"):
+            return [t.id for node in ast.parse(src).body if isinstance(node, ast.Assign)
+                    for t in node.targets if isinstance(t, ast.Name)]
+    return None
 
 
 #: PNG and PDF metadata fixed, so figures are byte-reproducible.
@@ -159,11 +212,19 @@ class Run:
     def __init__(self, notebook: str, parameters: dict):
         self.notebook = notebook
         self.parameters = dict(parameters)
+        known = paths.notebook_defaults(notebook)
+        unknown = sorted(set(injected_parameters() or ()) - set(known))
+        if unknown:
+            raise ValueError(f"{', '.join(unknown)}: not a parameter of notebooks/{notebook}.ipynb "
+                             f"(its parameters cell has {', '.join(known)})")
         self.destination, self.default = paths.destination(notebook, self.parameters)
-        paths.check_writable(self.destination)
-        paths.STAGING.mkdir(parents=True, exist_ok=True)
-        self.staging = Path(tempfile.mkdtemp(dir=paths.STAGING, prefix=f"{notebook}-"))
+        paths.check_destination(self.destination)
+        root = paths.staging_root(self.destination)
+        root.mkdir(parents=True, exist_ok=True)
+        _remove_abandoned(root, notebook)
+        self.staging = Path(tempfile.mkdtemp(dir=root, prefix=f"{notebook}-{os.getpid()}-"))
         self.committed = False
+        self.walls: dict[str, float] = {}
 
     def figure_path(self, name: str, ext: str) -> Path:
         return self.staging / "figures" / f"{name}.{ext}"
@@ -189,24 +250,60 @@ class Run:
         f = self.staging / "results" / f"{self.notebook}.json"
         return atomic_write(f, results_json(self.notebook, data, claims, errata))
 
+    def wall(self, **seconds: float) -> None:
+        """Record wall times (``name=seconds``), committed to ``<destination>/build/timings/<notebook>.json``.
+
+        Wall times vary run to run, so they never enter the results file, which stays byte-identical.
+        """
+        self.walls.update({k: float(v) for k, v in seconds.items()})
+
     def commit(self) -> Path:
-        """Move the staged figures, then the results file, into the destination; returns it."""
+        """Move the staged figures, then the results file, into the destination, all or none; returns it."""
         if self.committed:
             raise RuntimeError(f"run {self.notebook} is already committed")
-        staged = sorted(self.staging.rglob("*"))
-        files = [f for f in staged if f.is_file()]
-        files.sort(key=lambda f: f.suffix == ".json")  # the results file last: its presence means done
-        for f in files:
-            target = self.destination / f.relative_to(self.staging)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(f, target)
-        shutil.rmtree(self.staging, ignore_errors=True)
+        try:
+            if self.walls:  # they travel with the outputs they time: <destination>/build/timings/
+                atomic_write(paths.timings_file(self.notebook, self.staging),
+                             json.dumps({"notebook": self.notebook, "wall_seconds": self.walls}, indent=1) + "\n")
+            move_tree(self.staging, self.destination)
+        finally:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            _remove_if_empty(self.staging.parent)
         self.committed = True
         return self.destination
 
     def __repr__(self):
         kind = "default reproduction" if self.default else "non-default run"
         return f"Run({self.notebook!r}: {kind} -> {self.destination})"
+
+
+def _remove_abandoned(root: Path, notebook: str) -> None:
+    """Remove the staging of earlier runs of ``notebook`` whose process is gone (killed mid-run)."""
+    for d in root.glob(f"{notebook}-*-*"):
+        try:
+            pid = int(d.name[len(notebook) + 1:].split("-")[0])
+        except ValueError:
+            continue
+        if pid != os.getpid() and not _alive(pid):
+            shutil.rmtree(d, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_if_empty(d: Path) -> None:
+    if d != paths.STAGING:
+        try:
+            d.rmdir()
+        except OSError:
+            pass
 
 
 def start(notebook: str, parameters: dict) -> Run:
@@ -246,6 +343,23 @@ def summary_table(results: list[dict]) -> str:
     return markdown_table(rows, ["notebook", "claim", "paper", "reproduced", "unit", "verdict"]) + "\n"
 
 
+def summary_text(files: list[Path]) -> str:
+    """``results/summary.md``'s text: every claim and erratum of the results files ``files``.
+
+    Parameters
+    ----------
+    files : list of Path
+        Results files (``results/<notebook>.json``).
+    """
+    results = [json.loads(p.read_text()) for p in files]
+    text = "# Paper vs reproduction\n\nGenerated by `make reproduce` from `results/*.json`.\n\n"
+    text += summary_table(results)
+    errata = [dict(notebook=r["notebook"], **e) for r in results for e in r.get("errata", [])]
+    if errata:
+        text += "\n## Errata\n\n" + markdown_table(errata, ["notebook", "where", "printed", "correct", "note"]) + "\n"
+    return text
+
+
 def write_summary(root: Path = paths.ROOT) -> Path:
     """Collect every ``<root>/results/*.json`` into ``<root>/results/summary.md`` (atomically).
 
@@ -254,14 +368,7 @@ def write_summary(root: Path = paths.ROOT) -> Path:
     root : Path
         The reproduction's root.
     """
-    files = sorted((root / "results").glob("*.json"))
-    results = [json.loads(p.read_text()) for p in files]
-    text = "# Paper vs reproduction\n\nGenerated by `make reproduce` from `results/*.json`.\n\n"
-    text += summary_table(results)
-    errata = [dict(notebook=r["notebook"], **e) for r in results for e in r.get("errata", [])]
-    if errata:
-        text += "\n## Errata\n\n" + markdown_table(errata, ["notebook", "where", "printed", "correct", "note"]) + "\n"
-    return atomic_write(paths.summary_file(root), text)
+    return atomic_write(paths.summary_file(root), summary_text(sorted((root / "results").glob("*.json"))))
 
 
 def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4) -> str:

@@ -52,11 +52,30 @@ __all__ = ["one_lane_source", "one_lane", "load_generated", "SWITCHES", "REGISTE
 ARGS = ("V", "k_start", "k_stop", "cfg", "maps", "wind", "noise", "rec", "met", "status", "wk", "pdata")
 
 
-def load_generated(stem: str, source) -> object:
-    """Import the module ``<cache>/<stem>.py``, writing it from ``source()`` first if it is missing.
+#: First line of a generated module: the sha256 of everything after it.
+_CHECKSUM = "# sha256: "
 
-    The file is written whole (to a temporary name, then renamed) so that a concurrent process
-    never imports half of it.
+
+def _with_checksum(text: str) -> str:
+    return f"{_CHECKSUM}{hashlib.sha256(text.encode()).hexdigest()}\n{text}"
+
+
+def _intact(f: Path) -> bool:
+    """Whether ``f`` is a generated module whose text matches the checksum on its first line."""
+    try:
+        head, _, body = f.read_text().partition("\n")
+    except (OSError, UnicodeDecodeError):
+        return False
+    return head == f"{_CHECKSUM}{hashlib.sha256(body.encode()).hexdigest()}"
+
+
+def load_generated(stem: str, source) -> object:
+    """Import the module ``<cache>/<stem>.py``, writing it from ``source()`` first if it is missing or damaged.
+
+    The file is written whole (to a unique temporary name, then renamed) so that a concurrent process
+    never imports half of it, and its first line is the sha256 of the rest: a file truncated,
+    overwritten or edited by hand fails that check and is written again (stderr says which), never
+    imported as it is.
 
     Parameters
     ----------
@@ -64,7 +83,7 @@ def load_generated(stem: str, source) -> object:
         The module's file name without ``.py``; it must carry a hash of everything the module
         compiles, since Numba's cache of it is keyed on its own file only.
     source : callable
-        Returns the module's text; called only when the file is missing.
+        Returns the module's text; called only when the file is missing or damaged.
 
     Returns
     -------
@@ -72,11 +91,10 @@ def load_generated(stem: str, source) -> object:
         The imported module, registered in ``sys.modules`` as ``stewart_generated_<stem>``.
     """
     f = paths.CACHE / f"{stem}.py"
-    if not f.exists():
-        f.parent.mkdir(parents=True, exist_ok=True)
-        tmp = f.with_name(f"{f.stem}.{os.getpid()}.{threading.get_ident()}.tmp")
-        tmp.write_text(source())
-        tmp.replace(f)
+    if f.exists() and not _intact(f):
+        print(f"{f} does not match its checksum (truncated or edited): written again", file=sys.stderr)
+    if not _intact(f):
+        paths.atomic_write(f, _with_checksum(source()))
     name = f"stewart_generated_{stem}"
     if name in sys.modules:
         return sys.modules[name]

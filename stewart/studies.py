@@ -112,6 +112,16 @@ class ErrorPoint(Record):
     max_gdot: float
 
 
+SCHEMES = ("euler", "implicit")
+
+
+def _horizon(T, dt, window=None):
+    """T > 0, 0 < dt < T and a window inside [0, T], named in the message: checked before any work."""
+    T = check.positive("T", T)
+    dt = check.in_range("dt", dt, 0.0, T)
+    return T, dt, None if window is None else check.interval("window", window, within=(0.0, T))
+
+
 def _slowest(ct) -> float:
     return float(np.max(ct)) if np.all(np.isfinite(ct)) else math.nan
 
@@ -145,6 +155,9 @@ def error_point(dt: float, scheme: str, *, T: float = 20.0, window=(8.0, 20.0), 
     -------
     ErrorPoint
     """
+    T, dt, window = _horizon(T, dt, window)
+    check.choice("scheme", scheme, SCHEMES)
+    check.positive("L", L), check.positive("tol", tol), check.integer("seed", seed, minimum=0)
     noise = UniformNoise(noise_eps, seed) if check.nonnegative("noise_eps", noise_eps) > 0 else None
     tr = simulate(by_name(model_name), T=T, dt=dt, L=L, x0=x0, scheme=scheme, noise=noise)
     rep = metrics.observer_report(tr, tol, window)
@@ -171,7 +184,9 @@ def fit_slopes(xs, ys) -> float:
     xs, ys : array_like
         Positive data.
     """
-    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    xs, ys = check.array("xs", xs, (None,), positive=True), check.array("ys", ys, (None,), positive=True)
+    if xs.size != ys.size or xs.size < 2:
+        raise ValueError(f"xs and ys must hold the same number (>= 2) of points, got {xs.size} and {ys.size}")
     return float(np.polyfit(np.log(xs), np.log(ys), 1)[0])
 
 
@@ -213,6 +228,7 @@ def gain_scale_rows(points, p: float = 0.1) -> list[GainScaleRow]:
     """
     from .observers import second_order_gains, theorem1
 
+    p = check.in_range("p", p, 0.0, 1.0)
     rows = []
     for pt in points:
         a_root, a_sign = second_order_gains(pt.L)
@@ -253,8 +269,8 @@ def sample_ball(mu: float, n: int, seed: int = 0, dim: int = 6) -> np.ndarray:
     dim : int
         Dimension.
     """
-    if not mu > 0:
-        raise ValueError(f"mu must be > 0, got {mu!r}")
+    mu, n = check.positive("mu", mu), check.integer("n", n, minimum=0)
+    seed, dim = check.integer("seed", seed, minimum=0), check.integer("dim", dim, minimum=1)
     rng = np.random.default_rng(seed)
     d = rng.normal(size=(n, dim))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -331,6 +347,8 @@ def monte_carlo(model, x0, wind, *, T: float, dt: float, window, tol: float = 1e
 
     from .ensemble import simulate_ensemble
 
+    T, dt, window = _horizon(T, dt, window)
+    tol, id_tol = check.positive("tol", tol), check.positive("id_tol", id_tol)
     res = simulate_ensemble(model, x0, T=T, dt=dt, wind=wind, window=window, tol=tol, workers=workers)
     conv = np.all(np.isfinite(res.convergence_t_third), axis=1)
     ident = np.nanmax(np.where(np.isnan(res.identification_third), np.inf, res.identification_third), axis=1)
@@ -375,6 +393,10 @@ def monte_carlo_point(i: int, *, mu: float, v0: float, w0: float, seed: int = 0,
     scheme : {"euler", "implicit"}
     tol : float
     """
+    i, seed = check.integer("i", i, minimum=0), check.integer("seed", seed, minimum=0)
+    mu, v0, w0 = check.positive("mu", mu), check.positive("v0", v0), check.positive("w0", w0)
+    T, dt, window = _horizon(T, dt, window)
+    check.choice("scheme", scheme, SCHEMES), check.positive("tol", tol)
     x0 = sample_ball(mu, 1, seed=seed * 100003 + i)[0]
     w = SinusoidalWind.in_V(v0=v0, w0=w0, seed=seed * 100003 + i)
     tr = simulate(by_name("paper"), T=T, dt=dt, x0=x0, wind=w, scheme=scheme, record_every=10)
@@ -407,8 +429,11 @@ def explore_run(*, L: float = 1.0, dt: float = 1e-4, scheme: str = "euler", wind
     seed : int
         Seed of the noise.
     """
+    T, dt, _ = _horizon(T, dt)
+    check.positive("L", L), check.choice("scheme", scheme, SCHEMES), check.boolean("compensate", compensate)
     wind_scale = check.nonnegative("wind_scale", wind_scale)
     noise_eps = check.nonnegative("noise_eps", noise_eps)
+    seed = check.integer("seed", seed, minimum=0)
     n = int(round(T / dt)) + 1
     noise = UniformNoise(noise_eps, seed) if noise_eps > 0 else None
     return simulate(by_name("paper"), T=T, dt=dt, L=L, scheme=scheme, compensate=compensate,
@@ -463,6 +488,9 @@ def nonlinear_point(scale: float, K, *, T: float = 20.0, dt: float = 1e-4, windo
     from .model import derived_model
     from .simulation import SimulationDiverged, simulate_nonlinear
 
+    scale, K = check.positive("scale", scale), check.array("K", K, (3, 6))
+    T, dt, window = _horizon(T, dt, window)
+    check.choice("scheme", scheme, SCHEMES), check.positive("tol", tol)
     x0 = scale * np.asarray(X0_PAPER)
     D = derived_model()
     lin = simulate(D, T=T, dt=dt, x0=x0, K=K, scheme=scheme, record_every=10)
@@ -524,7 +552,10 @@ def alpha_axis_scan(amplitudes, *, T: float = 15.0, dt: float = 2e-4, window=Non
     -------
     list of AxisPoint
     """
+    amplitudes = check.array("amplitudes", amplitudes, (None,))
+    T, dt, window = _horizon(T, dt, window)
     window = (T / 2, T) if window is None else window
+    tol = check.positive("tol", tol)
     out = []
     for a in amplitudes:
         tr = simulate(by_name("paper"), T=T, dt=dt, x0=(float(a), 0, 0, 0, 0, 0))

@@ -34,6 +34,7 @@ from __future__ import annotations
 import functools
 import inspect
 import math
+import sys
 from pathlib import Path
 from typing import NamedTuple
 
@@ -274,12 +275,12 @@ def linear_coefficients():
     if f.exists():
         ns: dict = {}
         exec("from sympy import *", ns)
-        return eval(f.read_text(), ns)
+        try:
+            return eval(f.read_text(), ns)  # our own srepr, written whole by atomic_write
+        except Exception as exc:  # damaged by hand or a crash of an older writer: derive again
+            print(f"{f.relative_to(paths.ROOT)} is unreadable ({type(exc).__name__}): deriving again", file=sys.stderr)
     out = derive_linear()
-    f.parent.mkdir(parents=True, exist_ok=True)
-    tmp = f.with_suffix(".tmp")
-    tmp.write_text(sp.srepr(out))
-    tmp.replace(f)
+    paths.atomic_write(f, sp.srepr(out))  # a unique temporary name: two processes deriving at once both succeed
     return out
 
 

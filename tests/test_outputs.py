@@ -29,7 +29,8 @@ def test_a_run_that_fails_before_commit_leaves_the_destination_untouched(tmp_pat
     run = results.start("01_observation", paths.notebook_defaults("01_observation"))
     run.write({"x": 1.0})
     assert run.destination == tmp_path / "out"
-    assert not (tmp_path / "out" / "results").exists()  # staged only
+    # staged only, on the destination's filesystem (out/.staging); figures/ and results/ were only proven writable
+    assert not [f for d in ("figures", "results") for f in (tmp_path / "out" / d).rglob("*")]
     run.commit()
     data = json.loads((tmp_path / "out" / "results" / "01_observation.json").read_text())
     assert data["results"]["x"] == 1.0 and data["results"]["parameters"]["T"] == 35.0
