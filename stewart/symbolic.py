@@ -278,7 +278,7 @@ def linear_coefficients():
         try:
             return eval(f.read_text(), ns)  # our own srepr, written whole by atomic_write
         except Exception as exc:  # damaged by hand or a crash of an older writer: derive again
-            print(f"{f.relative_to(paths.ROOT)} is unreadable ({type(exc).__name__}): deriving again", file=sys.stderr)
+            print(f"{f} is unreadable ({type(exc).__name__}): deriving again", file=sys.stderr)
     out = derive_linear()
     paths.atomic_write(f, sp.srepr(out))  # a unique temporary name: two processes deriving at once both succeed
     return out
