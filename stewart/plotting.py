@@ -8,6 +8,7 @@ module changes no global setting. This is the only module that imports matplotli
 from __future__ import annotations
 
 import contextlib
+import math
 
 import matplotlib
 import matplotlib.ticker
@@ -16,7 +17,8 @@ import numpy as np
 
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
            "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
-           "explore_figure", "nonlinear_validity", "detached_figure", "png_bytes"]
+           "explore_figure", "nonlinear_validity", "detached_figure", "png_bytes", "legibility_problems",
+           "IllegibleFigure"]
 
 #: Fixed style: figures do not depend on a user's matplotlibrc.
 STYLE = {
@@ -51,6 +53,58 @@ def style():
                 interactive = matplotlib.is_interactive()
     finally:
         matplotlib.interactive(interactive)
+
+
+class IllegibleFigure(ValueError):
+    """A figure that would be saved with overlapping tick labels or non-finite data drawn as points."""
+
+
+def legibility_problems(fig) -> list[str]:
+    """What makes ``fig`` hard to read: overlapping tick labels, non-finite data in a plotted series.
+
+    Tick labels of one axis overlap when their drawn boxes intersect by more than half a pixel
+    (ticks outside the view are not drawn and not counted). A series drawn with markers, or a
+    scatter, with a NaN or infinite value has a point matplotlib silently leaves out: the figure
+    must filter such points and mark them itself (a "not converged" legend entry, say). A line
+    without markers may use NaN as a gap.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+
+    Returns
+    -------
+    list of str
+        One line per problem, naming the axes (its title or index) and the labels or series.
+    """
+    fig.canvas.draw()
+    problems = []
+    for i, ax in enumerate(fig.axes):
+        name = f"axes {i}" + (f" ({ax.get_title()})" if ax.get_title() else "")
+        for which, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
+            lo, hi = sorted(getattr(ax, f"get_{which}lim")())
+            labels = []
+            for tick in axis.get_major_ticks() + axis.get_minor_ticks():
+                if lo <= tick.get_loc() <= hi or math.isclose(tick.get_loc(), lo) or math.isclose(tick.get_loc(), hi):
+                    labels += [(lab.get_text(), lab.get_window_extent()) for lab in (tick.label1, tick.label2)
+                               if lab.get_visible() and lab.get_text().strip()]
+            key = (lambda b: b[1].x0) if which == "x" else (lambda b: b[1].y0)
+            labels.sort(key=key)
+            for (ta, a), (tb, b) in zip(labels, labels[1:]):
+                if min(a.x1, b.x1) - max(a.x0, b.x0) > 0.5 and min(a.y1, b.y1) - max(a.y0, b.y0) > 0.5:
+                    problems.append(f"{name}: {which} tick labels {ta!r} and {tb!r} overlap")
+        for line in ax.get_lines():
+            if line.get_marker() in (None, "None", "", " "):
+                continue  # a plain line: NaN is a gap, not a point
+            xy = np.asarray(line.get_xydata(), dtype=float)
+            if xy.size and not np.all(np.isfinite(xy)):
+                bad = int((~np.isfinite(xy)).any(axis=1).sum())
+                problems.append(f"{name}: series {line.get_label()!r} has {bad} non-finite point(s)")
+        for coll in ax.collections:
+            offsets = np.asarray(coll.get_offsets(), dtype=float)
+            if offsets.size and not np.all(np.isfinite(offsets)):
+                problems.append(f"{name}: scatter {coll.get_label()!r} has non-finite point(s)")
+    return problems
 
 
 def detached_figure(figsize) -> "matplotlib.figure.Figure":

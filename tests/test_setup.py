@@ -30,3 +30,31 @@ def test_uv_that_cannot_install_falls_back_to_pip_with_a_message(tmp_path, monke
     monkeypatch.setattr(setup_venv, "ROOT", tmp_path)
     assert setup_venv._uv() is None
     assert "installing with pip instead" in capsys.readouterr().err
+
+
+import check_lock  # noqa: E402
+
+
+def test_the_lock_resolves_against_its_own_pins_as_pip_requires():
+    # pip --require-hashes (the fallback) installs only what is pinned, extras included: nothing may be missing
+    assert check_lock.problems((ROOT / "environment.lock").read_text()) == []
+
+
+def test_a_lock_that_drops_the_extras_pip_needs_is_caught():
+    import re
+
+    text = (ROOT / "environment.lock").read_text()
+    stripped = re.sub(r"^([A-Za-z0-9._-]+)\[[^\]]*\]==", r"\1==", text, flags=re.M)  # what uv wrote before
+    found = check_lock.problems(stripped)
+    assert any("urllib3[socks]" in p and "pip --require-hashes refuses" in p for p in found), found
+
+
+def test_a_failing_installer_says_in_one_line_what_failed_and_what_to_try(tmp_path):
+    lock = tmp_path / "environment.lock"
+    lock.write_text("this is not a requirement ===\n")
+    p = subprocess.run([sys.executable, str(ROOT / "tools" / "setup_venv.py"), "--venv", str(tmp_path / ".venv"),
+                        "--installer", "pip", "--lock", str(lock)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith("setup: ") and "failed (exit " in last, last
+    assert "STEWART_INSTALLER=uv make kernel" in last and "environment.lock" in last

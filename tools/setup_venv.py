@@ -8,7 +8,9 @@ Run by ``make`` with the system ``python3`` (standard library only)::
   environment up to date (its stamp is newer than the lock and ``pyproject.toml``) and returns.
 * The installer is uv, itself pinned with its sha256 in ``requirements-bootstrap.txt`` and
   installed into ``build/bootstrap``; every package then comes from ``environment.lock`` with
-  ``--require-hashes``. Where uv cannot run, pip installs the same lock, and says so.
+  ``--require-hashes``. Where uv cannot run (or ``STEWART_INSTALLER=pip``), pip installs the same
+  lock with ``--no-deps`` (the lock is complete: ``tools/check_lock.py``) and ``pip check``, and says so.
+* A failing installer ends with one line saying what failed and what to try, not a traceback.
 * The stamp is written last: an interrupted set-up leaves no stamp, and the next one starts over.
 """
 from __future__ import annotations
@@ -71,7 +73,12 @@ def build(venv: Path, installer: str) -> float:
              env=env)
     else:
         _run([sys.executable, "-m", "venv", venv])
-        _run([py, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--require-hashes", "-r", LOCK])
+        # --no-deps: the lock is the whole environment (tools/check_lock.py proves it resolves against its
+        # own pins, in make test), and pip's resolver in hash mode mishandles a package wanted both with
+        # and without extras (urllib3 and urllib3[socks]: pip issue 9644); pip check confirms the result
+        _run([py, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--require-hashes", "--no-deps",
+              "-r", LOCK])
+        _run([py, "-m", "pip", "check", "--disable-pip-version-check"], stdout=subprocess.DEVNULL)
         _run([py, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-deps",
               "--no-build-isolation", "-e", ROOT])
     _run([py, "-m", "ipykernel", "install", "--sys-prefix", "--name", KERNEL, "--display-name", "Python (stewart)"],
@@ -99,17 +106,29 @@ def install_git_filter(venv: Path) -> None:
 
 
 def main(argv=None) -> int:
+    global LOCK
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--venv", default=str(ROOT / ".venv"))
     ap.add_argument("--installer", choices=("uv", "pip"), default=os.environ.get("STEWART_INSTALLER", "uv"))
+    ap.add_argument("--lock", default=str(LOCK), help="the lock to install (environment.lock)")
     args = ap.parse_args(argv)
+    LOCK = Path(args.lock).resolve()
     venv = Path(args.venv).resolve()
     venv.parent.mkdir(parents=True, exist_ok=True)
     with open(venv.with_name(venv.name + ".lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # a concurrent set-up waits here, then finds the stamp fresh
         if _up_to_date(venv):
             return 0
-        seconds = build(venv, args.installer)
+        try:
+            seconds = build(venv, args.installer)
+        except subprocess.CalledProcessError as exc:
+            # the installer has said why above; one line says what failed and what to try, no traceback
+            other = "pip" if args.installer == "uv" else "uv"
+            print(f"setup: {Path(str(exc.cmd[0])).name} {' '.join(map(str, exc.cmd[1:3]))} failed (exit {exc.returncode}) "
+                  f"building {venv.name} from {LOCK.name}; its message is above. Try again (a registry may have "
+                  f"been unreachable), or STEWART_INSTALLER={other} make kernel, or rm -rf {venv.name} first",
+                  file=sys.stderr)
+            return 1
         print(f"setup: {venv.name} built from {LOCK.name} with {args.installer} in {seconds:.1f} s")
     return 0
 
