@@ -81,15 +81,18 @@ def legibility_problems(fig) -> list[str]:
     problems = []
     for i, ax in enumerate(fig.axes):
         name = f"axes {i}" + (f" ({ax.get_title()})" if ax.get_title() else "")
+        box = ax.get_window_extent()
         for which, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
-            lo, hi = sorted(getattr(ax, f"get_{which}lim")())
             labels = []
-            for tick in axis.get_major_ticks() + axis.get_minor_ticks():
-                if lo <= tick.get_loc() <= hi or math.isclose(tick.get_loc(), lo) or math.isclose(tick.get_loc(), hi):
-                    labels += [(lab.get_text(), lab.get_window_extent()) for lab in (tick.label1, tick.label2)
-                               if lab.get_visible() and lab.get_text().strip()]
-            key = (lambda b: b[1].x0) if which == "x" else (lambda b: b[1].y0)
-            labels.sort(key=key)
+            for lab in axis.get_ticklabels(minor=False) + axis.get_ticklabels(minor=True):
+                if not (lab.get_visible() and lab.get_text().strip()):
+                    continue
+                b = lab.get_window_extent()
+                centre = (b.x0 + b.x1) / 2 if which == "x" else (b.y0 + b.y1) / 2
+                lo, hi = (box.x0, box.x1) if which == "x" else (box.y0, box.y1)
+                if lo - 1.0 <= centre <= hi + 1.0:  # a tick outside the view is not drawn
+                    labels.append((lab.get_text(), b))
+            labels.sort(key=(lambda t: t[1].x0) if which == "x" else (lambda t: t[1].y0))
             for (ta, a), (tb, b) in zip(labels, labels[1:]):
                 if min(a.x1, b.x1) - max(a.x0, b.x0) > 0.5 and min(a.y1, b.y1) - max(a.y0, b.y0) > 0.5:
                     problems.append(f"{name}: {which} tick labels {ta!r} and {tb!r} overlap")
@@ -368,8 +371,27 @@ def noise_scaling(points, theory):
 
 
 @_styled
+def _log_ticks(axis, values=None) -> None:
+    """Log-axis labels that never collide: at ``values`` (the points run) or at 1, 2, 5 x 10^k.
+
+    Matplotlib labels the minor ticks of a span under a decade (3x10^-1, 4x10^-1, 6x10^-1 side by
+    side); here the minor ticks stay unlabelled.
+    """
+    if values is not None:
+        axis.set_major_locator(matplotlib.ticker.FixedLocator(values))
+        axis.set_major_formatter(matplotlib.ticker.FixedFormatter([f"{v:g}" for v in values]))
+    else:
+        axis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(matplotlib.ticker.LogFormatterSciNotation(labelOnlyBase=False))
+    axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+
+
 def gain_scale(rows):
     """Convergence time and steady errors against the gain scale L (rows: stewart.studies.GainScaleRow).
+
+    A gain scale at which an observer does not settle within the run (NaN convergence time) has no
+    convergence time to draw and no steady error to speak of: it is marked on the axis ("does not
+    settle") instead of plotted as if it were a value.
 
     Parameters
     ----------
@@ -377,18 +399,33 @@ def gain_scale(rows):
     """
     L = np.array([r.L for r in rows])
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5), constrained_layout=True)
-    axes[0].semilogx(L, [r.convergence_t_second for r in rows], "o-", label="2nd order (7)")
-    axes[0].semilogx(L, [r.convergence_t_third for r in rows], "s-", label="3rd order (14)")
+    series = [("2nd order (7)", "o", "C0", np.array([r.convergence_t_second for r in rows]),
+               np.array([r.velocity_error_second for r in rows]), "velocity, 2nd order"),
+              ("3rd order (14)", "s", "C1", np.array([r.convergence_t_third for r in rows]),
+               np.array([r.identification_error_third for r in rows]), "identification, 3rd order")]
+    for label, marker, colour, conv, err, err_label in series:
+        ok = np.isfinite(conv)
+        axes[0].plot(L[ok], conv[ok], marker + "-", color=colour, label=label)
+        axes[1].plot(L[ok], err[ok], marker + "-", color=colour, label=err_label)
+        if (~ok).any():
+            for ax in axes:  # an open marker on the bottom edge: the L values where it never settles
+                ax.plot(L[~ok], np.zeros((~ok).sum()), marker, mfc="none", color=colour, clip_on=False,
+                        transform=ax.get_xaxis_transform(), label=f"{label.split(' (')[0]}: does not settle")
+    axes[0].set_xscale("log")
+    axes[1].set_xscale("log")
+    axes[1].set_yscale("log")
+    for ax in axes:
+        _log_ticks(ax.xaxis, L)
+    _log_ticks(axes[1].yaxis)
     axes[0].set_xlabel("L")
     axes[0].set_ylabel("convergence time (normalized)")
-    axes[0].legend()
-    axes[1].loglog(L, [r.velocity_error_second for r in rows], "o-", label="velocity, 2nd order")
-    axes[1].loglog(L, [r.identification_error_third for r in rows], "s-", label="identification, 3rd order")
+    axes[0].legend(fontsize=7)
     for r in rows:
         if r.theorem1_channels == 3:
             axes[1].axvline(r.L, color="k", ls=":", lw=0.8, label="Theorem 1 holds from here")
             break
     axes[1].set_xlabel("L")
+    axes[1].set_ylabel("steady error over the window")
     axes[1].legend(fontsize=7)
     return fig
 

@@ -232,11 +232,17 @@ class Run:
     def savefig(self, fig, name: str) -> None:
         """Save ``fig`` as ``<name>.png`` and ``.pdf`` (fixed style and metadata) into the staging.
 
+        Refused (:class:`stewart.plotting.IllegibleFigure`) when its tick labels overlap or a series
+        drawn as points holds a non-finite value (:func:`stewart.plotting.legibility_problems`).
+
         Returns nothing, so that a notebook cell ending with it shows the figure and no paths;
         :meth:`figure_path` names the files.
         """
         from . import plotting
 
+        problems = plotting.legibility_problems(fig)
+        if problems:  # every saved figure is checked, so nbval and make reproduce test them all
+            raise plotting.IllegibleFigure(f"figure {name}: " + "; ".join(problems))
         for ext in ("png", "pdf"):
             f = self.figure_path(name, ext)
             f.parent.mkdir(parents=True, exist_ok=True)
