@@ -24,17 +24,21 @@ reproduce: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline reproduce $(NOTEBOOKS)
 
 ## make test: unit tests, notebooks under nbval, one non-default papermill run of each, the browser tests
-test: unit nbval params test-browser
+## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run)
+test:
+	@$(PYTHON_BOOT) tools/stages.py kernel unit nbval params "test-browser REPORT_FROM=build/nbval"
 
-# the unit tests, then every docstring example as a doctest
+# the unit tests and every docstring example, spread over the cores (pytest-xdist)
 unit: $(VENV)/.stamp
-	$(PY) -m pytest tests -q --ignore=tests/browser
+	$(PY) -m pytest tests -q --ignore=tests/browser -n $(or $(TEST_JOBS),auto) --dist worksteal -p no:cacheprovider
 	$(PY) -m pytest --doctest-modules stewart -q -p no:cacheprovider
 
-# nbval runs the clean source notebooks; their outputs go to build/nbval, never to figures/ or results/
+# nbval runs the clean source notebooks; their outputs go to build/nbval, never to figures/ or results/,
+# and the executed copies too (tests/nbval_executed.py), so that the report need not run them again
 nbval: $(VENV)/.stamp
-	STEWART_OUTPUT_DIR=build/nbval $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-current-env \
-	    --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
+	rm -rf build/nbval
+	STEWART_OUTPUT_DIR=build/nbval $(PY) -m pytest -q -p no:cacheprovider -p tests.nbval_executed --nbval-lax \
+	    --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
 
 params: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline params $(NOTEBOOKS)
@@ -79,10 +83,12 @@ record: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline record $(NOTEBOOKS)
 
 ## make test-browser: JupyterLab and the report in headless Chromium (Debian's chromium, chromium-driver);
-## screenshots in build/screenshots/. Builds the report first (make report).
+## screenshots in build/screenshots/. Builds the report first (make report; REPORT_FROM=build/nbval: from
+## the notebooks nbval just ran).
 test-browser: $(VENV)/.stamp
 	@if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then \
-	    $(PY) -m stewart.report && $(PY) -m pytest tests/browser -q -p no:cacheprovider -s; \
+	    $(PY) -m stewart.report $(if $(REPORT_FROM),--from $(REPORT_FROM)) && \
+	    $(PY) -m pytest tests/browser -q -p no:cacheprovider -s; \
 	elif [ "$$STEWART_REQUIRE_BROWSER" = 1 ]; then \
 	    echo "browser tests required, but /usr/bin/chromium or /usr/bin/chromedriver is missing"; exit 1; \
 	else \

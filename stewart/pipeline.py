@@ -318,34 +318,53 @@ def full_parameters(notebook: str, overrides: dict) -> dict:
     return p
 
 
-def params(notebooks: list[str]) -> int:
+def params(notebooks: list[str], jobs: int | None = None) -> int:
     """Run each notebook once with its set from test_parameters.json; check the set reaches its results.
 
     The runs are non-default, so they write under ``build/runs/<notebook>-<hash>/`` and leave
-    ``figures/`` and ``results/`` alone (checked).
+    ``figures/`` and ``results/`` alone (checked). ``jobs`` of them run at once (as in
+    :func:`reproduce`); the first failure is reported and the rest still finish.
     """
+    import concurrent.futures as cf
+
     from .results import read_results
 
+    jobs = jobs or int(os.environ.get("STEWART_JOBS", 0)) or os.cpu_count() or 1
     table = json.loads(TEST_PARAMETERS_FILE.read_text())
     before = _snapshot()
-    for nb in notebooks:
+    runs = []
+    for nb in notebooks:  # resolved here, not in the threads: papermill changes the process's directory
         src = Path(nb).resolve()
         p = test_parameters(src, table)
-        where = paths.run_dir(src.stem, full_parameters(src.stem, p))
-        try:
-            dt = execute(src, paths.BUILD / "params-run" / src.name, p, env={"STEWART_OUTPUT_DIR": ""})
-        except NotebookFailed as exc:
-            print(exc, file=sys.stderr)
-            return 1
-        got = read_results(src.stem, where)["results"].get("parameters", {})
-        for k, v in p.items():
-            if got.get(k) != v:
-                raise SystemExit(f"{src.name}: parameter {k}={v!r} not honoured (results say {got.get(k)!r})")
-        print(f"{src.name:32s} {dt:7.1f} s (wall)  parameters honoured, outputs in "
-              f"{where.relative_to(paths.ROOT)}", flush=True)
+        runs.append((src, p, paths.run_dir(src.stem, full_parameters(src.stem, p))))
+    saved = os.environ.pop("STEWART_OUTPUT_DIR", None)  # once for every kernel: execute's env= is per process
+    failed = 0
+    try:
+        with cf.ThreadPoolExecutor(max_workers=jobs) as pool:
+            futures = {pool.submit(execute, src, paths.BUILD / "params-run" / src.name, p): (src, p, where)
+                       for src, p, where in runs}
+            for f in cf.as_completed(futures):
+                src, p, where = futures[f]
+                try:
+                    dt = f.result()
+                except NotebookFailed as exc:
+                    print(exc, file=sys.stderr)
+                    failed += 1
+                    continue
+                got = read_results(src.stem, where)["results"].get("parameters", {})
+                wrong = [f"{k}={v!r} (results say {got.get(k)!r})" for k, v in p.items() if got.get(k) != v]
+                if wrong:
+                    print(f"{src.name}: parameters not honoured: {', '.join(wrong)}", file=sys.stderr)
+                    failed += 1
+                    continue
+                print(f"{src.name:32s} {dt:7.1f} s (wall)  parameters honoured, outputs in "
+                      f"{where.relative_to(paths.ROOT)}", flush=True)
+    finally:
+        if saved is not None:
+            os.environ["STEWART_OUTPUT_DIR"] = saved
     if _snapshot() != before:
         raise SystemExit("a non-default run changed figures/ or results/")
-    return 0
+    return 1 if failed else 0
 
 
 def _snapshot() -> dict:

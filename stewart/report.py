@@ -188,7 +188,7 @@ def figures_of(nb) -> list[tuple[str, str]]:
     return out
 
 
-def _prepare(nb) -> None:
+def _prepare(nb, root: Path = paths.ROOT) -> None:
     """Math to MathML; the saved figures shown where they are saved; a widget becomes a note.
 
     Batch runs draw with Agg (no inline pictures), so a cell calling ``run.savefig(fig, "name")``
@@ -205,7 +205,7 @@ def _prepare(nb) -> None:
             continue
         shown = any("image/png" in o.get("data", {}) for o in cell.get("outputs", []))
         for name in ([] if shown else SAVEFIG.findall(cell.source)):
-            png = base64.b64encode((paths.FIGURES / f"{name}.png").read_bytes()).decode()
+            png = base64.b64encode((root / "figures" / f"{name}.png").read_bytes()).decode()
             cell.outputs.append(nbformat.v4.new_output("display_data", data={"image/png": png, "text/plain": name}))
         for o in cell.get("outputs", []):
             data = o.get("data", {})
@@ -248,15 +248,15 @@ def _table(rows, header) -> str:
                      + ["| " + " | ".join(esc(v) for v in r) + " |" for r in rows])
 
 
-def _index(sources, figures: dict, timings: dict):
+def _index(sources, figures: dict, timings: dict, root: Path = paths.ROOT, made_by: str = "`make reproduce`"):
     import nbformat
 
     md = nbformat.v4.new_markdown_cell
-    summary = paths.summary_file().read_text().split("\n", 1)[1]  # drop its own title
+    summary = paths.summary_file(root).read_text().split("\n", 1)[1]  # drop its own title
     cells = [md("# Position stabilization of a Stewart platform: the reproduction\n\n"
                 "An executable reproduction of *Position Stabilization of a Stewart Platform: High-Order "
                 "Sliding Mode Observers Based Approach*. Built by `make report` from the outputs of "
-                f"`make reproduce` (run {timings.get('date', 'at an unknown time')}); this page built "
+                f"{made_by} (run {timings.get('date', 'at an unknown time')}); this page built "
                 f"{datetime.datetime.now().isoformat(timespec='seconds')}. Times are normalized "
                 "($\\tilde\\tau = t\\sqrt{g/h_0}$) unless they say seconds.\n\n"
                 "Notebooks: " + " · ".join(f"[{s.stem}]({s.stem}.html)" for s in sources))]
@@ -280,34 +280,39 @@ def _index(sources, figures: dict, timings: dict):
     return nb
 
 
-def build(out: Path = OUT) -> Path:
+def build(out: Path = OUT, root: Path = paths.ROOT, made_by: str = "`make reproduce`") -> Path:
     """Write the report into ``out`` (whole, or not at all); returns the index page.
 
     Parameters
     ----------
     out : Path
         Where the report goes (``build/report``).
+    root : Path
+        Whose outputs it shows: ``figures/``, ``results/`` and ``build/notebooks/`` under it (the
+        repository's, written by ``make reproduce``; ``build/nbval``'s in ``make test``).
+    made_by : str
+        What wrote those outputs, for the index page.
     """
     import nbformat
 
     sources = notebook_sources()
     figures = {src: figures_of(nbformat.read(src, as_version=4)) for src in sources}
-    timings = check_inputs(sources, figures)
+    timings = check_inputs(sources, figures, root)
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
     try:
         exporter = _exporter()
         (stage / "figures").mkdir()
         for src in sources:
-            nb = nbformat.read(EXECUTED / src.name, as_version=4)
-            _prepare(nb)
+            nb = nbformat.read(root / "build" / "notebooks" / src.name, as_version=4)
+            _prepare(nb, root)
             body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": src.stem},
                                                                  "stewart_notebook": src.stem})
             (stage / f"{src.stem}.html").write_text(body)
             for name, _caption in figures[src]:
-                shutil.copy2(paths.FIGURES / f"{name}.png", stage / "figures" / f"{name}.png")
-        index = _index(sources, figures, timings)
-        _prepare(index)
+                shutil.copy2(root / "figures" / f"{name}.png", stage / "figures" / f"{name}.png")
+        index = _index(sources, figures, timings, root, made_by)
+        _prepare(index, root)
         body, _ = exporter.from_notebook_node(index, resources={"metadata": {"name": "index"}})
         (stage / "index.html").write_text(body)
         old = out.with_name(f".{out.name}.old")
@@ -323,31 +328,42 @@ def build(out: Path = OUT) -> Path:
 
 
 def main(argv=None) -> int:
-    """``python -m stewart.report``: reproduce what is stale, build the report, print its size and time.
+    """``python -m stewart.report [--from DIR]``: reproduce what is stale, build the report, print its size.
 
     Parameters
     ----------
     argv : list of str, optional
-        Unused (no options); for symmetry with the other entry points.
+        ``--from DIR``: build from the outputs of a run that wrote under ``DIR`` (``make test``
+        passes ``build/nbval``, whose notebooks nbval just executed with their defaults) instead of
+        the reproduction's; nothing is re-run then, and a missing input is refused by name.
     """
-    t0 = time.perf_counter()
-    todo = stale()
-    if todo:
-        from . import pipeline
+    import argparse
 
-        print(f"report: {', '.join(todo)} not reproduced or older than its notebook: running make reproduce first",
-              flush=True)
-        rc = pipeline.reproduce([str(s) for s in notebook_sources()])
-        if rc:
-            return rc
+    ap = argparse.ArgumentParser(prog="python -m stewart.report", description="the offline HTML report")
+    ap.add_argument("--from", dest="source", default=None, help="outputs of another default run (build/nbval)")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    root, made_by = paths.ROOT, "`make reproduce`"
+    if args.source:
+        root, made_by = paths.resolve(args.source), f"the notebooks as `make test` executed them ({args.source})"
+    else:
+        todo = stale()
+        if todo:
+            from . import pipeline
+
+            print(f"report: {', '.join(todo)} not reproduced or older than its notebook: running make reproduce "
+                  "first", flush=True)
+            rc = pipeline.reproduce([str(s) for s in notebook_sources()])
+            if rc:
+                return rc
     try:
-        index = build()
+        index = build(root=root, made_by=made_by)
     except ReportInputError as exc:
         print(f"report: {exc}", file=sys.stderr)
         return 1
     size = sum(f.stat().st_size for f in index.parent.rglob("*") if f.is_file())
     print(f"report: {index.relative_to(paths.ROOT)} ({len(list(index.parent.glob('*.html')))} pages, "
-          f"{size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
+          f"{size / 1e6:.1f} MB) from {made_by} in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
