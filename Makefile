@@ -88,7 +88,9 @@ record: $(VENV)/.stamp
 test-browser: $(VENV)/.stamp
 	@if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then \
 	    $(PY) -m stewart.report $(if $(REPORT_FROM),--from $(REPORT_FROM)) && \
-	    $(PY) -m pytest tests/browser -q -p no:cacheprovider -s; \
+	    $(PY) -m pytest tests/browser -q -p no:cacheprovider -n $(or $(TEST_JOBS),2) && \
+	    $(PY) -c "import json; d = json.load(open('build/browser/latency.json')); print('explorer latency [s]: median', \
+	        round(d['median_s'], 3), '(goal', d['goal_median_s'], 's:', d['goal'] + ')', 'all', [round(x, 3) for x in d['latencies_s']])"; \
 	elif [ "$$STEWART_REQUIRE_BROWSER" = 1 ]; then \
 	    echo "browser tests required, but /usr/bin/chromium or /usr/bin/chromedriver is missing"; exit 1; \
 	else \

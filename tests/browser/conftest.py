@@ -1,8 +1,12 @@
 """JupyterLab and the report in headless Chromium (Debian's chromium and chromium-driver, via selenium).
 
-``make test-browser`` runs these. Nothing here downloads a browser: the driver is
-``/usr/bin/chromedriver`` and the browser ``/usr/bin/chromium``. The Lab server serves a copy of the
-notebooks (Lab saves what it runs) and its default runs write under ``build/browser/``; server and
+``make test-browser`` runs these, on two workers (pytest-xdist), each with its own Lab server, browser
+and work directory. Nothing here downloads a browser: the driver is ``/usr/bin/chromedriver`` and the
+browser ``/usr/bin/chromium``. The Lab server serves a copy of the notebooks (Lab saves what it runs),
+each with its non-default test parameter set injected after its parameters cell as papermill injects
+it (the explorer keeps its defaults, which its slider test starts from): nbval has just run every
+notebook with its defaults, and what Lab adds (every cell run, every picture shown, no error on
+screen) does not depend on the parameters. Their outputs go under ``build/browser/``; server and
 browser are stopped at the end, also on failure. Screenshots go to ``build/screenshots/``.
 """
 from __future__ import annotations
@@ -24,7 +28,25 @@ from stewart import lab, paths
 CHROMIUM = Path(os.environ.get("STEWART_CHROMIUM", "/usr/bin/chromium"))
 CHROMEDRIVER = Path(os.environ.get("STEWART_CHROMEDRIVER", "/usr/bin/chromedriver"))
 SCREENSHOTS = paths.BUILD / "screenshots"
-WORK = paths.BUILD / "browser"
+WORK = paths.BUILD / "browser" / (os.environ.get("PYTEST_XDIST_WORKER") or "main")
+#: Notebooks Lab runs at their defaults: the explorer's slider test moves from them.
+AT_DEFAULTS = {"explore.ipynb"}
+
+
+def _with_test_parameters(notebook: Path) -> None:
+    """Inject the notebook's non-default test set after its parameters cell (papermill's own injection)."""
+    import json
+
+    import nbformat
+    from papermill.iorw import load_notebook_node
+    from papermill.parameterize import parameterize_notebook
+
+    from stewart import pipeline
+
+    table = json.loads(pipeline.TEST_PARAMETERS_FILE.read_text())
+    nb = load_notebook_node(str(notebook))  # as papermill reads it (every cell given its tags list)
+    nb = parameterize_notebook(nb, pipeline.test_parameters(notebook, table), kernel_name="stewart", language="python")
+    nbformat.write(nb, notebook)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -55,6 +77,9 @@ def lab_server():
     shutil.rmtree(WORK, ignore_errors=True)
     root = WORK / "notebooks"
     shutil.copytree(paths.NOTEBOOKS, root)
+    for nb in sorted(root.glob("*.ipynb")):
+        if nb.name not in AT_DEFAULTS:
+            _with_test_parameters(nb)
     argv, env, url = lab.command(port=_free_port(), root=root, python=sys.executable)
     env = dict(env, STEWART_OUTPUT_DIR=str((WORK / "out").relative_to(paths.ROOT)),
                JUPYTERLAB_WORKSPACES_DIR=str(WORK / "workspaces"), JUPYTER_RUNTIME_DIR=str(WORK / "runtime"))

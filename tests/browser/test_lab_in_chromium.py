@@ -126,8 +126,12 @@ def scroll_through(driver, shot):
     driver.execute_script("arguments[0].scrollTop = 0", outer)
     images, errors = {}, []
     while True:
-        time.sleep(0.4)  # let the cells now in view render and their images decode
-        seen = driver.execute_script(VISIBLE)
+        # let the cells now in view render and their pictures decode: poll, rather than a fixed pause
+        for _ in range(40):
+            time.sleep(0.1)
+            seen = driver.execute_script(VISIBLE)
+            if all(w > 0 for _, w in seen["images"]):
+                break
         for k, w in seen["images"]:
             images[k] = max(w, images.get(k, 0))
         errors += [e for e in seen["errors"] if e not in errors]
@@ -142,7 +146,6 @@ def scroll_through(driver, shot):
             "const img = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden) "
             "[data-windowed-list-index=\"' + arguments[0] + '\"]').querySelectorAll('.jp-OutputArea-output img')[arguments[1]];"
             "img.scrollIntoView({block: 'center'}); return img.complete ? img.naturalWidth : 0", cell, int(k))
-        time.sleep(0.3)
         images[key] = min(images[key], width)
         driver.save_screenshot(f"{shot}-{n}.png")
     return errors, images

@@ -1,0 +1,541 @@
+"""Where the paper's universal claims break: signed margins, and worst-case searches over them.
+
+The paper claims, for *every* x0 in the ball |x0| <= mu and *every* wind w in the set V of eq. (2),
+that the compensated loop of Section VI stabilizes the platform and that observer (14) identifies
+the perturbation (eq. (17)). A claim becomes a signed *margin* of one run: positive when it holds,
+with room; negative when it fails. The searches here minimize a margin over the ball (and over V)
+with an optimizer that asks for a whole population at once, and each population is one call of
+:func:`stewart.ensemble.simulate_ensemble`, so a search costs what its simulations cost.
+
+Margins (:func:`margins`), for a run to 2T (twice the claim's horizon, so that a slow converger is
+not mistaken for a failure):
+
+* *stabilization*: ``log10(BLOWUP / |x(2T)|_inf)`` when the run stays below ``BLOWUP``; when it
+  diverges at t_d, ``-(1 - t_d / 2T)``, in (-1, 0]: the earlier, the worse.
+* *identification*: ``log10(id_tol / e)`` with e the largest identification error of observer (14)
+  over the steady window (T/2, T) of eq. (17); a run that diverges gets ``DIVERGED_ID`` plus its
+  stabilization margin, below any run that does not.
+
+Searches: :func:`worst_initial_condition` (x0 in the ball, SciPy's ``differential_evolution`` with
+``vectorized=True``), :func:`worst_wind` (x0 and a wind that lies in V by construction, jointly),
+:func:`failure_radius` (the smallest diverging radius along given directions, batched bisection),
+:func:`basin` (failing fraction of uniform samples with a Clopper-Pearson interval) and
+:func:`recheck` (a counterexample rerun at dt/2, with the implicit scheme, on the nonlinear plant).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _validate as check
+from .disturbances import SinusoidalWind
+from .ensemble import simulate_ensemble
+from .kernels import BLOWUP
+from .model import LinearModel
+from .results import Record
+
+__all__ = ["CLAIMS", "DIVERGED_ID", "ID_TOL", "Search", "Basin", "margins", "ball_point", "wind_in_V",
+           "worst_initial_condition", "worst_wind", "failure_radius", "basin", "recheck"]
+
+#: The claims a margin can be computed for.
+CLAIMS = ("stabilization", "identification")
+#: Identification tolerance (notebook 05's).
+ID_TOL = 1e-2
+#: Offset of a diverged run's identification margin: below any run that did not diverge.
+DIVERGED_ID = -20.0
+
+
+@dataclass(frozen=True)
+class Search(Record):
+    """The outcome of a worst-case search (the run with the smallest margin it found).
+
+    Attributes
+    ----------
+    claim : str
+    x0 : ndarray (6,)
+        The worst initial condition found.
+    margin : float
+        Its margin (negative: a counterexample).
+    diverged : bool
+        Whether that run diverges by 2T.
+    t_diverged : float
+        When (normalized time; NaN when it does not).
+    runs : int
+        Simulations spent.
+    history : list of float
+        Best margin after each population.
+    runs_to_counterexample : int or None
+        Simulations spent when the margin first went negative.
+    seconds : float
+        Wall time of the search.
+    interrupted : bool
+        Cut short (Ctrl-C): the best so far is kept.
+    wind : SinusoidalWind or None
+        The worst wind (:func:`worst_wind` only).
+    settings : dict
+    """
+
+    claim: str
+    x0: np.ndarray
+    margin: float
+    diverged: bool
+    t_diverged: float
+    runs: int
+    history: list
+    runs_to_counterexample: int | None
+    seconds: float
+    interrupted: bool = False
+    wind: SinusoidalWind | None = field(default=None, repr=False)
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def counterexample(self) -> bool:
+        return self.margin < 0
+
+    def as_dict(self) -> dict:
+        out = {k: getattr(self, k) for k in ("claim", "margin", "diverged", "t_diverged", "runs", "history",
+                                              "runs_to_counterexample", "seconds", "interrupted", "settings")}
+        out["x0"] = np.asarray(self.x0).tolist()
+        if self.wind is not None:
+            out["wind"] = {k: np.asarray(getattr(self.wind, k)).tolist() for k in ("offset", "amplitude", "omega", "phase")}
+        return out
+
+
+def _check_run(model, T, dt, compensate):
+    if not isinstance(model, LinearModel):
+        raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
+    T = check.positive("T", T)
+    dt = check.in_range("dt", dt, 0.0, T)
+    return model, T, dt, check.boolean("compensate", compensate)
+
+
+def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL) -> np.ndarray:
+    """The signed margin of each run of an ensemble run to 2T (module docstring).
+
+    Parameters
+    ----------
+    res : EnsembleResult
+        From :func:`~stewart.ensemble.simulate_ensemble` with horizon ``2 T`` (and, for
+        identification, ``window=(T / 2, T)``).
+    T : float
+        The claim's horizon.
+    claim : {"stabilization", "identification"}
+    id_tol : float
+
+    Returns
+    -------
+    ndarray (N,)
+    """
+    check.choice("claim", claim, CLAIMS)
+    T, id_tol = check.positive("T", T), check.positive("id_tol", id_tol)
+    late = -(1.0 - np.nan_to_num(res.t_diverged, nan=2 * T) / (2 * T))
+    size = np.max(np.abs(np.nan_to_num(res.x_final, nan=BLOWUP)), axis=1)
+    stab = np.where(res.diverged, late, math.log10(BLOWUP) - np.log10(np.maximum(size, 1e-300)))
+    if claim == "stabilization":
+        return stab
+    err = np.max(np.nan_to_num(res.identification_third, nan=np.inf), axis=1)
+    ident = np.log10(id_tol / np.maximum(err, 1e-300))
+    return np.where(res.diverged, DIVERGED_ID + late, ident)
+
+
+def ball_point(u, mu: float) -> np.ndarray:
+    """Points of the box [-1, 1]^6 mapped into the ball |x0| <= mu: u mu / max(1, |u|).
+
+    Inside the unit ball a point is kept as it is; outside it is projected onto the sphere, where
+    the worst cases of a growing instability lie, so the optimizer's box covers the ball.
+
+    Parameters
+    ----------
+    u : array_like (..., 6)
+    mu : float
+    """
+    u = np.asarray(u, dtype=float)
+    return mu * u / np.maximum(1.0, np.linalg.norm(u, axis=-1, keepdims=True))
+
+
+def wind_in_V(p, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
+    """The wind of parameters ``p`` in [0, 1]^(6 M) mapped onto the set V of eq. (2), by construction.
+
+    Per axis, v(t) = s sum_m a_m sin(Omega_m t + phi_m) with a_m in [-1, 1], Omega_m in
+    [0, omega_max] and phi_m in [0, 2 pi]; the scale s = min(v0 / sum|a|, w0 / sum |a| Omega)
+    makes |v| <= v0 and |w| = |dv/dt| <= w0 hold at every instant. V bounds v and w but not
+    dw/dt: Omega up to ``omega_max`` lets the search find what that admits.
+
+    Parameters
+    ----------
+    p : array_like (6 M,)
+        (a, Omega, phi) of the x modes, then of the y modes, each scaled to [0, 1].
+    v0, w0 : float
+        The bounds of V.
+    omega_max : float
+        Largest angular frequency (per unit of normalized time).
+    """
+    p = np.asarray(p, dtype=float).reshape(2, 3, -1)
+    a = 2.0 * p[:, 0] - 1.0
+    om = omega_max * p[:, 1]
+    ph = 2.0 * np.pi * p[:, 2]
+    s1 = np.abs(a).sum(axis=1, keepdims=True)
+    s2 = (np.abs(a) * om).sum(axis=1, keepdims=True)
+    s = np.minimum(v0 / np.maximum(s1, 1e-300), w0 / np.maximum(s2, 1e-300))
+    c = s * a  # v = sum c sin(Om t + phi), so w = sum (c Om) sin(Om t + phi + pi/2)
+    return SinusoidalWind(offset=np.zeros(2), amplitude=c * om, omega=om, phase=ph + np.pi / 2)
+
+
+class _Budget:
+    """Counts simulations, keeps the best run, and records the best margin after each population."""
+
+    def __init__(self, budget: int, progress: bool, desc: str):
+        self.budget, self.runs, self.best, self.history, self.first = budget, 0, None, [], None
+        self.bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=budget, desc=desc, unit="run", leave=False)
+
+    def take(self, margin, x0s, res, winds=None):
+        i = int(np.argmin(margin))
+        self.runs += len(margin)
+        if self.best is None or margin[i] < self.best[0]:
+            self.best = (float(margin[i]), x0s[i].copy(), bool(res.diverged[i]), float(res.t_diverged[i]),
+                         None if winds is None else winds[i])
+        if self.first is None and self.best[0] < 0:
+            self.first = self.runs
+        self.history.append(self.best[0])
+        if self.bar is not None:
+            self.bar.update(len(margin))
+            self.bar.set_postfix(best=f"{self.best[0]:.3g}")
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _population(budget: int, dim: int, popsize: int) -> tuple[int, int]:
+    pop = popsize * dim
+    if budget < 2 * pop:
+        raise ValueError(f"budget must allow the first population and one generation, at least {2 * pop} "
+                         f"runs ({pop} a population), got {budget}")
+    return pop, budget // pop - 1
+
+
+def _search(objective, bounds, budget, seed, known, popsize, counter, claim, settings):
+    """Differential evolution of ``objective`` over ``bounds``; the first population is the ``known``
+    points, then uniform draws. Ctrl-C ends it with the best run so far."""
+    from scipy.optimize import differential_evolution
+
+    lo, hi = np.array(bounds, dtype=float).T
+    pop, generations = _population(budget, len(bounds), popsize)
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(lo, hi, size=(pop, len(bounds)))
+    if known is not None:
+        start[:len(known)] = known[:pop]
+    t0 = time.perf_counter()
+    interrupted = False
+    try:
+        differential_evolution(objective, bounds, vectorized=True, updating="deferred", popsize=popsize,
+                               maxiter=generations, init=start, polish=False, tol=0.0, atol=0.0, seed=seed)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        counter.close()
+    if counter.best is None:
+        raise KeyboardInterrupt("the search was interrupted before its first population")
+    m, x0, div, td, w = counter.best
+    return Search(claim=claim, x0=x0, margin=m, diverged=div, t_diverged=td, runs=counter.runs,
+                  history=counter.history, runs_to_counterexample=counter.first,
+                  seconds=time.perf_counter() - t0, interrupted=interrupted, wind=w, settings=settings)
+
+
+def _axis_points() -> np.ndarray:
+    """The system's own structure as first guesses: each state axis, both signs, on the sphere."""
+    eye = np.eye(6)
+    return np.vstack([eye, -eye])
+
+
+def worst_initial_condition(model: LinearModel, mu: float, *, wind=None, T: float = 35.0, dt: float = 1e-4,
+                            compensate: bool = True, budget: int = 4000, seed: int = 0,
+                            claim: str = "stabilization", popsize: int = 10, progress: bool = False) -> Search:
+    """The x0 in |x0| <= mu with the smallest margin of ``claim`` (a counterexample when negative).
+
+    Differential evolution (SciPy, ``vectorized=True``: a population per call, one
+    :func:`~stewart.ensemble.simulate_ensemble` each) over the box [-1, 1]^6 mapped into the ball
+    (:func:`ball_point`), its first population seeded with the twelve axis points of the sphere.
+
+    Parameters
+    ----------
+    model : LinearModel
+    mu : float
+        Radius of the ball of initial conditions.
+    wind : None or SinusoidalWind
+        Section VI's wind by default.
+    T, dt : float
+        The claim's horizon and the step; each run goes to 2T.
+    compensate : bool
+        u = u0 + u1 (True) or the nominal control only.
+    budget : int
+        Simulations to spend (at least two populations of ``popsize`` x 6).
+    seed : int
+    claim : {"stabilization", "identification"}
+    popsize : int
+        SciPy's population multiplier.
+    progress : bool
+        A tqdm bar (Ctrl-C stops the search and keeps the best so far).
+
+    Returns
+    -------
+    Search
+    """
+    model, T, dt, compensate = _check_run(model, T, dt, compensate)
+    mu = check.positive("mu", mu)
+    budget, seed = check.integer("budget", budget, minimum=1), check.integer("seed", seed, minimum=0)
+    claim, popsize = check.choice("claim", claim, CLAIMS), check.integer("popsize", popsize, minimum=2)
+    if wind is not None and not isinstance(wind, SinusoidalWind):
+        raise TypeError(f"wind must be None or a SinusoidalWind, got {type(wind).__name__}")
+    _population(budget, 6, popsize)
+    counter = _Budget(budget, progress, f"worst x0 ({claim})")
+
+    def objective(U):
+        x0s = ball_point(U.T, mu)
+        res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
+        m = margins(res, T, claim)
+        counter.take(m, x0s, res)
+        return m
+
+    settings = dict(mu=mu, T=T, dt=dt, compensate=compensate, budget=budget, seed=seed, popsize=popsize,
+                    wind="Section VI" if wind is None else "given")
+    return _search(objective, [(-1.0, 1.0)] * 6, budget, seed, _axis_points(), popsize, counter, claim,
+                   settings)
+
+
+def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.6, n_modes: int = 4,
+               claim: str = "stabilization", T: float = 35.0, dt: float = 2e-4, budget: int = 4000, seed: int = 0,
+               omega_max: float = 20.0, compensate: bool = True, popsize: int = 5, progress: bool = False) -> Search:
+    """The x0 in |x0| <= mu and the wind in V with the smallest margin of ``claim``, searched jointly.
+
+    Parameters as :func:`worst_initial_condition`, and:
+
+    Parameters
+    ----------
+    v0, w0 : float
+        The bounds of V (eq. (2)): |v_i| <= v0, |w_i| <= w0.
+    n_modes : int
+        Sinusoids per wind axis (:func:`wind_in_V`).
+    omega_max : float
+        Largest angular frequency of a mode. V itself sets none.
+    mu : float
+        Radius of the ball; 0 searches the wind alone from x0 = 0.
+
+    Returns
+    -------
+    Search
+        With ``.wind``, a :class:`SinusoidalWind` in V.
+    """
+    model, T, dt, compensate = _check_run(model, T, dt, compensate)
+    mu = check.nonnegative("mu", mu)
+    v0, w0 = check.positive("v0", v0), check.positive("w0", w0)
+    n_modes, omega_max = check.integer("n_modes", n_modes, minimum=1), check.positive("omega_max", omega_max)
+    claim = check.choice("claim", claim, CLAIMS)
+    budget, seed = check.integer("budget", budget, minimum=1), check.integer("seed", seed, minimum=0)
+    popsize = check.integer("popsize", popsize, minimum=2)
+    dim = 6 + 6 * n_modes
+    _population(budget, dim, popsize)
+    counter = _Budget(budget, progress, f"worst wind in V ({claim})")
+
+    def objective(P):
+        P = P.T
+        x0s = ball_point(P[:, :6], mu) if mu > 0 else np.zeros((len(P), 6))
+        winds = [wind_in_V(p[6:], v0, w0, omega_max) for p in P]
+        res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=winds, compensate=compensate, window=(T / 2, T))
+        m = margins(res, T, claim)
+        counter.take(m, x0s, res, winds)
+        return m
+
+    settings = dict(mu=mu, v0=v0, w0=w0, n_modes=n_modes, omega_max=omega_max, T=T, dt=dt, compensate=compensate,
+                    budget=budget, seed=seed, popsize=popsize)
+    bounds = [(-1.0, 1.0)] * 6 + [(0.0, 1.0)] * (6 * n_modes)
+    return _search(objective, bounds, budget, seed, None, popsize, counter, claim, settings)
+
+
+def _diverges(model, x0s, wind, T, dt, compensate) -> tuple[np.ndarray, np.ndarray]:
+    res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
+    return res.diverged, res.t_diverged
+
+
+def failure_radius(model: LinearModel, directions, *, wind=None, T: float = 35.0, dt: float = 1e-4,
+                   compensate: bool = True, r_max: float = 1.5, rtol: float = 1e-4, scan: int = 16) -> np.ndarray:
+    """Along each unit direction, the smallest radius whose run diverges by 2T (``inf``: none up to r_max).
+
+    A scan of ``scan`` radii up to ``r_max`` finds the first diverging one (divergence need not be
+    monotone along a ray: the scan guards against bisecting over a stable island), then bisection
+    narrows [previous, first] to a relative width ``rtol``, every direction of the batch in one
+    ensemble call per step.
+
+    Parameters
+    ----------
+    model : LinearModel
+    directions : array_like (M, 6)
+        Normalized here.
+    wind : None or SinusoidalWind
+    T, dt, compensate
+        As in :func:`worst_initial_condition`.
+    r_max : float
+    rtol : float
+        Relative width of the final bracket; its upper end is returned.
+    scan : int
+        Radii of the first scan.
+
+    Returns
+    -------
+    ndarray (M,)
+    """
+    model, T, dt, compensate = _check_run(model, T, dt, compensate)
+    d = check.array("directions", directions, (None, 6))
+    norms = np.linalg.norm(d, axis=1)
+    if d.shape[0] == 0 or np.any(norms == 0):
+        raise ValueError("directions must hold at least one non-zero direction")
+    d = d / norms[:, None]
+    r_max, rtol = check.positive("r_max", r_max), check.in_range("rtol", rtol, 0.0, 1.0)
+    scan = check.integer("scan", scan, minimum=1)
+    M = d.shape[0]
+    grid = r_max * np.arange(1, scan + 1) / scan
+    div = np.vstack([_diverges(model, (r * d), wind, T, dt, compensate)[0] for r in grid])  # (scan, M)
+    first = np.where(div.any(axis=0), div.argmax(axis=0), -1)
+    out = np.full(M, np.inf)
+    todo = np.flatnonzero(first >= 0)
+    lo = np.where(first > 0, grid[np.maximum(first - 1, 0)], 0.0)[todo]
+    hi = grid[first[todo]] if todo.size else np.zeros(0)
+    while todo.size and np.any(hi - lo > rtol * hi):
+        mid = 0.5 * (lo + hi)
+        bad = _diverges(model, mid[:, None] * d[todo], wind, T, dt, compensate)[0]
+        hi = np.where(bad, mid, hi)
+        lo = np.where(bad, lo, mid)
+    out[todo] = hi
+    return out
+
+
+@dataclass(frozen=True)
+class Basin(Record):
+    """Failing fraction of uniform samples of the ball (:func:`basin`).
+
+    Attributes
+    ----------
+    n, n_failed : int
+    fraction : float
+    ci : (float, float)
+        95 % Clopper-Pearson interval of the failing probability.
+    failing_x0 : ndarray (k, 6)
+        Up to 200 failing samples.
+    settings : dict
+    """
+
+    n: int
+    n_failed: int
+    fraction: float
+    ci: tuple
+    failing_x0: np.ndarray = field(repr=False)
+    settings: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {"n": self.n, "n_failed": self.n_failed, "fraction": self.fraction, "ci": list(self.ci),
+                "settings": self.settings}
+
+
+def basin(model: LinearModel, mu: float, n: int, *, wind=None, T: float = 35.0, dt: float = 1e-4,
+          compensate: bool = True, claim: str = "stabilization", seed: int = 0) -> Basin:
+    """The fraction of x0 uniform in |x0| <= mu whose run fails ``claim`` (margin < 0), with its interval.
+
+    Parameters
+    ----------
+    model : LinearModel
+    mu : float
+    n : int
+        Samples (:func:`stewart.studies.sample_ball` with ``seed``).
+    wind, T, dt, compensate, claim
+        As in :func:`worst_initial_condition`.
+    seed : int
+
+    Returns
+    -------
+    Basin
+    """
+    from scipy.stats import binomtest
+
+    from .studies import sample_ball
+
+    model, T, dt, compensate = _check_run(model, T, dt, compensate)
+    mu, n = check.positive("mu", mu), check.integer("n", n, minimum=1)
+    claim, seed = check.choice("claim", claim, CLAIMS), check.integer("seed", seed, minimum=0)
+    x0 = sample_ball(mu, n, seed=seed)
+    res = simulate_ensemble(model, x0, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
+    fail = margins(res, T, claim) < 0
+    k = int(fail.sum())
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
+    return Basin(n=n, n_failed=k, fraction=k / n, ci=(float(ci.low), float(ci.high)), failing_x0=x0[fail][:200],
+                 settings=dict(mu=mu, T=T, dt=dt, compensate=compensate, claim=claim, seed=seed))
+
+
+def recheck(model: LinearModel, search: Search, *, nonlinear: bool = True, K_nonlinear=None) -> dict:
+    """Rerun a counterexample on its own, at dt/2, with the implicit scheme and on the nonlinear plant.
+
+    A discretization artifact must not pass for a counterexample: each verdict says whether the
+    failure (a negative margin) survives.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The model the search ran on.
+    search : Search
+        A result of one of the searches.
+    nonlinear : bool
+        Also rerun on the nonlinear constrained plant of notebook 06
+        (:func:`stewart.simulation.simulate_nonlinear`, observers and control on the derived model).
+    K_nonlinear : array_like (3, 6), optional
+        The nonlinear run's gains on the derived model's leg inputs; notebook 06's by default
+        (:func:`stewart.control.optimize_gains` over Q-tilde, seed 0, 4 starts).
+
+    Returns
+    -------
+    dict
+        ``{"alone", "half_dt", "implicit"[, "nonlinear"]}`` -> ``{"margin", "fails", "diverged", "t_diverged"}``.
+    """
+    if not isinstance(search, Search):
+        raise TypeError(f"search must be a Search, got {type(search).__name__}")
+    s = search.settings
+    T, dt, compensate = s["T"], s["dt"], s["compensate"]
+    out = {}
+    for name, kw in (("alone", dict(dt=dt)), ("half_dt", dict(dt=dt / 2)),
+                     ("implicit", dict(dt=dt, scheme="implicit"))):
+        res = simulate_ensemble(model, search.x0[None, :], T=2 * T, wind=search.wind, compensate=compensate,
+                                window=(T / 2, T), **kw)
+        m = float(margins(res, T, search.claim)[0])
+        out[name] = {"margin": m, "fails": m < 0, "diverged": bool(res.diverged[0]),
+                     "t_diverged": float(res.t_diverged[0])}
+    if nonlinear:
+        out["nonlinear"] = _recheck_nonlinear(search, T, dt, compensate, K_nonlinear)
+    return out
+
+
+def _recheck_nonlinear(search, T, dt, compensate, K) -> dict:
+    from . import metrics
+    from .control import optimize_gains
+    from .model import derived_model
+    from .simulation import SimulationDiverged, simulate_nonlinear
+
+    D = derived_model()
+    K = optimize_gains(D, "Q_tilde", seed=0, n_starts=4).K if K is None else check.array("K_nonlinear", K, (3, 6))
+    try:
+        tr = simulate_nonlinear(D, T=2 * T, dt=dt, x0=search.x0, compensate=compensate, K=K, wind=search.wind,
+                                record_every=10)
+    except SimulationDiverged as exc:
+        late = -(1.0 - exc.t / (2 * T)) if math.isfinite(exc.t) else -1.0
+        return {"margin": late if search.claim == "stabilization" else DIVERGED_ID + late, "fails": True,
+                "diverged": True, "t_diverged": float(exc.t)}
+    if search.claim == "stabilization":
+        m = math.log10(BLOWUP) - math.log10(max(float(np.max(np.abs(tr.x[-1]))), 1e-300))
+    else:
+        rep = metrics.observer_report(tr, 1e-2, (T / 2, T))
+        m = math.log10(ID_TOL / max(float(rep["third"]["perturbation"]["max"].max()), 1e-300))
+    return {"margin": m, "fails": m < 0, "diverged": False, "t_diverged": math.nan}

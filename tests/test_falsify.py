@@ -1,0 +1,140 @@
+"""Margins and worst-case searches (stewart.falsify) against independent truths.
+
+The margins are checked against their definitions on hand-made results, the maps into the ball and
+into V against the bounds they promise (evaluated on a dense grid, v in closed form), the searches
+against single ``simulate()`` runs of what they report. The runs are short (T = 5, so 2T = 10) and
+coarse (dt = 1e-3): what is tested is the machinery, not the paper's horizon (notebook 09).
+"""
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from stewart import falsify
+from stewart.disturbances import SinusoidalWind
+from stewart.kernels import BLOWUP
+from stewart.model import paper_model
+from stewart.simulation import SimulationDiverged, simulate
+
+T, DT = 5.0, 1e-3
+#: A wind many times Section VI's: the compensated loop diverges from a moderate alpha deviation.
+STRONG = SinusoidalWind.paper().scaled(8.0)
+
+
+def _res(diverged, t_div, x_final, ident):
+    return SimpleNamespace(diverged=np.array(diverged), t_diverged=np.array(t_div, float),
+                           x_final=np.array(x_final, float), identification_third=np.array(ident, float))
+
+
+def test_margins_follow_their_definitions_and_meet_at_zero_on_the_boundary():
+    res = _res([False, False, True, True], [np.nan, np.nan, 2 * T, 0.5 * T],
+               [[1e-3] + [0] * 5, [0, BLOWUP, 0, 0, 0, 0], [np.nan] * 6, [np.nan] * 6],
+               [[1e-4, 1e-5, 1e-6], [5e-2, 0, 0], [np.nan] * 3, [np.nan] * 3])
+    stab = falsify.margins(res, T, "stabilization")
+    assert stab[0] == pytest.approx(math.log10(BLOWUP / 1e-3))
+    assert stab[1] == pytest.approx(0.0) and stab[2] == pytest.approx(0.0)  # both sides of the boundary meet
+    assert stab[3] == pytest.approx(-0.75)  # diverged at T/2 of 2T: -(1 - 0.25)
+    ident = falsify.margins(res, T, "identification")
+    assert ident[0] == pytest.approx(2.0) and ident[1] == pytest.approx(math.log10(1e-2 / 5e-2))
+    assert ident[3] < ident[2] < falsify.DIVERGED_ID + 1e-12 < ident[1]
+
+
+def test_ball_point_keeps_the_inside_and_projects_the_outside_onto_the_sphere():
+    rng = np.random.default_rng(1)
+    u = rng.uniform(-1, 1, size=(2000, 6))
+    x = falsify.ball_point(u, 0.7)
+    r = np.linalg.norm(u, axis=1)
+    assert np.all(np.linalg.norm(x, axis=1) <= 0.7 + 1e-12)
+    assert np.allclose(x[r <= 1], 0.7 * u[r <= 1])
+    assert np.allclose(np.linalg.norm(x[r > 1], axis=1), 0.7)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_wind_from_any_parameters_lies_in_V(seed):
+    rng = np.random.default_rng(seed)
+    v0, w0, M = 0.6, 0.6, 4
+    w = falsify.wind_in_V(rng.uniform(0, 1, 6 * M), v0, w0, omega_max=20.0)
+    t = np.linspace(0, 60, 200001)
+    wt = w(t)
+    # v in closed form: w = sum A sin(Om t + ph) with A = c Om, ph = phi + pi/2, so v = sum c sin(Om t + phi)
+    c = np.where(w.omega > 0, w.amplitude / np.where(w.omega > 0, w.omega, 1), 0.0)
+    vt = np.sum(c[None] * np.sin(w.omega[None] * t[:, None, None] + w.phase[None] - np.pi / 2), axis=2)
+    assert np.all(w.offset == 0)  # a constant part would make v grow without bound
+    assert np.abs(vt).max() <= v0 + 1e-12 and np.abs(wt).max() <= w0 + 1e-12
+    assert np.allclose(np.gradient(vt, t, axis=0)[100:-100], wt[100:-100], atol=1e-4)  # w = dv/dt
+
+
+def test_V_bounds_w_but_not_its_rate():
+    # one mode at frequency Om, with the largest amplitude V allows: |v| = w0/Om <= v0, |w| = w0, |dw/dt| = w0 Om
+    for Om in (1.0, 10.0, 100.0):
+        p = np.zeros(6)
+        p[0] = p[3] = 1.0  # a = 1 on both axes
+        p[1] = p[4] = Om / 100.0  # omega_max 100
+        w = falsify.wind_in_V(p, 0.6, 0.6, omega_max=100.0)
+        t = np.linspace(0, 2 * np.pi / Om, 20001)
+        rate = np.abs(np.gradient(w(t)[:, 0], t)).max()
+        assert rate == pytest.approx(0.6 * Om, rel=1e-3)
+
+
+def _diverges_single(r, d):
+    try:
+        simulate(paper_model(), T=2 * T, dt=DT, x0=r * d, wind=STRONG, record_every=1000)
+    except SimulationDiverged:
+        return True
+    return False
+
+
+def test_failure_radius_agrees_with_a_bisection_by_single_simulate_runs():
+    dirs = np.array([[1.0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 1.0, 0]])
+    r = falsify.failure_radius(paper_model(), dirs, wind=STRONG, T=T, dt=DT, r_max=1.5, rtol=1e-4)
+    assert np.isfinite(r[0]), r
+    lo, hi = 0.0, 1.5
+    assert _diverges_single(hi, dirs[0]) and not _diverges_single(1e-3, dirs[0])
+    while hi - lo > 1e-5:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if _diverges_single(mid, dirs[0]) else (mid, hi)
+    assert abs(r[0] - hi) <= 1e-4 * hi + 1e-5
+    if np.isinf(r[1]):
+        assert not _diverges_single(1.5, dirs[1])
+
+
+def test_worst_initial_condition_returns_a_counterexample_that_diverges_on_its_own_and_at_half_dt():
+    s = falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=48, popsize=2, seed=3)
+    assert s.runs == 48 and len(s.history) == 4 and np.all(np.diff(s.history) <= 0)
+    assert np.linalg.norm(s.x0) <= 1.2 + 1e-12
+    assert s.counterexample and s.diverged and 0 < s.runs_to_counterexample <= 48
+    for dt in (DT, DT / 2):
+        with pytest.raises(SimulationDiverged):
+            simulate(paper_model(), T=2 * T, dt=dt, x0=s.x0, wind=STRONG, record_every=1000)
+    again = falsify.recheck(paper_model(), s, nonlinear=False)
+    assert again["alone"]["margin"] == pytest.approx(s.margin) and again["alone"]["fails"]
+    assert set(again) == {"alone", "half_dt", "implicit"}
+
+
+def test_worst_wind_finds_its_wind_in_V_and_the_margin_is_that_of_a_rerun():
+    from stewart.ensemble import simulate_ensemble
+
+    s = falsify.worst_wind(paper_model(), 0.0, v0=0.6, w0=0.6, n_modes=1, claim="identification", T=T, dt=DT,
+                           budget=48, popsize=2, seed=0)
+    assert s.wind is not None and np.all(s.wind.offset == 0) and np.all(s.x0 == 0)
+    res = simulate_ensemble(paper_model(), s.x0[None], T=2 * T, dt=DT, wind=s.wind, window=(T / 2, T))
+    assert falsify.margins(res, T, "identification")[0] == pytest.approx(s.margin)
+
+
+def test_bad_arguments_are_refused_by_name_before_any_work():
+    m = paper_model()
+    with pytest.raises(ValueError, match=r"budget must allow the first population and one generation, at least 120"):
+        falsify.worst_initial_condition(m, 0.5, budget=100)
+    with pytest.raises(ValueError, match="mu must be a finite number > 0"):
+        falsify.worst_initial_condition(m, -1.0)
+    with pytest.raises(ValueError, match="claim must be one of"):
+        falsify.worst_initial_condition(m, 0.5, claim="stability")
+    with pytest.raises(TypeError, match="model must be a LinearModel"):
+        falsify.failure_radius("paper", [[1, 0, 0, 0, 0, 0]])
+    with pytest.raises(ValueError, match="non-zero direction"):
+        falsify.failure_radius(m, np.zeros((1, 6)))
+    with pytest.raises(ValueError, match=r"rtol must be in \(0, 1\)"):
+        falsify.failure_radius(m, [[1, 0, 0, 0, 0, 0]], rtol=0)
+    with pytest.raises(ValueError, match="budget must allow"):
+        falsify.worst_wind(m, 0.5, budget=10)
