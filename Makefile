@@ -9,7 +9,7 @@ export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
 
 .DEFAULT_GOAL := reproduce
-.PHONY: reproduce test unit nbval params bench lab lock strip record clean kernel test-browser report
+.PHONY: reproduce test suite unit nbval params bench lab lock strip record clean kernel test-browser report
 
 # The environment is a stamp: rebuilt only when the lock (or the package metadata) changes. uv (pinned
 # with its hash in requirements-bootstrap.txt) installs the hashed lock; a lock file serializes
@@ -26,7 +26,15 @@ reproduce: $(VENV)/.stamp
 ## make test: unit tests, notebooks under nbval, one non-default papermill run of each, the browser tests
 ## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run)
 test:
-	@$(PYTHON_BOOT) tools/stages.py kernel unit nbval params "test-browser REPORT_FROM=build/nbval"
+	@$(PYTHON_BOOT) tools/stages.py kernel suite "test-browser REPORT_FROM=build/nbval"
+
+# unit tests, doctests, nbval and the parameter runs (tests/test_parameter_runs.py: make params) in one
+# pool of workers, without a wait between them; a notebook's cells stay on one worker (tests/nbval_executed.py)
+suite: $(VENV)/.stamp
+	rm -rf build/nbval
+	$(PY) -m pytest -q -p no:cacheprovider -p tests.nbval_executed -n $(or $(TEST_JOBS),auto) --dist loadgroup \
+	    --doctest-modules stewart tests --ignore=tests/browser --nbval-lax --nbval-current-env \
+	    --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
 
 # the unit tests and every docstring example, spread over the cores (pytest-xdist)
 unit: $(VENV)/.stamp
@@ -37,7 +45,7 @@ unit: $(VENV)/.stamp
 # and the executed copies too (tests/nbval_executed.py), so that the report need not run them again
 nbval: $(VENV)/.stamp
 	rm -rf build/nbval
-	STEWART_OUTPUT_DIR=build/nbval $(PY) -m pytest -q -p no:cacheprovider -p tests.nbval_executed --nbval-lax \
+	$(PY) -m pytest -q -p no:cacheprovider -p tests.nbval_executed --nbval-lax \
 	    --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
 
 params: $(VENV)/.stamp

@@ -24,6 +24,7 @@ Searches: :func:`worst_initial_condition` (x0 in the ball, SciPy's ``differentia
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -74,7 +75,8 @@ class Search(Record):
     interrupted : bool
         Cut short (Ctrl-C): the best so far is kept.
     wind : SinusoidalWind or None
-        The worst wind (:func:`worst_wind` only).
+        The wind of the worst run: the one searched (:func:`worst_wind`) or the one given (None:
+        Section VI's).
     settings : dict
     """
 
@@ -137,7 +139,8 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL)
     if claim == "stabilization":
         return stab
     err = np.max(np.nan_to_num(res.identification_third, nan=np.inf), axis=1)
-    ident = np.log10(id_tol / np.maximum(err, 1e-300))
+    with np.errstate(divide="ignore"):  # a diverged run's infinite error: replaced just below
+        ident = np.log10(id_tol / np.maximum(err, 1e-300))
     return np.where(res.diverged, DIVERGED_ID + late, ident)
 
 
@@ -306,8 +309,8 @@ def worst_initial_condition(model: LinearModel, mu: float, *, wind=None, T: floa
 
     settings = dict(mu=mu, T=T, dt=dt, compensate=compensate, budget=budget, seed=seed, popsize=popsize,
                     wind="Section VI" if wind is None else "given")
-    return _search(objective, [(-1.0, 1.0)] * 6, budget, seed, _axis_points(), popsize, counter, claim,
-                   settings)
+    found = _search(objective, [(-1.0, 1.0)] * 6, budget, seed, _axis_points(), popsize, counter, claim, settings)
+    return dataclasses.replace(found, wind=wind)  # a rerun needs the wind it failed under
 
 
 def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.6, n_modes: int = 4,
@@ -315,18 +318,32 @@ def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.
                omega_max: float = 20.0, compensate: bool = True, popsize: int = 5, progress: bool = False) -> Search:
     """The x0 in |x0| <= mu and the wind in V with the smallest margin of ``claim``, searched jointly.
 
-    Parameters as :func:`worst_initial_condition`, and:
+    The search runs over (u, p) in [-1, 1]^6 x [0, 1]^(6 n_modes): x0 = :func:`ball_point` (u, mu)
+    and the wind :func:`wind_in_V` (p), which lies in V whatever p is.
 
     Parameters
     ----------
+    model : LinearModel
+    mu : float
+        Radius of the ball of initial conditions; 0 searches the wind alone from x0 = 0.
     v0, w0 : float
         The bounds of V (eq. (2)): |v_i| <= v0, |w_i| <= w0.
     n_modes : int
-        Sinusoids per wind axis (:func:`wind_in_V`).
+        Sinusoids per wind axis.
+    claim : {"stabilization", "identification"}
+    T, dt : float
+        The claim's horizon and the step; each run goes to 2T.
+    budget : int
+        Simulations to spend (at least two populations of ``popsize`` x (6 + 6 n_modes)).
+    seed : int
     omega_max : float
-        Largest angular frequency of a mode. V itself sets none.
-    mu : float
-        Radius of the ball; 0 searches the wind alone from x0 = 0.
+        Largest angular frequency of a mode (V itself sets none).
+    compensate : bool
+        u = u0 + u1 (True) or the nominal control only.
+    popsize : int
+        SciPy's population multiplier.
+    progress : bool
+        A tqdm bar (Ctrl-C stops the search and keeps the best so far).
 
     Returns
     -------

@@ -318,46 +318,63 @@ def full_parameters(notebook: str, overrides: dict) -> dict:
     return p
 
 
+def param_run(notebook) -> tuple[float, Path]:
+    """Run one notebook with its non-default test set; check the set reached its results.
+
+    Parameters
+    ----------
+    notebook : str or Path
+        The source notebook.
+
+    Returns
+    -------
+    seconds : float
+        Wall time.
+    where : Path
+        Its run directory, ``build/runs/<notebook>-<hash>/``.
+
+    Raises
+    ------
+    NotebookFailed
+        The run failed, or a parameter is not what its results record.
+    """
+    from .results import read_results
+
+    src = Path(notebook).resolve()
+    p = test_parameters(src, json.loads(TEST_PARAMETERS_FILE.read_text()))
+    where = paths.run_dir(src.stem, full_parameters(src.stem, p))
+    seconds = execute(src, paths.BUILD / "params-run" / src.name, p)
+    got = read_results(src.stem, where)["results"].get("parameters", {})
+    wrong = [f"{k}={v!r} (results say {got.get(k)!r})" for k, v in p.items() if got.get(k) != v]
+    if wrong:
+        raise NotebookFailed(f"{src.name}: parameters not honoured: {', '.join(wrong)}")
+    return seconds, where
+
+
 def params(notebooks: list[str], jobs: int | None = None) -> int:
-    """Run each notebook once with its set from test_parameters.json; check the set reaches its results.
+    """Run each notebook once with its non-default test set (:func:`param_run`), ``jobs`` at a time.
 
     The runs are non-default, so they write under ``build/runs/<notebook>-<hash>/`` and leave
-    ``figures/`` and ``results/`` alone (checked). ``jobs`` of them run at once (as in
-    :func:`reproduce`); the first failure is reported and the rest still finish.
+    ``figures/`` and ``results/`` alone (checked). Every run finishes; each failure is reported.
     """
     import concurrent.futures as cf
 
-    from .results import read_results
-
     jobs = jobs or int(os.environ.get("STEWART_JOBS", 0)) or os.cpu_count() or 1
-    table = json.loads(TEST_PARAMETERS_FILE.read_text())
     before = _snapshot()
-    runs = []
-    for nb in notebooks:  # resolved here, not in the threads: papermill changes the process's directory
-        src = Path(nb).resolve()
-        p = test_parameters(src, table)
-        runs.append((src, p, paths.run_dir(src.stem, full_parameters(src.stem, p))))
-    saved = os.environ.pop("STEWART_OUTPUT_DIR", None)  # once for every kernel: execute's env= is per process
+    srcs = [Path(nb).resolve() for nb in notebooks]  # here, not in the threads: papermill changes directory
+    saved = os.environ.pop("STEWART_OUTPUT_DIR", None)  # once for every kernel: a run's own env is per process
     failed = 0
     try:
         with cf.ThreadPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(execute, src, paths.BUILD / "params-run" / src.name, p): (src, p, where)
-                       for src, p, where in runs}
+            futures = {pool.submit(param_run, src): src for src in srcs}
             for f in cf.as_completed(futures):
-                src, p, where = futures[f]
                 try:
-                    dt = f.result()
+                    seconds, where = f.result()
                 except NotebookFailed as exc:
                     print(exc, file=sys.stderr)
                     failed += 1
                     continue
-                got = read_results(src.stem, where)["results"].get("parameters", {})
-                wrong = [f"{k}={v!r} (results say {got.get(k)!r})" for k, v in p.items() if got.get(k) != v]
-                if wrong:
-                    print(f"{src.name}: parameters not honoured: {', '.join(wrong)}", file=sys.stderr)
-                    failed += 1
-                    continue
-                print(f"{src.name:32s} {dt:7.1f} s (wall)  parameters honoured, outputs in "
+                print(f"{futures[f].name:32s} {seconds:7.1f} s (wall)  parameters honoured, outputs in "
                       f"{where.relative_to(paths.ROOT)}", flush=True)
     finally:
         if saved is not None:

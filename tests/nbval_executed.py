@@ -1,23 +1,66 @@
-"""A pytest plugin for ``make nbval``: keep the notebooks as nbval executed them, for the report.
+"""A pytest plugin for nbval in ``make test``: the notebooks' outputs in ``build/nbval``, their cells on
+one worker, and their executed copies kept for the report.
 
-nbval runs every cell of the clean source notebooks (defaults, outputs under ``STEWART_OUTPUT_DIR``)
-but keeps what the cells printed and drew only to compare it. With ``-p tests.nbval_executed`` each
-notebook whose every cell passed is written with those outputs to
-``$STEWART_OUTPUT_DIR/build/notebooks/<name>.ipynb``, and ``results/summary.md`` is collected there,
-so ``python -m stewart.report --from build/nbval`` builds the report from this run instead of
-executing every notebook once more (``make reproduce``). A notebook with a failing cell leaves no copy.
+* Only the notebooks' kernels see ``STEWART_OUTPUT_DIR=build/nbval`` (``STEWART_NBVAL_DIR``): it is
+  set while nbval starts a kernel, so unit tests in the same run (and worker) do not inherit it.
+* Under pytest-xdist with ``--dist loadgroup`` every cell of a notebook is in one group (one worker,
+  in order: nbval keeps one kernel per notebook), and the notebooks and the slowest test modules
+  start first, so that no long item is left for the end while the other worker idles.
+* nbval keeps what the cells printed and drew only to compare it; here each notebook whose every
+  cell passed is written with those outputs to ``build/nbval/build/notebooks/<name>.ipynb``, and
+  ``results/summary.md`` is collected there, so ``python -m stewart.report --from build/nbval``
+  builds the report from this run instead of executing every notebook once more. A notebook with
+  a failing cell leaves no copy.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
+import os
+
+import pytest
+
 _FAILED: set = set()
+#: Test modules that take the longest (kernels, fresh processes): scheduled first, with the notebooks.
+SLOW_FIRST = ("test_parameter_runs.py", "test_stale_cache.py", "test_outputs.py", "test_faults.py", "test_notebook_filter.py",
+              "test_ensemble.py", "test_nonlinear.py")
 
 
-def _root() -> Path | None:
+def _root() -> Path:
     from stewart import paths
 
-    return paths.output_dir_from_env()
+    return paths.resolve(os.environ.get("STEWART_NBVAL_DIR", "build/nbval"))
+
+
+def pytest_configure(config):
+    from nbval import kernel
+
+    start = kernel.RunningKernel.__init__
+
+    def with_output_dir(self, *args, **kwargs):
+        saved = os.environ.get("STEWART_OUTPUT_DIR")
+        os.environ["STEWART_OUTPUT_DIR"] = str(_root())
+        try:
+            start(self, *args, **kwargs)
+        finally:
+            if saved is None:
+                os.environ.pop("STEWART_OUTPUT_DIR", None)
+            else:
+                os.environ["STEWART_OUTPUT_DIR"] = saved
+    kernel.RunningKernel.__init__ = with_output_dir
+
+
+def pytest_collection_modifyitems(config, items):
+    from nbval.plugin import IPyNbCell
+
+    def rank(item):
+        if isinstance(item, IPyNbCell):
+            return 0
+        return 1 if Path(str(item.fspath)).name in SLOW_FIRST else 2
+    for item in items:
+        if isinstance(item, IPyNbCell):
+            item.add_marker(pytest.mark.xdist_group(Path(str(item.fspath)).name))
+    items.sort(key=rank)  # stable: a notebook's cells keep their order
 
 
 def pytest_runtest_logreport(report):
@@ -32,8 +75,6 @@ def pytest_sessionfinish(session, exitstatus):
     from stewart import results
 
     root = _root()
-    if root is None:
-        return
     cells: dict = {}
     for item in session.items:
         if isinstance(item, IPyNbCell):

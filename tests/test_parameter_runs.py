@@ -1,0 +1,26 @@
+"""Each notebook once more with its non-default parameter set (``make params``, here as tests of the pool).
+
+A papermill run with the set must succeed, record exactly those parameters in its results, write
+under ``build/runs/<notebook>-<hash>/`` and leave the reproduction (``figures/``, ``results/``) byte
+for byte as it was.
+"""
+import os
+
+import pytest
+
+from stewart import paths, pipeline
+
+
+def _reproduction() -> dict:
+    return {str(f): f.read_bytes() for d in (paths.FIGURES, paths.RESULTS) for f in sorted(d.glob("*")) if f.is_file()}
+
+
+@pytest.mark.parametrize("notebook", sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb")))
+def test_a_non_default_run_honours_its_parameters_and_leaves_the_reproduction(notebook, monkeypatch):
+    monkeypatch.delenv("STEWART_OUTPUT_DIR", raising=False)
+    monkeypatch.delenv("STEWART_STAGE_DIR", raising=False)
+    before = _reproduction()
+    seconds, where = pipeline.param_run(paths.NOTEBOOKS / notebook)
+    assert where.parent == paths.RUNS and (where / "results" / f"{notebook.removesuffix('.ipynb')}.json").exists()
+    assert _reproduction() == before
+    print(f"{notebook}: {seconds:.1f} s")
