@@ -12,6 +12,9 @@ mean anything on a noisy machine.
   at T = 35 it takes the one-lane loop written for the run's structure (:mod:`stewart.specialize`);
   the generic one-body loop (``kernels.run_linear``) is the line below it;
 * ``simulate_ensemble``: 1,000 runs of T = 35 against the fastest C loop on all cores;
+* the worst-case search (:func:`stewart.falsify.worst_initial_condition`): its runs per second against
+  ``simulate_ensemble`` on populations of the same size, and the runs it needs to a first
+  counterexample against random sampling of the same budget;
 * ``solve_ivp``, Levant's differentiator against per-sample Python loops, and the first-call time.
 """
 from __future__ import annotations
@@ -209,6 +212,38 @@ def _compile_time():
     return [float(v) for v in cold.stdout.split()], [float(v) for v in warm.stdout.split()]
 
 
+def _search_lines(T: float = 35.0, dt: float = 1e-4) -> list[str]:
+    """The worst-case search's own rate against simulate_ensemble's, and the budget to a counterexample.
+
+    Both at Section VI's conditions (runs to 2T = 70, dt = 1e-4). The search's populations are of
+    ``popsize`` x 6 runs, so the raw rate is simulate_ensemble's on populations of that size; the
+    search's overhead is everything else (the optimizer, the margins, the bookkeeping). mu = 0.88 sits
+    just above the failure radius along the alpha axis (0.876): a thin cap of the ball fails.
+    """
+    from stewart import falsify
+
+    m = paper_model()
+    budget, popsize = 240, 4
+    pop = popsize * 6
+    t0 = time.perf_counter()
+    s = falsify.worst_initial_condition(m, 0.88, T=T, dt=dt, budget=budget, popsize=popsize, seed=0)
+    t_search = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fails = 0
+    for k in range(budget // pop):
+        x0 = ensemble.ball_samples(0.88, pop, seed=100 + k)
+        res = ensemble.simulate_ensemble(m, x0, T=2 * T, dt=dt, window=(T / 2, T))
+        fails += int((falsify.margins(res, T) < 0).sum())
+    t_raw = time.perf_counter() - t0
+    first = s.runs_to_counterexample
+    return [f"worst-case search (worst_initial_condition, |x0| <= 0.88, T = {T} to 2T, dt = {dt}, populations of {pop}):",
+            f"  inside the search          {s.runs / t_search:7.1f} runs/s   ({s.runs} runs, {t_search:.1f} s)",
+            f"  simulate_ensemble, same populations, random x0 {budget / t_raw:7.1f} runs/s   ({t_raw:.1f} s)",
+            f"  -> search overhead: {t_search / t_raw - 1:+.1%} (target <= +10%)",
+            f"  budget to the first counterexample: {first if first is not None else 'none'} runs (margin "
+            f"{s.margin:.3g}); random sampling of the same {budget} runs: {fails} counterexamples"]
+
+
 def main():
     T, dt = 35.0, 1e-4
     n = int(round(T / dt))
@@ -279,6 +314,8 @@ def main():
           f"{t_ens / (N * steps) * 1e9 * cores:.1f} ns per run-step per core")
     print(f"  fastest C loop (no records) x {N} / {cores} cores {c_all:5.2f} s   {N / c_all:7.1f} runs/s")
     print(f"  -> ensemble / fastest C on all cores: {t_ens / c_all:.2f} (target <= 1.0)")
+
+    print("\n".join(_search_lines(T, dt)))
 
     ivp = _ivp_ns_per_step(0.05, dt)
     print(f"solve_ivp (RK45, max_step=dt): {ivp:.0f} ns/step, {ivp / ns(c_best):.0f}x the fastest C (horizon 0.05)")

@@ -21,6 +21,7 @@ import os
 import pytest
 
 _FAILED: set = set()
+_RAN: set = set()  # the items this process ran (an xdist worker collects every item, runs some)
 #: Test modules that take the longest (kernels, fresh processes): scheduled first, with the notebooks.
 SLOW_FIRST = ("test_parameter_runs.py", "test_stale_cache.py", "test_outputs.py", "test_faults.py", "test_notebook_filter.py",
               "test_ensemble.py", "test_nonlinear.py")
@@ -64,6 +65,7 @@ def pytest_collection_modifyitems(config, items):
 
 
 def pytest_runtest_logreport(report):
+    _RAN.add(report.nodeid)
     if report.failed:
         _FAILED.add(report.nodeid.split("::")[0])
 
@@ -81,8 +83,9 @@ def pytest_sessionfinish(session, exitstatus):
             cells.setdefault(item.parent, []).append(item)
     out = root / "build" / "notebooks"
     for nbfile, items in cells.items():
-        name = Path(str(nbfile.fspath)).name
-        target = out / name
+        if not any(i.nodeid in _RAN for i in items):
+            continue  # another worker's notebook: its copy is that worker's to write
+        target = out / Path(str(nbfile.fspath)).name
         ran = all(i.test_outputs is not None for i in items)
         if not ran or nbfile.nodeid in _FAILED or any(i.nodeid.split("::")[0] in _FAILED for i in items):
             target.unlink(missing_ok=True)
