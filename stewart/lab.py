@@ -94,6 +94,10 @@ def command(*, port: int = 8888, root: Path = paths.NOTEBOOKS, token: str | None
         ``http://127.0.0.1:<port>/lab?token=<token>``.
     """
     port = check.integer("port", port, minimum=1024, maximum=65535)
+    if not isinstance(root, (str, Path)):
+        raise TypeError(f"root must be a path, got {type(root).__name__}")
+    if not Path(root).is_dir():
+        raise ValueError(f"root must be an existing directory, got {str(root)!r}")
     token = secrets.token_hex(24) if token is None else token
     if not isinstance(token, str) or not token.isalnum():
         raise ValueError(f"token must be letters and digits, got {token!r}")

@@ -26,6 +26,10 @@ def test_a_fresh_token_each_time_and_bad_ports_refused():
         lab.command(port=80)
     with pytest.raises(TypeError, match="port must be an integer"):
         lab.command(port="8888")
+    with pytest.raises(ValueError, match="root must be an existing directory"):
+        lab.command(root=paths.ROOT / "no-such-dir")
+    with pytest.raises(TypeError, match="root must be a path"):
+        lab.command(root=3)
 
 
 def test_the_settings_turn_off_news_and_update_checks():
