@@ -95,5 +95,5 @@ def pytest_sessionfinish(session, exitstatus):
             item.cell.execution_count = count
         results.atomic_write(target, nbformat.writes(nbfile.nb) + "\n")
     if not hasattr(session.config, "workerinput") and (root / "results").is_dir():  # the controller, once
-        results.write_summary(root)
+        results.write_summary(root, made_by="nbval in `make test` (the notebooks at their defaults)")
 
