@@ -9,7 +9,7 @@ export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
 
 .DEFAULT_GOAL := reproduce
-.PHONY: reproduce test suite unit nbval params bench lab lock strip record clean kernel test-browser report
+.PHONY: reproduce test suite unit nbval params bench lab lock strip record clean kernel test-browser test-lab test-report report
 
 # The environment is a stamp: rebuilt only when the lock (or the package metadata) changes. uv (pinned
 # with its hash in requirements-bootstrap.txt) installs the hashed lock; a lock file serializes
@@ -26,7 +26,7 @@ reproduce: $(VENV)/.stamp
 ## make test: unit tests, notebooks under nbval, one non-default papermill run of each, the browser tests
 ## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run)
 test:
-	@$(PYTHON_BOOT) tools/stages.py kernel suite "test-browser REPORT_FROM=build/nbval"
+	@$(PYTHON_BOOT) tools/stages.py kernel "suite & test-lab LAB_JOBS=1" "test-report REPORT_FROM=build/nbval"
 
 # unit tests, doctests, nbval and the parameter runs (tests/test_parameter_runs.py: make params) in one
 # pool of workers, without a wait between them; a notebook's cells stay on one worker (tests/nbval_executed.py)
@@ -91,16 +91,24 @@ record: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline record $(NOTEBOOKS)
 
 ## make test-browser: JupyterLab and the report in headless Chromium (Debian's chromium, chromium-driver);
-## screenshots in build/screenshots/. Builds the report first (make report; REPORT_FROM=build/nbval: from
-## the notebooks nbval just ran).
-test-browser: $(VENV)/.stamp
-	@if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then \
-	    $(PY) -m stewart.report $(if $(REPORT_FROM),--from $(REPORT_FROM)) && \
-	    $(PY) -m pytest tests/browser -q -p no:cacheprovider -n $(or $(TEST_JOBS),2) && \
-	    $(PY) -c "import json; d = json.load(open('build/browser/latency.json')); print('explorer latency [s]: median', \
-	        round(d['median_s'], 3), '(goal', d['goal_median_s'], 's:', d['goal'] + ')', 'all', [round(x, 3) for x in d['latencies_s']])"; \
-	elif [ "$$STEWART_REQUIRE_BROWSER" = 1 ]; then \
-	    echo "browser tests required, but /usr/bin/chromium or /usr/bin/chromedriver is missing"; exit 1; \
-	else \
+## screenshots in build/screenshots/. test-lab: the notebooks and the explorer in Lab (LAB_JOBS workers);
+## test-report: builds the report (make report; REPORT_FROM=build/nbval: from the notebooks nbval just ran)
+## and opens every page.
+test-browser: test-lab test-report
+
+BROWSER_CHECK = if [ ! -x /usr/bin/chromium ] || [ ! -x /usr/bin/chromedriver ]; then \
+	    if [ "$$STEWART_REQUIRE_BROWSER" = 1 ]; then \
+	        echo "browser tests required, but /usr/bin/chromium or /usr/bin/chromedriver is missing"; exit 1; fi; \
 	    echo "browser tests skipped: no chromium here (apt-get install chromium chromium-driver, then make test-browser)"; \
-	fi
+	    exit 0; fi
+
+test-lab: $(VENV)/.stamp
+	@$(BROWSER_CHECK); \
+	$(PY) -m pytest tests/browser/test_lab_in_chromium.py -q -p no:cacheprovider -n $(or $(LAB_JOBS),2) && \
+	$(PY) -c "import json; d = json.load(open('build/browser/latency.json')); print('explorer latency [s]: median', \
+	    round(d['median_s'], 3), '(goal', d['goal_median_s'], 's:', d['goal'] + ')', 'all', [round(x, 3) for x in d['latencies_s']])"
+
+test-report: $(VENV)/.stamp
+	@$(BROWSER_CHECK); \
+	$(PY) -m stewart.report $(if $(REPORT_FROM),--from $(REPORT_FROM)) && \
+	$(PY) -m pytest tests/browser/test_report_in_chromium.py -q -p no:cacheprovider

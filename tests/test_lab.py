@@ -103,13 +103,16 @@ def test_lab_keeps_its_token_off_every_command_line_and_writes_nothing_under_hom
         req = urllib.request.Request(f"{base}/api/kernels", data=b'{"name": "stewart"}', method="POST",
                                      headers=dict(auth, **{"Content-Type": "application/json"}))
         kid = __import__("json").loads(urllib.request.urlopen(req, timeout=30).read())["id"]
-        profile = lab.STATE / "ipython" / "profile_default"
-        while not profile.exists():  # the kernel has started and made its IPython profile
+        mine = str(lab.STATE / "runtime").encode()  # its kernels' connection files (a browser test's Lab has its own)
+        while not [c for c in _cmdlines() if b"ipykernel" in c and mine in c]:
+            assert time.monotonic() < deadline, "the kernel did not start"
+            time.sleep(0.3)
+        while not (lab.STATE / "ipython" / "profile_default").exists():  # the kernel's IPython profile
             assert time.monotonic() < deadline, "the kernel made no IPython profile under build/lab"
             time.sleep(0.3)
+        time.sleep(2.0)  # what a started kernel writes, it writes at start-up: give it the time to
         cmdlines = _cmdlines()
         assert [c for c in cmdlines if f"--port={port}".encode() in c]  # Lab
-        assert [c for c in cmdlines if b"ipykernel" in c and str(lab.STATE / "runtime").encode() in c]  # its kernel
         assert not [c for c in cmdlines if token.encode() in c]
         urllib.request.urlopen(urllib.request.Request(f"{base}/api/kernels/{kid}", method="DELETE", headers=auth),
                                timeout=30)
