@@ -1,11 +1,9 @@
 """``make test``'s driver: run its stages in order, stop at the first that fails, end with a time table.
 
 Usage: ``python3 tools/stages.py STAGE [STAGE ...]``, each stage a make target with optional
-``VAR=value`` words (``"test-report REPORT_FROM=build/nbval"``); targets joined by `` & `` in one stage run
-at the same time (``"suite & test-lab"``: the Lab test needs nothing the suite makes), and the stage ends
-when all of them have. The table (stage, wall seconds, result) is printed last, also after a failure,
-and written to ``build/timings/test.json``; the exit code is the first failing target's. Standard
-library only: it runs before ``.venv`` exists.
+``VAR=value`` words (``"test-report REPORT_FROM=build/nbval"``). The table (stage, wall seconds, result)
+is printed last, also after a failure, and written to ``build/timings/test.json``; the exit code is the
+failing stage's. Standard library only: it runs before ``.venv`` exists.
 """
 from __future__ import annotations
 
@@ -24,13 +22,8 @@ def main(argv: list[str]) -> int:
     t_all = time.perf_counter()
     for stage in argv:
         t0 = time.perf_counter()
-        parts = [shlex.split(p) for p in stage.split(" & ")]
-        procs = [subprocess.Popen(["make", "--no-print-directory", *p], cwd=ROOT) for p in parts]
-        codes = [p.wait() for p in procs]
-        rc = next((c for c in codes if c), 0)
-        name = " & ".join(p[0] for p in parts)
-        bad = [p[0] for p, c in zip(parts, codes) if c]
-        rows.append((name, time.perf_counter() - t0, "ok" if rc == 0 else f"failed: {', '.join(bad)} (exit {rc})"))
+        rc = subprocess.run(["make", "--no-print-directory", *shlex.split(stage)], cwd=ROOT).returncode
+        rows.append((stage.split()[0], time.perf_counter() - t0, "ok" if rc == 0 else f"failed (exit {rc})"))
         if rc:
             break
     total = time.perf_counter() - t_all
