@@ -29,11 +29,9 @@ test:
 	@$(PYTHON_BOOT) tools/stages.py kernel suite test-lab "test-report REPORT_FROM=build/nbval"
 
 # unit tests, doctests, nbval and the parameter runs (tests/test_parameter_runs.py: make params) in one
-# pool of workers, without a wait between them; a notebook's cells stay on one worker (tests/nbval_executed.py).
-# The engine's common variants are compiled once first (tools/warm_caches.py), not by every worker at once.
+# pool of workers, without a wait between them; a notebook's cells stay on one worker (tests/nbval_executed.py)
 suite: $(VENV)/.stamp
 	rm -rf build/nbval
-	$(PY) tools/warm_caches.py
 	$(PY) -m pytest -q -p no:cacheprovider -p tests.nbval_executed -n $(or $(TEST_JOBS),auto) --dist loadgroup \
 	    --doctest-modules stewart tests --ignore=tests/browser --nbval-lax --nbval-current-env \
 	    --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
