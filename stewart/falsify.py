@@ -376,9 +376,9 @@ def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.
     return _search(objective, bounds, budget, seed, None, popsize, counter, claim, settings)
 
 
-def _diverges(model, x0s, wind, T, dt, compensate) -> tuple[np.ndarray, np.ndarray]:
-    res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
-    return res.diverged, res.t_diverged
+def _diverges(model, x0s, wind, T, dt, compensate) -> np.ndarray:
+    """Which runs from ``x0s`` diverge by 2T."""
+    return simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T)).diverged
 
 
 def failure_radius(model: LinearModel, directions, *, wind=None, T: float = 35.0, dt: float = 1e-4,
@@ -418,7 +418,7 @@ def failure_radius(model: LinearModel, directions, *, wind=None, T: float = 35.0
     scan = check.integer("scan", scan, minimum=1)
     M = d.shape[0]
     grid = r_max * np.arange(1, scan + 1) / scan
-    div = np.vstack([_diverges(model, (r * d), wind, T, dt, compensate)[0] for r in grid])  # (scan, M)
+    div = np.vstack([_diverges(model, r * d, wind, T, dt, compensate) for r in grid])  # (scan, M)
     first = np.where(div.any(axis=0), div.argmax(axis=0), -1)
     out = np.full(M, np.inf)
     todo = np.flatnonzero(first >= 0)
@@ -426,7 +426,7 @@ def failure_radius(model: LinearModel, directions, *, wind=None, T: float = 35.0
     hi = grid[first[todo]] if todo.size else np.zeros(0)
     while todo.size and np.any(hi - lo > rtol * hi):
         mid = 0.5 * (lo + hi)
-        bad = _diverges(model, mid[:, None] * d[todo], wind, T, dt, compensate)[0]
+        bad = _diverges(model, mid[:, None] * d[todo], wind, T, dt, compensate)
         hi = np.where(bad, mid, hi)
         lo = np.where(bad, lo, mid)
     out[todo] = hi

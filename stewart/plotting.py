@@ -8,7 +8,6 @@ module changes no global setting. This is the only module that imports matplotli
 from __future__ import annotations
 
 import contextlib
-import math
 
 import matplotlib
 import matplotlib.ticker
