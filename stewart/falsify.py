@@ -38,8 +38,9 @@ from .kernels import BLOWUP
 from .model import LinearModel
 from .results import Record
 
-__all__ = ["CLAIMS", "DIVERGED_ID", "ID_TOL", "Search", "Basin", "margins", "ball_point", "wind_in_V",
-           "worst_initial_condition", "worst_wind", "failure_radius", "basin", "recheck"]
+__all__ = ["CLAIMS", "DIVERGED_ID", "ID_TOL", "Search", "Basin", "SafeRadius", "Slice", "margins", "ball_point",
+           "wind_in_V", "worst_initial_condition", "worst_wind", "failure_radius", "basin", "longer_horizon",
+           "largest_safe_radius", "margin_slice", "perturbation_rate", "recheck"]
 
 #: The claims a margin can be computed for.
 CLAIMS = ("stabilization", "identification")
@@ -315,11 +316,17 @@ def worst_initial_condition(model: LinearModel, mu: float, *, wind=None, T: floa
 
 def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.6, n_modes: int = 4,
                claim: str = "stabilization", T: float = 35.0, dt: float = 2e-4, budget: int = 4000, seed: int = 0,
-               omega_max: float = 20.0, compensate: bool = True, popsize: int = 5, progress: bool = False) -> Search:
+               omega_max: float = 20.0, compensate: bool = True, popsize: int = 5, progress: bool = False,
+               x0_guess=None, n_seeds: int = 40) -> Search:
     """The x0 in |x0| <= mu and the wind in V with the smallest margin of ``claim``, searched jointly.
 
     The search runs over (u, p) in [-1, 1]^6 x [0, 1]^(6 n_modes): x0 = :func:`ball_point` (u, mu)
-    and the wind :func:`wind_in_V` (p), which lies in V whatever p is.
+    and the wind :func:`wind_in_V` (p), which lies in V whatever p is. Its first population holds
+    the system's own structure: ``n_seeds`` single-sine winds of full amplitude on both axes,
+    their frequencies spread over (0, omega_max] (the parametric term w_x x1 of g1 resonates at
+    some of them), with x0 on the sphere along ``x0_guess`` (or the state axes in turn); the rest
+    is uniform. Random multi-mode winds spread their amplitude over the modes and rarely come near
+    a resonance.
 
     Parameters
     ----------
@@ -344,6 +351,11 @@ def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.
         SciPy's population multiplier.
     progress : bool
         A tqdm bar (Ctrl-C stops the search and keeps the best so far).
+    x0_guess : array_like (6,), optional
+        A direction of initial conditions for the seeded points (e.g. the worst one found by
+        :func:`worst_initial_condition`).
+    n_seeds : int
+        Seeded points of the first population (at most a population; 0: uniform only).
 
     Returns
     -------
@@ -357,8 +369,13 @@ def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.
     claim = check.choice("claim", claim, CLAIMS)
     budget, seed = check.integer("budget", budget, minimum=1), check.integer("seed", seed, minimum=0)
     popsize = check.integer("popsize", popsize, minimum=2)
+    n_seeds = check.integer("n_seeds", n_seeds, minimum=0)
+    guess = None if x0_guess is None else check.array("x0_guess", x0_guess, (6,))
+    if guess is not None and not np.linalg.norm(guess) > 0:
+        raise ValueError("x0_guess must be a non-zero direction")
     dim = 6 + 6 * n_modes
-    _population(budget, dim, popsize)
+    pop, _ = _population(budget, dim, popsize)
+    known = _wind_seeds(min(n_seeds, pop), n_modes, guess) if n_seeds else None
     counter = _Budget(budget, progress, f"worst wind in V ({claim})")
 
     def objective(P):
@@ -373,7 +390,21 @@ def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.
     settings = dict(mu=mu, v0=v0, w0=w0, n_modes=n_modes, omega_max=omega_max, T=T, dt=dt, compensate=compensate,
                     budget=budget, seed=seed, popsize=popsize)
     bounds = [(-1.0, 1.0)] * 6 + [(0.0, 1.0)] * (6 * n_modes)
-    return _search(objective, bounds, budget, seed, None, popsize, counter, claim, settings)
+    return _search(objective, bounds, budget, seed, known, popsize, counter, claim, settings)
+
+
+def _wind_seeds(n: int, n_modes: int, guess) -> np.ndarray:
+    """Search points (u, p) of single-sine winds of full amplitude, frequencies k / n of omega_max.
+
+    In p's layout (axis, (a, Omega, phi), mode) scaled to [0, 1]: a = 1 for the first mode and 0 for
+    the others (p = 0.5), Omega = k / n, phase 0; u is ``guess`` on the unit sphere or each axis in turn.
+    """
+    u = np.tile(_axis_points(), (n // 12 + 1, 1))[:n] if guess is None else np.tile(guess / np.linalg.norm(guess), (n, 1))
+    p = np.full((n, 2, 3, n_modes), 0.5)
+    p[:, :, 0, 0] = 1.0
+    p[:, :, 1, 0] = (np.arange(1, n + 1) / n)[:, None]
+    p[:, :, 2, :] = 0.0
+    return np.hstack([u, p.reshape(n, -1)])
 
 
 def _diverges(model, x0s, wind, T, dt, compensate) -> np.ndarray:
@@ -418,7 +449,8 @@ def failure_radius(model: LinearModel, directions, *, wind=None, T: float = 35.0
     scan = check.integer("scan", scan, minimum=1)
     M = d.shape[0]
     grid = r_max * np.arange(1, scan + 1) / scan
-    div = np.vstack([_diverges(model, r * d, wind, T, dt, compensate) for r in grid])  # (scan, M)
+    # the whole scan is one ensemble: a call of few lanes costs nearly what a call of many does
+    div = _diverges(model, (grid[:, None, None] * d[None]).reshape(-1, 6), wind, T, dt, compensate).reshape(scan, M)
     first = np.where(div.any(axis=0), div.argmax(axis=0), -1)
     out = np.full(M, np.inf)
     todo = np.flatnonzero(first >= 0)
@@ -446,6 +478,12 @@ class Basin(Record):
     failing_x0 : ndarray (k, 6)
         Up to 200 failing samples.
     settings : dict
+    x0 : ndarray (n, 6)
+        Every sample.
+    margin : ndarray (n,)
+        Every sample's margin.
+    t_diverged : ndarray (n,)
+        When each sample diverged (NaN: it did not).
     """
 
     n: int
@@ -454,6 +492,9 @@ class Basin(Record):
     ci: tuple
     failing_x0: np.ndarray = field(repr=False)
     settings: dict = field(default_factory=dict)
+    x0: np.ndarray = field(default=None, repr=False)
+    margin: np.ndarray = field(default=None, repr=False)
+    t_diverged: np.ndarray = field(default=None, repr=False)
 
     def as_dict(self) -> dict:
         return {"n": self.n, "n_failed": self.n_failed, "fraction": self.fraction, "ci": list(self.ci),
@@ -487,11 +528,241 @@ def basin(model: LinearModel, mu: float, n: int, *, wind=None, T: float = 35.0, 
     claim, seed = check.choice("claim", claim, CLAIMS), check.integer("seed", seed, minimum=0)
     x0 = sample_ball(mu, n, seed=seed)
     res = simulate_ensemble(model, x0, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
-    fail = margins(res, T, claim) < 0
+    m = margins(res, T, claim)
+    fail = m < 0
     k = int(fail.sum())
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
     return Basin(n=n, n_failed=k, fraction=k / n, ci=(float(ci.low), float(ci.high)), failing_x0=x0[fail][:200],
-                 settings=dict(mu=mu, T=T, dt=dt, compensate=compensate, claim=claim, seed=seed))
+                 settings=dict(mu=mu, T=T, dt=dt, compensate=compensate, claim=claim, seed=seed),
+                 x0=x0, margin=m, t_diverged=res.t_diverged)
+
+
+def longer_horizon(model: LinearModel, result: Basin, *, n: int = 200, factor: float = 3.0, wind=None) -> dict:
+    """Whether 2T is long enough: the ``n`` surviving samples closest to failing, rerun to ``factor`` T.
+
+    A run counted as stable at 2T that diverges later would be a failure the basin missed; the
+    samples with the smallest positive margins are the ones that would.
+
+    Parameters
+    ----------
+    model : LinearModel
+    result : Basin
+        A stabilization basin (:func:`basin`).
+    n : int
+        Samples to rerun.
+    factor : float
+        The longer horizon, in units of T (> 2).
+    wind : None or SinusoidalWind
+        The basin's wind.
+
+    Returns
+    -------
+    dict
+        ``rerun``, ``horizon``, ``newly_diverged`` (of the rerun), ``latest_divergence`` (of the
+        basin's own failures, normalized time), ``diverged_after_T`` (how many of them failed
+        after the claim's horizon T: the ones a run to T alone would have missed).
+    """
+    if not isinstance(result, Basin) or result.margin is None:
+        raise TypeError(f"result must be a Basin from falsify.basin, got {type(result).__name__}")
+    n = check.integer("n", n, minimum=1)
+    factor = check.in_range("factor", factor, 2.0, math.inf)
+    s = result.settings
+    T = s["T"]
+    alive = np.flatnonzero(result.margin >= 0)
+    pick = alive[np.argsort(result.margin[alive])[:n]]
+    res = simulate_ensemble(model, result.x0[pick], T=factor * T, dt=s["dt"], wind=wind, compensate=s["compensate"],
+                            window=(T / 2, T))
+    td = result.t_diverged[np.isfinite(result.t_diverged)]
+    return {"rerun": int(pick.size), "horizon": factor * T, "newly_diverged": int(res.diverged.sum()),
+            "latest_divergence": float(td.max()) if td.size else math.nan,
+            "diverged_after_T": int((td > T).sum())}
+
+
+@dataclass(frozen=True)
+class SafeRadius(Record):
+    """The largest radius in which no failure was found, and the evidence (:func:`largest_safe_radius`).
+
+    Attributes
+    ----------
+    mu : float
+        No search and no sample found a failure in |x0| <= mu.
+    runs : int
+        Simulations spent at the final ``mu`` (search and samples).
+    searches, samples : int
+        Worst-case searches run and uniform samples drawn at the final ``mu``.
+    margin : float
+        The smallest margin found at ``mu`` (positive).
+    rounds : list of dict
+        Each radius tried: ``mu``, ``found`` (the failing |x0| found, or None), ``runs``.
+    settings : dict
+    """
+
+    mu: float
+    runs: int
+    searches: int
+    samples: int
+    margin: float
+    rounds: list
+    settings: dict = field(default_factory=dict)
+
+
+def largest_safe_radius(model: LinearModel, upper: float, *, wind=None, T: float = 35.0, dt: float = 1e-4,
+                        compensate: bool = True, budget: int = 1200, n_samples: int = 2000, seed: int = 0,
+                        shrink: float = 0.99, max_rounds: int = 6) -> SafeRadius:
+    """Shrink a radius until neither a worst-case search nor uniform samples find a failure in it.
+
+    Starting at ``shrink * upper`` (``upper``: a failure radius), each round searches the ball
+    (:func:`worst_initial_condition`) and samples it (:func:`basin`); a failure at |x0| = r sets the
+    next radius to ``shrink * r``. An upper bound on the largest safe radius is any failing |x0|;
+    what is returned is a radius with the evidence that nothing failed in it, not a proof.
+
+    Parameters
+    ----------
+    model : LinearModel
+    upper : float
+        A radius known to fail (e.g. the smallest failure radius).
+    wind, T, dt, compensate
+        As in :func:`worst_initial_condition`.
+    budget : int
+        Simulations of each search.
+    n_samples : int
+        Uniform samples of each round.
+    seed : int
+    shrink : float
+        In (0, 1).
+    max_rounds : int
+
+    Returns
+    -------
+    SafeRadius
+
+    Raises
+    ------
+    RuntimeError
+        Still failing after ``max_rounds``.
+    """
+    model, T, dt, compensate = _check_run(model, T, dt, compensate)
+    mu = check.positive("upper", upper) * check.in_range("shrink", shrink, 0.0, 1.0)
+    budget, n_samples = check.integer("budget", budget, minimum=1), check.integer("n_samples", n_samples, minimum=1)
+    seed, max_rounds = check.integer("seed", seed, minimum=0), check.integer("max_rounds", max_rounds, minimum=1)
+    _population(budget, 6, 10)
+    rounds = []
+    for r in range(max_rounds):
+        found = worst_initial_condition(model, mu, wind=wind, T=T, dt=dt, compensate=compensate, budget=budget,
+                                        seed=seed + r)
+        fail = float(np.linalg.norm(found.x0)) if found.counterexample else None
+        spent = found.runs
+        margin = found.margin
+        if fail is None:
+            b = basin(model, mu, n_samples, wind=wind, T=T, dt=dt, compensate=compensate, seed=seed + r)
+            spent += b.n
+            margin = min(margin, float(b.margin.min()))
+            if b.n_failed:
+                fail = float(np.linalg.norm(b.x0[b.margin < 0], axis=1).min())
+        rounds.append({"mu": mu, "found": fail, "runs": spent})
+        if fail is None:
+            return SafeRadius(mu=mu, runs=spent, searches=1, samples=n_samples, margin=margin, rounds=rounds,
+                              settings=dict(T=T, dt=dt, compensate=compensate, budget=budget, seed=seed))
+        mu = shrink * min(fail, mu)
+    raise RuntimeError(f"largest_safe_radius: still failing after max_rounds = {max_rounds} rounds ({rounds})")
+
+
+@dataclass(frozen=True)
+class Slice(Record):
+    """Margins on a plane of initial conditions x0 = a d1 + b d2 (:func:`margin_slice`).
+
+    Attributes
+    ----------
+    a, b : ndarray (n,)
+        The coordinates along ``d1`` and ``d2``.
+    margin : ndarray (n, n)
+        ``margin[i, j]`` at (a[j], b[i]).
+    d1, d2 : ndarray (6,)
+        Orthonormal directions.
+    settings : dict
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    margin: np.ndarray = field(repr=False)
+    d1: np.ndarray
+    d2: np.ndarray
+    settings: dict = field(default_factory=dict)
+
+
+def margin_slice(model: LinearModel, d1, through, *, extent: float = 1.2, n: int = 25, wind=None, T: float = 35.0,
+                 dt: float = 1e-4, compensate: bool = True, claim: str = "stabilization") -> Slice:
+    """The margin on the plane through the origin spanned by direction ``d1`` and the point ``through``.
+
+    ``d2`` is ``through`` made orthogonal to ``d1`` (Gram-Schmidt), so the point lies on the plane,
+    at (through . d1, through . d2). All n^2 runs are one ensemble.
+
+    Parameters
+    ----------
+    model : LinearModel
+    d1 : array_like (6,)
+        The first direction (e.g. the worst one found); normalized here.
+    through : array_like (6,)
+        A point the plane holds (e.g. the paper's x0), not parallel to ``d1``.
+    extent : float
+        The square [-extent, extent]^2 of (a, b).
+    n : int
+        Grid points per side (>= 2).
+    wind, T, dt, compensate, claim
+        As in :func:`worst_initial_condition`.
+
+    Returns
+    -------
+    Slice
+    """
+    model, T, dt, compensate = _check_run(model, T, dt, compensate)
+    d1 = check.array("d1", d1, (6,))
+    p = check.array("through", through, (6,))
+    if np.linalg.norm(d1) == 0:
+        raise ValueError("d1 must be a non-zero direction")
+    d1 = d1 / np.linalg.norm(d1)
+    d2 = p - (p @ d1) * d1
+    if np.linalg.norm(d2) <= 1e-12 * max(np.linalg.norm(p), 1.0):
+        raise ValueError("through must not be parallel to d1 (it spans no plane with it)")
+    d2 /= np.linalg.norm(d2)
+    extent, n = check.positive("extent", extent), check.integer("n", n, minimum=2)
+    claim = check.choice("claim", claim, CLAIMS)
+    a = b = np.linspace(-extent, extent, n)
+    A, Bg = np.meshgrid(a, b)
+    x0s = A.reshape(-1, 1) * d1 + Bg.reshape(-1, 1) * d2
+    res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
+    return Slice(a=a, b=b, margin=margins(res, T, claim).reshape(n, n), d1=d1, d2=d2,
+                 settings=dict(T=T, dt=dt, compensate=compensate, claim=claim, extent=extent, n=n))
+
+
+def perturbation_rate(model: LinearModel, search: Search) -> dict:
+    """The largest rates |dg_j/dtau| and |dw/dtau| along a search's worst run, to the claim's horizon T.
+
+    The third-order observer (14) is designed for |dg_j/dtau| <= L; V of eq. (2) bounds w, not
+    its rate: this measures what a counterexample's wind asks of the observer.
+
+    Parameters
+    ----------
+    model : LinearModel
+    search : Search
+
+    Returns
+    -------
+    dict
+        ``gdot`` (3,) per channel and ``wdot`` (2,) per wind axis, finite differences over one step.
+    """
+    from .simulation import SimulationDiverged, simulate
+
+    if not isinstance(search, Search):
+        raise TypeError(f"search must be a Search, got {type(search).__name__}")
+    s = search.settings
+    try:
+        tr = simulate(model, T=s["T"], dt=s["dt"], x0=search.x0, wind=search.wind, compensate=s["compensate"])
+    except SimulationDiverged as exc:
+        raise ValueError(f"perturbation_rate: the run diverges before T = {s['T']:g} ({exc}); "
+                         "its rates are not defined") from None
+    return {"gdot": (np.abs(np.diff(tr.g, axis=0)).max(axis=0) / s["dt"]).tolist(),
+            "wdot": (np.abs(np.diff(tr.w, axis=0)).max(axis=0) / s["dt"]).tolist()}
 
 
 def recheck(model: LinearModel, search: Search, *, nonlinear: bool = True, K_nonlinear=None) -> dict:

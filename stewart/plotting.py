@@ -16,7 +16,7 @@ import numpy as np
 
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
            "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
-           "explore_figure", "nonlinear_validity", "detached_figure", "png_bytes", "legibility_problems",
+           "explore_figure", "nonlinear_validity", "margin_slices", "wind_rate_bound", "detached_figure", "png_bytes", "legibility_problems",
            "IllegibleFigure"]
 
 #: Fixed style: figures do not depend on a user's matplotlibrc.
@@ -542,5 +542,70 @@ def nonlinear_validity(points):
             ax.text(p.scale, ax.get_ylim()[1], " diverges", color="C3", fontsize=7, va="top")
             break
     ax.set_xlabel("initial deviation (multiple of Section VI's x0)")
+    ax.legend(fontsize=7)
+    return fig
+
+
+@_styled
+def margin_slices(slices, titles, radii, points=None, clip=3.0):
+    """Stabilization margins on planes of initial conditions, side by side (stewart.falsify.Slice).
+
+    Each panel: the margin in colour (clipped to [-1, ``clip``]: below 0 the run diverges by 2T),
+    the failing boundary (margin 0) as a black line, the failure radius along ``d1`` as a cross and
+    the ``points`` (e.g. the paper's x0) projected on the plane.
+
+    Parameters
+    ----------
+    slices : sequence of stewart.falsify.Slice
+    titles : sequence of str
+    radii : sequence of float
+        Failure radius along each slice's ``d1`` (inf: none).
+    points : dict of str -> array_like (6,), optional
+        Points on the planes, labelled.
+    clip : float
+        Upper end of the colour scale.
+    """
+    fig, axes = plt.subplots(1, len(slices), figsize=(4.4 * len(slices) + 0.8, 3.9), constrained_layout=True,
+                             squeeze=False)
+    for ax, sl, title, r in zip(axes[0], slices, titles, radii):
+        m = np.clip(sl.margin, -1.0, clip)
+        im = ax.pcolormesh(sl.a, sl.b, m, cmap="RdYlBu", vmin=-1.0, vmax=clip, shading="nearest")
+        if (sl.margin < 0).any() and (sl.margin >= 0).any():
+            ax.contour(sl.a, sl.b, sl.margin, levels=[0.0], colors="k", linewidths=1.0)
+        for k, (label, x) in enumerate((points or {}).items()):
+            x = np.asarray(x, dtype=float)
+            ax.plot(x @ sl.d1, x @ sl.d2, "*", ms=10, color="k", mfc="w", label=label)
+        if np.isfinite(r):
+            ax.plot([r], [0.0], "P", ms=9, color="C3", mec="k", label=f"failure radius {r:.4f}")
+        ax.set_aspect("equal")
+        ax.set_xlabel("a: along the worst direction d1")
+        ax.set_ylabel("b: along d2 (in the plane of x0)")
+        ax.set_title(title, fontsize=8)
+        ax.legend(fontsize=7, loc="lower left")
+    fig.colorbar(im, ax=axes[0].tolist(), label="stabilization margin (< 0: diverges by 2T)")
+    return fig
+
+
+@_styled
+def wind_rate_bound(omegas, margins_by_omega, w0):
+    """The worst identification margin over V against the winds' largest frequency.
+
+    Parameters
+    ----------
+    omegas : sequence of float
+        ``omega_max`` of each search.
+    margins_by_omega : sequence of float
+        The worst margin each search found (< 0: a counterexample).
+    w0 : float
+        V's bound on |w|; a wind of frequencies up to omega_max has |dw/dtau| <= w0 omega_max.
+    """
+    om = np.asarray(omegas, dtype=float)
+    m = np.asarray(margins_by_omega, dtype=float)
+    fig, ax = plt.subplots(figsize=(5.6, 3.6), constrained_layout=True)
+    ax.plot(w0 * om, m, "o-", color="C0", label="worst margin found in V")
+    ax.plot(w0 * om[m < 0], m[m < 0], "x", ms=8, color="C3", label="counterexample")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("bound on |dw/dtau| of the searched winds (w0 x omega_max)")
+    ax.set_ylabel("identification margin log10(1e-2 / error)")
     ax.legend(fontsize=7)
     return fig

@@ -138,3 +138,60 @@ def test_bad_arguments_are_refused_by_name_before_any_work():
         falsify.failure_radius(m, [[1, 0, 0, 0, 0, 0]], rtol=0)
     with pytest.raises(ValueError, match="budget must allow"):
         falsify.worst_wind(m, 0.5, budget=10)
+
+
+def test_longer_horizon_reruns_the_survivors_closest_to_failing_and_counts_late_divergences():
+    from stewart.ensemble import simulate_ensemble
+
+    wind = SinusoidalWind.paper().scaled(4.0)  # some runs fail by 2T, some of the survivors by 4T
+    b = falsify.basin(paper_model(), 1.0, 40, wind=wind, T=T, dt=DT, seed=1)
+    assert b.x0.shape == (40, 6) and b.margin.shape == (40,) and b.n_failed == int((b.margin < 0).sum())
+    h = falsify.longer_horizon(paper_model(), b, n=5, factor=4.0, wind=wind)
+    alive = np.flatnonzero(b.margin >= 0)
+    pick = alive[np.argsort(b.margin[alive])[:5]]
+    direct = simulate_ensemble(paper_model(), b.x0[pick], T=4 * T, dt=DT, wind=wind).diverged
+    assert 0 < b.n_failed < 35 and 0 < direct.sum()
+    assert h["rerun"] == 5 and h["horizon"] == 4 * T and h["newly_diverged"] == int(direct.sum())
+    td = b.t_diverged[b.margin < 0]
+    if td.size:
+        assert h["latest_divergence"] == pytest.approx(td.max()) and h["diverged_after_T"] == int((td > T).sum())
+    with pytest.raises(ValueError, match="factor"):
+        falsify.longer_horizon(paper_model(), b, factor=1.5)
+    with pytest.raises(TypeError, match="result"):
+        falsify.longer_horizon(paper_model(), object())
+
+
+def test_largest_safe_radius_stays_below_a_known_failure_radius():
+    e1 = np.eye(6)[0]
+    r1 = falsify.failure_radius(paper_model(), e1[None], wind=STRONG, T=T, dt=DT, rtol=1e-3)[0]
+    assert np.isfinite(r1)
+    safe = falsify.largest_safe_radius(paper_model(), 1.05 * r1, wind=STRONG, T=T, dt=DT, budget=120,
+                                       n_samples=20, seed=0)
+    # the search is seeded with the axis points: at 0.99 * 1.05 r1 > r1, the +x1 point fails in round one
+    assert safe.rounds[0]["found"] is not None and len(safe.rounds) >= 2
+    assert safe.mu <= r1 and safe.margin >= 0 and safe.rounds[-1]["found"] is None
+    assert not _diverges_single(safe.mu, e1)
+
+
+def test_a_margin_slice_holds_its_point_and_its_sign_change_brackets_the_failure_radius():
+    e1, e2 = np.eye(6)[0], np.eye(6)[4]
+    sl = falsify.margin_slice(paper_model(), 2.0 * e1, 0.3 * e1 + 0.5 * e2, extent=1.5, n=7, wind=STRONG, T=T, dt=DT)
+    assert np.allclose(sl.d1, e1) and np.allclose(sl.d2, e2) and sl.margin.shape == (7, 7)
+    r1 = falsify.failure_radius(paper_model(), e1[None], wind=STRONG, T=T, dt=DT, r_max=1.5, rtol=1e-4)[0]
+    row = sl.margin[3]  # b = 0: the d1 axis itself
+    a = sl.a
+    inside = (a >= 0) & (a < r1)
+    assert np.all(row[inside] >= 0) and np.all(row[(a >= 0) & (a > r1)] < 0)
+    with pytest.raises(ValueError, match="parallel"):
+        falsify.margin_slice(paper_model(), e1, 2 * e1, n=2, T=T, dt=DT)
+
+
+def test_perturbation_rate_of_a_single_sine_is_its_amplitude_times_its_frequency():
+    wind = SinusoidalWind(offset=np.zeros(2), amplitude=[[0.0], [0.3]], omega=[[1.0], [2.5]], phase=[[0.0], [0.0]])
+    s = falsify.Search(claim="identification", x0=np.zeros(6), margin=1.0, diverged=False, t_diverged=math.nan,
+                       runs=1, history=[1.0], runs_to_counterexample=None, seconds=0.0, wind=wind,
+                       settings=dict(T=T, dt=DT, compensate=True))
+    rate = falsify.perturbation_rate(paper_model(), s)
+    assert rate["wdot"][0] == 0.0 and rate["wdot"][1] == pytest.approx(0.3 * 2.5, rel=1e-3)
+    # from x0 = 0 the state stays small: dg2/dtau is the w_y term's, Gw[3, 1] dw_y/dtau, to a few per cent
+    assert rate["gdot"][1] == pytest.approx(abs(paper_model().Gw[3, 1]) * 0.75, rel=0.05)

@@ -10,8 +10,14 @@ sys.path.insert(0, str(ROOT / "tools"))
 import setup_venv  # noqa: E402
 
 
+def _git_filter() -> str:
+    return subprocess.run(["git", "-C", str(ROOT), "config", "--get", "filter.stewart-notebook.clean"],
+                          capture_output=True, text=True).stdout
+
+
 def test_two_setups_at_once_both_succeed_and_build_once(tmp_path):
     venv = tmp_path / ".venv"
+    filter_before = _git_filter()
     cmd = [sys.executable, str(ROOT / "tools" / "setup_venv.py"), "--venv", str(venv)]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
     outs = [p.communicate(timeout=900) for p in procs]
@@ -21,6 +27,7 @@ def test_two_setups_at_once_both_succeed_and_build_once(tmp_path):
     check = subprocess.run([str(venv / "bin" / "python"), "-c", "import numba, papermill, stewart; print('ok')"],
                            capture_output=True, text=True)
     assert check.stdout.strip() == "ok", check.stderr
+    assert _git_filter() == filter_before  # a venv outside the clone leaves the clone's notebook filter alone
 
 
 def test_uv_that_cannot_install_falls_back_to_pip_with_a_message(tmp_path, monkeypatch, capsys):

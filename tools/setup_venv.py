@@ -92,15 +92,16 @@ def install_git_filter(venv: Path) -> None:
     """Make git commit notebooks stripped, whatever JupyterLab saved (``.gitattributes`` names the filter).
 
     The command runs from the top of the work tree (git's rule for filters), so a venv inside the
-    clone is named relative to it and the clone can move.
+    clone is named relative to it and the clone can move. A venv outside the clone (a scratch build,
+    a test's) leaves the clone's filter alone: pointing it there would break every later commit of
+    a notebook once that venv is gone.
     """
     if not (ROOT / ".git").exists():
         return
-    py = venv / "bin" / "python"
     try:
-        py = py.relative_to(ROOT)
+        py = (venv / "bin" / "python").resolve().relative_to(ROOT.resolve())
     except ValueError:
-        pass
+        return
     _run(["git", "-C", ROOT, "config", "filter.stewart-notebook.clean",
           f"{py} -m stewart.pipeline clean-filter %f"])
 
