@@ -212,13 +212,14 @@ def _compile_time():
     return [float(v) for v in cold.stdout.split()], [float(v) for v in warm.stdout.split()]
 
 
-def _search_lines(T: float = 35.0, dt: float = 1e-4) -> list[str]:
+def _search_lines(T: float = 35.0, dt: float = 1e-4, mu: float = 0.70) -> list[str]:
     """The worst-case search's own rate against simulate_ensemble's, and the budget to a counterexample.
 
     Both at Section VI's conditions (runs to 2T = 70, dt = 1e-4). The search's populations are of
     ``popsize`` x 6 runs, so the raw rate is simulate_ensemble's on populations of that size; the
-    search's overhead is everything else (the optimizer, the margins, the bookkeeping). mu = 0.88 sits
-    just above the failure radius along the alpha axis (0.876): a thin cap of the ball fails.
+    search's overhead is everything else (the optimizer, the margins, the bookkeeping). mu = 0.70 sits
+    just above the smallest failure radius found (0.69, notebook 09), where only a thin cone of the
+    ball fails: random sampling of the same budget finds nothing there.
     """
     from stewart import falsify
 
@@ -226,22 +227,56 @@ def _search_lines(T: float = 35.0, dt: float = 1e-4) -> list[str]:
     budget, popsize = 240, 4
     pop = popsize * 6
     t0 = time.perf_counter()
-    s = falsify.worst_initial_condition(m, 0.88, T=T, dt=dt, budget=budget, popsize=popsize, seed=0)
+    s = falsify.worst_initial_condition(m, mu, T=T, dt=dt, budget=budget, popsize=popsize, seed=0)
     t_search = time.perf_counter() - t0
     t0 = time.perf_counter()
     fails = 0
     for k in range(budget // pop):
-        x0 = ensemble.ball_samples(0.88, pop, seed=100 + k)
+        x0 = ensemble.ball_samples(mu, pop, seed=100 + k)
         res = ensemble.simulate_ensemble(m, x0, T=2 * T, dt=dt, window=(T / 2, T))
         fails += int((falsify.margins(res, T) < 0).sum())
     t_raw = time.perf_counter() - t0
     first = s.runs_to_counterexample
-    return [f"worst-case search (worst_initial_condition, |x0| <= 0.88, T = {T} to 2T, dt = {dt}, populations of {pop}):",
+    return [f"worst-case search (worst_initial_condition, |x0| <= {mu}, T = {T} to 2T, dt = {dt}, populations of {pop}):",
             f"  inside the search          {s.runs / t_search:7.1f} runs/s   ({s.runs} runs, {t_search:.1f} s)",
             f"  simulate_ensemble, same populations, random x0 {budget / t_raw:7.1f} runs/s   ({t_raw:.1f} s)",
             f"  -> search overhead: {t_search / t_raw - 1:+.1%} (target <= +10%)",
             f"  budget to the first counterexample: {first if first is not None else 'none'} runs (margin "
-            f"{s.margin:.3g}); random sampling of the same {budget} runs: {fails} counterexamples"]
+            f"{s.margin:.3g}); random sampling of the same {budget} runs: {fails} counterexamples",
+            *_taliro_lines(m, T, dt, mu, budget)]
+
+
+def _taliro_lines(m, T: float, dt: float, mu: float, budget: int) -> list[str]:
+    """PSY-TaLiRo (psy-taliro) on the same problem and budget: its DualAnnealing optimizer, one run per sample.
+
+    The cost is the same margin (stewart.falsify.margins) of the same run, x0 = ball_point(u, mu) of
+    u in [-1, 1]^6, so only the search differs: PSY-TaLiRo asks for one sample at a time.
+    """
+    import importlib.metadata
+
+    import staliro
+    from staliro.optimizers import DualAnnealing
+
+    from stewart import falsify
+
+    names = [f"u{i}" for i in range(6)]
+    costs: list[float] = []
+
+    @staliro.costfunc
+    def margin(inputs):
+        x0 = falsify.ball_point(np.array([inputs.static[k] for k in names]), mu)[None]
+        res = ensemble.simulate_ensemble(m, x0, T=2 * T, dt=dt, window=(T / 2, T), workers=1)
+        costs.append(float(falsify.margins(res, T)[0]))
+        return costs[-1]
+
+    opts = staliro.TestOptions(static_inputs={k: (-1.0, 1.0) for k in names}, iterations=budget, runs=1, seed=0)
+    t0 = time.perf_counter()
+    staliro.staliro(margin, DualAnnealing(), opts)
+    t = time.perf_counter() - t0
+    first = next((i + 1 for i, c in enumerate(costs) if c < 0), None)
+    return [f"  PSY-TaLiRo {importlib.metadata.version('psy-taliro')} (DualAnnealing, one run per sample, same margin and budget): "
+            f"{len(costs) / t:.1f} runs/s ({len(costs)} runs, {t:.1f} s); first counterexample: "
+            f"{first if first is not None else 'none'} runs; best margin {min(costs):.3g}"]
 
 
 def main():
