@@ -269,7 +269,7 @@ def _taliro_lines(m, T: float, dt: float, mu: float, budget: int) -> list[str]:
         costs.append(float(falsify.margins(res, T)[0]))
         return costs[-1]
 
-    opts = staliro.TestOptions(static_inputs={k: (-1.0, 1.0) for k in names}, iterations=budget, runs=1, seed=0)
+    opts = staliro.TestOptions(static_inputs={k: (-1.0, 1.0) for k in names}, iterations=budget, runs=1, seed=1)
     t0 = time.perf_counter()
     staliro.staliro(margin, DualAnnealing(), opts)
     t = time.perf_counter() - t0
