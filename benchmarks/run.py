@@ -232,7 +232,7 @@ def _search_lines(T: float = 35.0, dt: float = 1e-4, mu: float = 0.70) -> list[s
     t0 = time.perf_counter()
     fails = 0
     for k in range(budget // pop):
-        x0 = ensemble.ball_samples(mu, pop, seed=100 + k)
+        x0 = ensemble.sample_ball(mu, pop, seed=100 + k)
         res = ensemble.simulate_ensemble(m, x0, T=2 * T, dt=dt, window=(T / 2, T))
         fails += int((falsify.margins(res, T) < 0).sum())
     t_raw = time.perf_counter() - t0
@@ -338,7 +338,7 @@ def main():
 
     N = 1000
     cores = os.cpu_count() or 1
-    x0 = ensemble.ball_samples(1.0, N, seed=0)
+    x0 = ensemble.sample_ball(1.0, N, seed=0)
     wind = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(N))
     c_compute = _race({"c": _fast_call(fast["O3"], prm, dt, n, 0)}, 3)["c"]
     t_ens = _race({"e": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind)}, 1)["e"]

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _validate as check
+from .kernels import uniform_noise_block
 
 __all__ = ["SinusoidalWind", "UniformNoise", "paper_wind", "wind_in_V", "wind_potential"]
 
@@ -181,7 +182,6 @@ class UniformNoise:
 
     def samples(self, n: int, start: int = 0) -> np.ndarray:
         """The noise of steps ``start .. start + n - 1``, shape (n, 3), as the engine draws it."""
-        from .kernels import uniform_noise_block
 
         n = check.integer("n", n, minimum=0)
         start = check.integer("start", start, minimum=0)

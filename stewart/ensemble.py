@@ -22,9 +22,9 @@ from . import _validate as check
 from . import kernels
 from .disturbances import SinusoidalWind
 from .model import LinearModel, to_seconds
-from .simulation import RECORD_WIDTHS, RunSpec, initial_state, linear_maps, noise_spec, wind_state
+from .simulation import RECORD_WIDTHS, RunSpec, initial_state, linear_maps, memory_budget, noise_spec, wind_state
 
-__all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "ball_samples"]
+__all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
 
 
 @dataclass(frozen=True)
@@ -64,20 +64,25 @@ class WindInV:
         return SinusoidalWind.in_V(v0=self.v0, w0=self.w0, seed=int(self.seeds[i]), n_modes=self.n_modes)
 
 
-def ball_samples(mu: float, n: int, seed: int = 0) -> np.ndarray:
-    """n initial conditions uniform in the ball |x0| <= mu of R^6, shape (n, 6), reproducible.
+def sample_ball(mu: float, n: int, seed: int = 0, dim: int = 6) -> np.ndarray:
+    """n points uniform in the ball |x| <= mu of R^dim (direction Gaussian, radius mu U^(1/dim)).
 
     Parameters
     ----------
     mu : float
-        Radius of the ball.
+        Radius.
     n : int
-        Number of samples.
+        Number of points.
     seed : int
+    dim : int
+        Dimension.
     """
-    from .studies import sample_ball
-
-    return sample_ball(check.positive("mu", mu), check.integer("n", n, minimum=1), seed=check.integer("seed", seed, minimum=0))
+    mu, n = check.positive("mu", mu), check.integer("n", n, minimum=0)
+    seed, dim = check.integer("seed", seed, minimum=0), check.integer("dim", dim, minimum=1)
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, dim))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d * (mu * rng.uniform(size=(n, 1)) ** (1.0 / dim))
 
 
 @dataclass(frozen=True)
@@ -282,7 +287,6 @@ RUN_BYTES = 3000
 
 def _check_memory(N: int, nsteps: int, every: int | None) -> None:
     """Refuse, before any work, an ensemble whose memory (records or not) exceeds the budget."""
-    from .simulation import memory_budget
 
     per_run = RUN_BYTES + ((nsteps // every + 1) * sum(RECORD_WIDTHS) * 8 if every else 0)
     need, budget = N * per_run, memory_budget()

@@ -10,8 +10,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .control import VIRTUAL_INPUTS as _T
+from .model import derived_model, formula_model, paper_model, substitution
+from .observers import third_order_gains
 from .parameters import PlatformParameters
-from .results import Record
+from .records import Record
 
 __all__ = ["Erratum", "model_errata", "observer_errata", "control_errata", "radii_inference"]
 
@@ -54,8 +57,7 @@ def radii_inference(params: PlatformParameters | None = None) -> list[dict]:
     list of dict
         rows with ``choice``, ``quantity``, ``printed`` (eq. 31), ``formula`` and ``reproduced``.
     """
-    from . import symbolic as sym
-    from .model import substitution
+    from . import symbolic as sym  # SymPy: imported only for the symbolic rows
 
     base = params or PlatformParameters.paper()
     pr = sym.printed_coefficients()
@@ -92,10 +94,8 @@ def model_errata(params: PlatformParameters | None = None) -> list[Erratum]:
     params : PlatformParameters, optional
         Section VI's platform by default.
     """
-    from .model import derived_model, formula_model, paper_model
 
     p = params or PlatformParameters.paper()
-    from .control import VIRTUAL_INPUTS as _T
 
     P, F, D = paper_model(), formula_model(p), derived_model(p)
     f = lambda v: f"{v:.4g}"  # noqa: E731
@@ -155,7 +155,6 @@ def observer_errata(theorem=None) -> list[Erratum]:
     theorem : list of stewart.observers.Theorem1Result, optional
         Per-channel Theorem 1 outcomes measured along a trajectory, to quote their numbers.
     """
-    from .observers import third_order_gains
 
     k = third_order_gains(1.0)
     rows = [

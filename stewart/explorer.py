@@ -16,13 +16,11 @@ import html
 import time
 
 from . import _validate as check
+from . import studies
+from .knobs import DT_OPTIONS, NOISE_OFF, explore
+from .simulation import SimulationDiverged
 
 __all__ = ["Explorer"]
-
-#: Options of the step slider (normalized time); the notebook's dt must be one of them.
-DT_OPTIONS = (4e-4, 2e-4, 1e-4, 5e-5)
-#: The noise slider's leftmost position, shown as "none": noise 0.
-NOISE_OFF = 1e-9
 
 
 class Explorer:
@@ -59,9 +57,7 @@ class Explorer:
     def __init__(self, *, L, dt, scheme, wind_scale, noise_eps, compensate, T, dpi=100):
         import ipywidgets as w
 
-        from . import plotting
-
-        from .knobs import explore
+        from . import plotting  # Matplotlib: imported when a figure is drawn
 
         knob = explore(L=L, dt=dt, scheme=scheme, wind_scale=wind_scale, noise_eps=noise_eps,
                        compensate=compensate, T=T)
@@ -107,8 +103,7 @@ class Explorer:
 
     def update(self):
         """Rerun the loop with the controls' values and replace the picture (or show why not)."""
-        from . import plotting, studies
-        from .simulation import SimulationDiverged
+        from . import plotting  # Matplotlib: imported when a figure is drawn
 
         v = self.values()
         self._busy(True, '<span class="stewart-busy">&#8987; computing ...</span>')

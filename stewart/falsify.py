@@ -32,11 +32,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _validate as check
+from . import metrics
+from .control import optimize_gains
 from .disturbances import SinusoidalWind
-from .ensemble import simulate_ensemble
+from .ensemble import sample_ball, simulate_ensemble
 from .kernels import BLOWUP
-from .model import LinearModel
-from .results import Record
+from .model import LinearModel, derived_model
+from .records import Record
+from .simulation import SimulationDiverged, simulate, simulate_nonlinear
 
 __all__ = ["CLAIMS", "DIVERGED_ID", "ID_TOL", "Search", "Basin", "SafeRadius", "Slice", "margins", "ball_point",
            "wind_in_V", "worst_initial_condition", "worst_wind", "failure_radius", "basin", "longer_horizon",
@@ -510,7 +513,7 @@ def basin(model: LinearModel, mu: float, n: int, *, wind=None, T: float = 35.0, 
     model : LinearModel
     mu : float
     n : int
-        Samples (:func:`stewart.studies.sample_ball` with ``seed``).
+        Samples (:func:`stewart.ensemble.sample_ball` with ``seed``).
     wind, T, dt, compensate, claim
         As in :func:`worst_initial_condition`.
     seed : int
@@ -520,8 +523,6 @@ def basin(model: LinearModel, mu: float, n: int, *, wind=None, T: float = 35.0, 
     Basin
     """
     from scipy.stats import binomtest
-
-    from .studies import sample_ball
 
     model, T, dt, compensate = _check_run(model, T, dt, compensate)
     mu, n = check.positive("mu", mu), check.integer("n", n, minimum=1)
@@ -751,7 +752,6 @@ def perturbation_rate(model: LinearModel, search: Search) -> dict:
     dict
         ``gdot`` (3,) per channel and ``wdot`` (2,) per wind axis, finite differences over one step.
     """
-    from .simulation import SimulationDiverged, simulate
 
     if not isinstance(search, Search):
         raise TypeError(f"search must be a Search, got {type(search).__name__}")
@@ -807,10 +807,6 @@ def recheck(model: LinearModel, search: Search, *, nonlinear: bool = True, K_non
 
 
 def _recheck_nonlinear(search, T, dt, compensate, K) -> dict:
-    from . import metrics
-    from .control import optimize_gains
-    from .model import derived_model
-    from .simulation import SimulationDiverged, simulate_nonlinear
 
     D = derived_model()
     K = optimize_gains(D, "Q_tilde", seed=0, n_starts=4).K if K is None else check.array("K_nonlinear", K, (3, 6))

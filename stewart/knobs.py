@@ -19,9 +19,18 @@ ValueError: window must lie in [0, 12], got [6.0, 20.0]
 from __future__ import annotations
 
 from . import _validate as check
+from .control import STRUCTURES
+from .model import MODELS, paper_model
+from .parameters import PlatformParameters
+from .simulation import LOOP_SCHEMES, X0_PAPER, RunSpec
 
 __all__ = ["model", "observation", "identification", "minmax_control", "discretization", "robustness",
-           "nonlinear", "explore"]
+           "nonlinear", "explore", "DT_OPTIONS", "NOISE_OFF"]
+
+#: Options of the explorer's step slider (normalized time); the notebook's dt must be one of them.
+DT_OPTIONS = (4e-4, 2e-4, 1e-4, 5e-5)
+#: The explorer's noise slider's leftmost position, shown as "none": noise 0.
+NOISE_OFF = 1e-9
 
 
 def _window(window, T, name="window"):
@@ -30,8 +39,6 @@ def _window(window, T, name="window"):
 
 def _run(T, dt, x0=None, L=1.0, **kw):
     """The simulation knobs, checked as simulate() checks them (no run, no allocation)."""
-    from .model import paper_model
-    from .simulation import X0_PAPER, RunSpec
 
     RunSpec.build(paper_model(), T=T, dt=dt, x0=X0_PAPER if x0 is None else x0, L=L, **kw)
 
@@ -44,7 +51,6 @@ def model(*, a, b, h0, m, g_r, r_x, r_y, fd_step) -> dict:
     a, b, h0, m, g_r, r_x, r_y, fd_step
         The knobs of the notebook's parameters cell, as its comments describe them.
     """
-    from .parameters import PlatformParameters
 
     out = dict(a=check.positive("a", a), b=check.positive("b", b), h0=check.positive("h0", h0), m=check.positive("m", m),
                g_r=check.positive("g_r", g_r), r_x=check.optional(check.positive, "r_x", r_x),
@@ -55,7 +61,6 @@ def model(*, a, b, h0, m, g_r, r_x, r_y, fd_step) -> dict:
 
 
 def _simulation_knobs(model_name, T, dt, L, x0, window):
-    from .model import MODELS
 
     out = dict(model_name=check.choice("model_name", model_name, tuple(MODELS)), T=check.positive("T", T),
                dt=check.positive("dt", dt), L=check.positive("L", L), x0=check.array("x0", x0, (6,)).tolist())
@@ -108,7 +113,6 @@ def minmax_control(*, structure, k0, mu, seed, n_starts, T, dt, record_every) ->
     structure, k0, mu, seed, n_starts, T, dt, record_every
         The knobs of the notebook's parameters cell, as its comments describe them.
     """
-    from .control import STRUCTURES
 
     out = dict(structure=check.choice("structure", structure, tuple(STRUCTURES)), k0=check.nonnegative("k0", k0),
                mu=check.positive("mu", mu), seed=check.integer("seed", seed, minimum=0),
@@ -128,7 +132,6 @@ def discretization(*, dts, schemes, T, window, L, workers, progress) -> dict:
     dts, schemes, T, window, L, workers, progress
         The knobs of the notebook's parameters cell, as its comments describe them.
     """
-    from .simulation import LOOP_SCHEMES
 
     out = dict(dts=check.each("dts", dts, check.positive), schemes=check.each("schemes", schemes, check.choice, options=LOOP_SCHEMES),
                T=check.positive("T", T), L=check.positive("L", L), workers=check.integer("workers", workers, minimum=1),
@@ -150,7 +153,6 @@ def robustness(*, scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0
     scheme, dt, T, window, eps_list, L_list, n_samples, mu, v0, w0, mc_T, mc_dt, vi_mu, vi_samples, seed, workers, progress
         The knobs of the notebook's parameters cell, as its comments describe them.
     """
-    from .simulation import LOOP_SCHEMES
 
     out = dict(scheme=check.choice("scheme", scheme, LOOP_SCHEMES), dt=check.positive("dt", dt), T=check.positive("T", T),
                eps_list=check.each("eps_list", eps_list, check.positive), L_list=check.each("L_list", L_list, check.positive),
@@ -175,7 +177,6 @@ def nonlinear(*, scales, T, dt, window, scheme, seed) -> dict:
     scales, T, dt, window, scheme, seed
         The knobs of the notebook's parameters cell, as its comments describe them.
     """
-    from .simulation import LOOP_SCHEMES
 
     out = dict(scales=check.each("scales", scales, check.positive), T=check.positive("T", T), dt=check.positive("dt", dt),
                scheme=check.choice("scheme", scheme, LOOP_SCHEMES), seed=check.integer("seed", seed, minimum=0))
@@ -192,13 +193,10 @@ def explore(*, L, dt, scheme, wind_scale, noise_eps, compensate, T) -> dict:
     L, dt, scheme, wind_scale, noise_eps, compensate, T
         The knobs of the notebook's parameters cell, as its comments describe them.
     """
-    from .simulation import LOOP_SCHEMES
 
     out = dict(L=check.positive("L", L), dt=check.positive("dt", dt), scheme=check.choice("scheme", scheme, LOOP_SCHEMES),
                wind_scale=check.nonnegative("wind_scale", wind_scale), noise_eps=check.nonnegative("noise_eps", noise_eps),
                compensate=check.boolean("compensate", compensate), T=check.positive("T", T))
-    from .explorer import DT_OPTIONS, NOISE_OFF
-
     check.choice("dt", out["dt"], DT_OPTIONS)  # the step slider's positions
     if out["noise_eps"] and not NOISE_OFF <= out["noise_eps"] <= 1e-2:
         raise ValueError(f"noise_eps must be 0 or in [{NOISE_OFF:g}, 0.01], got {noise_eps!r}")

@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .model import to_seconds
+from .observers import lowpass
+
 __all__ = ["convergence_time", "window_errors", "chattering_amplitude", "observer_report", "filter_tradeoff"]
 
 
@@ -103,7 +106,6 @@ def observer_report(traj, tol: float, window) -> dict:
         For ``second`` and ``third``: ``convergence_t`` (normalized) and ``convergence_t_seconds``
         per channel, ``velocity`` / ``position`` / ``perturbation`` steady errors (max, rms).
     """
-    from .model import to_seconds
 
     params = traj.settings.get("params")
     out = {}
@@ -141,7 +143,6 @@ def filter_tradeoff(traj, taus, window) -> dict:
         ``tau``, ``max`` (per tau, worst channel), ``predicted`` and the minimizing ``tau_star`` =
         sqrt(a1 dt / max|g'|) with its predicted error 2 sqrt(a1 dt max|g'|).
     """
-    from .observers import lowpass
 
     dt = float(traj.settings["dt"])
     if int(traj.settings["record_every"]) != 1:

@@ -169,7 +169,7 @@ def formula_model(params: PlatformParameters | None = None) -> LinearModel:
     params : PlatformParameters, optional
         Section VI's platform by default.
     """
-    from . import symbolic as sym
+    from . import symbolic as sym  # SymPy: imported only when a model is derived
 
     p = params or PlatformParameters.paper()
     pr = sym.printed_coefficients()
@@ -198,7 +198,7 @@ def substitution(p: PlatformParameters) -> dict:
     ----------
     p : PlatformParameters
     """
-    from .symbolic import SYMBOLS as S
+    from .symbolic import SYMBOLS as S  # SymPy: imported only when a model is derived
 
     return {S["a"]: p.a, S["b"]: p.b, S["h0"]: p.h0, S["m"]: p.m, S["g_r"]: p.g_r,
             S["r_x"]: p.r_x, S["r_y"]: p.r_y, S["r_z"]: p.r_z, S["gamma0"]: p.gamma0_rad}
@@ -206,7 +206,7 @@ def substitution(p: PlatformParameters) -> dict:
 
 @functools.lru_cache(maxsize=None)
 def _derived_functions():
-    from . import symbolic as sym
+    from . import symbolic as sym  # SymPy: imported only when a model is derived
 
     lin = sym.linear_coefficients()
     S = sym.SYMBOLS
@@ -255,7 +255,7 @@ def linearization_check(params: PlatformParameters | None = None, step: float = 
         ``K_fd``, ``B_fd``, ``Gwx_fd`` (normalized, rows of alpha'', beta'', x5'') and the max
         absolute differences to the closed forms.
     """
-    from .symbolic import nonlinear_dynamics
+    from .symbolic import nonlinear_dynamics  # SymPy: imported only when a model is derived
 
     p = params or PlatformParameters.paper()
     nl = nonlinear_dynamics(p)

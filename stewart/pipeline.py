@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from . import paths
+from .results import atomic_write, move_tree, read_results, summary_text
 
 KERNEL = "stewart"
 CHECK = "NBVAL_CHECK_OUTPUT"
@@ -196,7 +197,6 @@ def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | No
 
 def _incomplete(done: list[str], missing: list[str], why: str) -> Path | None:
     """Write ``results/INCOMPLETE``; where it cannot be written (a full disk), say so on stderr: None."""
-    from .results import atomic_write
 
     f = paths.incomplete_file()
     text = (f"make reproduce did not complete: {why}\n"
@@ -296,7 +296,6 @@ def reproduce(notebooks: list[str], jobs: int | None = None) -> int:
 
 def _finish(stage: Path, names: list[str], times: dict, jobs: int) -> None:
     """Stage the summary and the batch's wall times beside the outputs, then move it all into place."""
-    from .results import atomic_write, move_tree, summary_text
 
     atomic_write(paths.timings_file("reproduce", stage), json.dumps(
         {"date": datetime.datetime.now().isoformat(timespec="seconds"), "jobs": jobs,
@@ -338,7 +337,6 @@ def param_run(notebook) -> tuple[float, Path]:
     NotebookFailed
         The run failed, or a parameter is not what its results record.
     """
-    from .results import read_results
 
     src = Path(notebook).resolve()
     p = test_parameters(src, json.loads(TEST_PARAMETERS_FILE.read_text()))

@@ -14,6 +14,8 @@ import matplotlib.ticker
 import matplotlib.pyplot as plt
 import numpy as np
 
+from .studies import LABELS
+
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
            "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
            "explore_figure", "nonlinear_validity", "margin_slices", "wind_rate_bound", "detached_figure", "png_bytes", "legibility_problems",
@@ -303,7 +305,6 @@ def error_vs_dt(points, theory):
     theory : dict
         ``{scheme: {Errors field: expected order}}`` (:data:`stewart.studies.THEORY`).
     """
-    from .studies import LABELS
 
     schemes = sorted({p.scheme for p in points})
     fig, axes = plt.subplots(1, len(schemes) + 1, figsize=(4.2 * (len(schemes) + 1), 3.8), constrained_layout=True)
@@ -354,7 +355,6 @@ def noise_scaling(points, theory):
     theory : dict
         ``{Errors field: expected order in eps}``.
     """
-    from .studies import LABELS
 
     eps = np.array([p.noise_eps for p in points])
     fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)

@@ -29,6 +29,7 @@ from importlib import metadata
 from pathlib import Path
 
 from . import paths
+from . import pipeline
 
 __all__ = ["notebook_sources", "stale", "check_inputs", "ReportInputError", "math_to_mathml", "figures_of", "build",
            "main"]
@@ -349,7 +350,6 @@ def main(argv=None) -> int:
     else:
         todo = stale()
         if todo:
-            from . import pipeline
 
             print(f"report: {', '.join(todo)} not reproduced or older than its notebook: running make reproduce "
                   "first", flush=True)

@@ -15,18 +15,11 @@ import numpy as np
 
 from . import paths
 from .paths import atomic_write
+from .records import Record
 
 __all__ = ["Record", "Claim", "Run", "start", "atomic_write", "move_tree", "results_json", "read_results",
            "summary_table", "summary_text", "write_summary", "markdown_table", "FIGURE_METADATA", "CheckFailed",
            "require", "injected_parameters"]
-
-
-class Record:
-    """Mixin of the package's result dataclasses: ``as_dict()`` is :func:`dataclasses.asdict`."""
-
-    def as_dict(self) -> dict:
-        """The fields, recursively, as plain dicts and lists (for results files and tables)."""
-        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -238,7 +231,7 @@ class Run:
         Returns nothing, so that a notebook cell ending with it shows the figure and no paths;
         :meth:`figure_path` names the files.
         """
-        from . import plotting
+        from . import plotting  # Matplotlib: imported when a figure is saved
 
         problems = plotting.legibility_problems(fig)
         if problems:  # every saved figure is checked, so nbval and make reproduce test them all

@@ -23,8 +23,12 @@ import numpy as np
 from . import _deprecate
 from . import _validate as check
 from . import kernels
+from .control import paper_gains
 from .disturbances import SinusoidalWind, UniformNoise, paper_wind
-from .model import LinearModel, to_seconds
+from .model import LinearModel, derived_model, to_seconds
+from .observers import deadbeat_weights, second_order_gains, third_order_gains
+from .parameters import PlatformParameters
+from .specialize import one_lane
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
            "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "CHUNK", "RECORD_BYTES", "memory_budget",
@@ -286,8 +290,6 @@ class RunSpec:
         Parameters are those of :func:`simulate`; ``memory_budget_bytes`` overrides
         :func:`memory_budget`, and ``require_K`` refuses the default gains.
         """
-        from .control import paper_gains
-        from .observers import second_order_gains, third_order_gains
 
         if not isinstance(model, LinearModel):
             raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
@@ -367,7 +369,6 @@ class RunSpec:
 
     def config(self) -> kernels.LoopConfig:
         """The loop's scalar settings and gains (:class:`stewart.kernels.LoopConfig`)."""
-        from .observers import deadbeat_weights
 
         return kernels.LoopConfig(
             dt=self.dt, nsteps=self.nsteps, every=self.record_every, tau=self.tau,
@@ -445,7 +446,6 @@ def one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
         :func:`stewart.specialize.one_lane` with every switch of :data:`stewart.specialize.SWITCHES`
         decided.
     """
-    from .specialize import one_lane
 
     return one_lane(inputs.maps, inputs.wind.modes_per_axis, implicit=bool(inputs.config.implicit),
                     recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
@@ -676,9 +676,7 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
     -------
     Trajectory
     """
-    from .model import derived_model
-    from .parameters import PlatformParameters
-    from .symbolic import compiled_nonlinear
+    from .symbolic import compiled_nonlinear  # SymPy: imported only for the nonlinear plant
 
     if isinstance(model, PlatformParameters):  # the old first argument
         warnings.warn("simulate_nonlinear(params, ...) is deprecated: pass params=... (the first argument is "

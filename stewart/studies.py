@@ -14,14 +14,16 @@ import numpy as np
 
 from . import _validate as check
 from . import metrics
-from .results import Record
+from .records import Record
 from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potential
-from .model import by_name
-from .simulation import X0_PAPER, simulate
+from .ensemble import sample_ball, simulate_ensemble
+from .model import by_name, derived_model
+from .observers import second_order_gains, theorem1
+from .simulation import X0_PAPER, SimulationDiverged, simulate, simulate_nonlinear
 
 __all__ = ["ERRORS", "LABELS", "THEORY", "Errors", "Chattering", "ErrorPoint", "error_point", "fit_slopes",
            "GainScaleRow", "gain_scale_rows", "MonteCarloSummary", "monte_carlo", "NonlinearPoint",
-           "nonlinear_point", "AxisPoint", "alpha_axis_scan", "bounded_noise", "wind_in_V", "wind_potential", "sample_ball", "monte_carlo_point",
+           "nonlinear_point", "AxisPoint", "alpha_axis_scan", "bounded_noise", "wind_in_V", "wind_potential", "monte_carlo_point",
            "explore_run"]
 
 
@@ -226,7 +228,6 @@ def gain_scale_rows(points, p: float = 0.1) -> list[GainScaleRow]:
     p : float
         Theorem 1's constant.
     """
-    from .observers import second_order_gains, theorem1
 
     p = check.in_range("p", p, 0.0, 1.0)
     rows = []
@@ -254,27 +255,6 @@ def bounded_noise(n: int, eps: float, seed: int = 0) -> np.ndarray:
                   "simulate (drawn in the loop, no array); the alias goes in the next release",
                   DeprecationWarning, stacklevel=2)
     return UniformNoise(eps, seed).samples(n)
-
-
-def sample_ball(mu: float, n: int, seed: int = 0, dim: int = 6) -> np.ndarray:
-    """n points uniform in the ball |x| <= mu of R^dim (direction Gaussian, radius mu U^(1/dim)).
-
-    Parameters
-    ----------
-    mu : float
-        Radius.
-    n : int
-        Number of points.
-    seed : int
-    dim : int
-        Dimension.
-    """
-    mu, n = check.positive("mu", mu), check.integer("n", n, minimum=0)
-    seed, dim = check.integer("seed", seed, minimum=0), check.integer("dim", dim, minimum=1)
-    rng = np.random.default_rng(seed)
-    d = rng.normal(size=(n, dim))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return d * (mu * rng.uniform(size=(n, 1)) ** (1.0 / dim))
 
 
 @dataclass(frozen=True)
@@ -345,7 +325,6 @@ def monte_carlo(model, x0, wind, *, T: float, dt: float, window, tol: float = 1e
     """
     from scipy.stats import binomtest
 
-    from .ensemble import simulate_ensemble
 
     T, dt, window = _horizon(T, dt, window)
     tol, id_tol = check.positive("tol", tol), check.positive("id_tol", id_tol)
@@ -485,8 +464,6 @@ def nonlinear_point(scale: float, K, *, T: float = 20.0, dt: float = 1e-4, windo
     tol : float
         Velocity-error tolerance.
     """
-    from .model import derived_model
-    from .simulation import SimulationDiverged, simulate_nonlinear
 
     scale, K = check.positive("scale", scale), check.array("K", K, (3, 6))
     T, dt, window = _horizon(T, dt, window)

@@ -42,7 +42,9 @@ import numpy as np
 import sympy as sp
 from sympy.physics import mechanics as me
 
+from . import kernels, paths
 from .parameters import PlatformParameters
+from .specialize import load_generated
 
 __all__ = [
     "SYMBOLS",
@@ -255,7 +257,6 @@ def _module_key() -> str:
     """Key of the generated nonlinear module: the derivation's key and the kernels it is compiled with."""
     import hashlib
 
-    from . import kernels
 
     src = _cache_key().encode() + Path(kernels.__file__).read_bytes()
     return hashlib.sha256(src).hexdigest()[:16]
@@ -269,7 +270,6 @@ def linear_coefficients():
     keyed by the hash of this file and the SymPy version, so a change to the derivation or to
     SymPy re-derives. See :func:`derive_linear` for the returned fields.
     """
-    from . import paths
 
     f = paths.CACHE / f"linear-{_cache_key()}.txt"
     if f.exists():
@@ -509,7 +509,6 @@ def _nonlinear_source() -> str:
     outs = [f"phi[{i}]" for i in range(3)] + [f"J[{i}, {j}]" for i in range(3) for j in range(6)]
     src += body(list(Phi) + list(J), outs)
     # the kernels' own sources, compiled here against these equations: one closed-loop body
-    from . import kernels
 
     for fn in (kernels.nonlinear_rhs, kernels.nonlinear_plant):
         src += ["", ""] + inspect.getsource(fn.py_func).rstrip().splitlines()
@@ -522,7 +521,6 @@ def _nonlinear_source() -> str:
 
 @functools.lru_cache(maxsize=None)
 def _nonlinear_module():
-    from .specialize import load_generated
 
     return load_generated(f"nonlinear_{_module_key()}", _nonlinear_source)
 

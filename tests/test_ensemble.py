@@ -18,7 +18,7 @@ def _reference(mdl, x0, wind, window, tol=1e-2, **kw):
                                                           ("euler", "second", False)])
 def test_every_run_equals_simulate_then_observer_report(scheme, feedback, compensate):
     T, dt, window = 6.0, 1e-3, (3.0, 6.0)
-    x0 = ensemble.ball_samples(0.9, 5, seed=3)
+    x0 = ensemble.sample_ball(0.9, 5, seed=3)
     winds = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(5) + 10)
     res = ensemble.simulate_ensemble(PAPER, x0, T=T, dt=dt, scheme=scheme, feedback=feedback, compensate=compensate,
                                      wind=winds, window=window)
@@ -51,7 +51,7 @@ def derived_gains():
 
 def test_a_lane_is_bit_identical_to_a_single_run_and_blocks_are_padded(derived_gains):
     n = kernels.LANES + 3  # two blocks, the second padded
-    x0 = ensemble.ball_samples(0.5, n, seed=0)
+    x0 = ensemble.sample_ball(0.5, n, seed=0)
     res = ensemble.simulate_ensemble(DERIVED, x0, T=2.0, dt=1e-3, K=derived_gains, workers=2)
     for i in (0, kernels.LANES - 1, kernels.LANES, n - 1):
         tr = simulation.simulate(DERIVED, T=2.0, dt=1e-3, x0=x0[i], K=derived_gains)
@@ -83,7 +83,7 @@ def test_diverging_runs_are_flagged_with_their_time_and_do_not_stop_the_others()
 
 
 def test_records_when_asked_equal_the_trajectory():
-    x0 = ensemble.ball_samples(0.5, 3, seed=2)
+    x0 = ensemble.sample_ball(0.5, 3, seed=2)
     res = ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3, record_every=10)
     tr = simulation.simulate(PAPER, T=1.0, dt=1e-3, x0=x0[2], record_every=10)
     np.testing.assert_array_equal(res.records["t"], tr.t)
@@ -120,7 +120,7 @@ def test_bad_input_is_refused_before_work(kw, error, match):
 
 def test_dask_cluster_runs_the_ensemble_in_chunks():
     distributed = pytest.importorskip("distributed")
-    x0 = ensemble.ball_samples(0.5, kernels.LANES + 5, seed=4)
+    x0 = ensemble.sample_ball(0.5, kernels.LANES + 5, seed=4)
     local = ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3, workers=1)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
             distributed.Client(cl) as client:

@@ -4,7 +4,7 @@ import concurrent.futures as cf
 import numpy as np
 import pytest
 
-from stewart import studies
+from stewart import ensemble, studies
 from stewart.sweep import grid, sweep
 
 
@@ -57,7 +57,7 @@ def test_wind_in_V_respects_both_bounds():
 
 
 def test_sample_ball_is_uniform_in_the_ball():
-    x = studies.sample_ball(2.0, 40000, seed=1)
+    x = ensemble.sample_ball(2.0, 40000, seed=1)
     r = np.linalg.norm(x, axis=1)
     assert r.max() <= 2.0
     # uniform in a 6-ball: P(|x| <= s mu) = s^6
