@@ -6,7 +6,6 @@ J(K) = max_{|x0| <= mu} int_0^inf x'Gx dt = mu^2 nu_max(P), with A1' P + P A1 = 
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -360,7 +359,7 @@ def _objective(model, E, G, k0):
     return f
 
 
-def optimize_gains(model: LinearModel, structure: str, *legacy, k0: float = 0.0, seed: int = 0,
+def optimize_gains(model: LinearModel, structure: str, *, k0: float = 0.0, seed: int = 0,
                    mu: float = 1.0, G=None, n_starts: int = 12, scale: float = 5.0) -> OptimizationResult:
     """Minimize mu^2 nu_max (eq. (29)) over a gain structure, from several starts.
 
@@ -394,13 +393,6 @@ def optimize_gains(model: LinearModel, structure: str, *legacy, k0: float = 0.0,
     there). Nothing here certifies a global optimum of this non-convex, nonsmooth problem; the
     spread over starts is reported so a user can judge.
     """
-    if legacy:  # the old positional (k0, seed)
-        if len(legacy) > 2:
-            raise TypeError(f"optimize_gains takes at most 2 positional (k0, seed) after structure, got {len(legacy)}")
-        warnings.warn("optimize_gains(model, structure, k0, seed) is deprecated: pass k0= and seed= by keyword, "
-                      "as nu_max takes k0", DeprecationWarning, stacklevel=2)
-        k0 = legacy[0]
-        seed = legacy[1] if len(legacy) > 1 else seed
     k0 = check.nonnegative("k0", k0)
     mu = check.positive("mu", mu)
     seed = check.integer("seed", seed, minimum=0)

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _deprecate
 from . import _validate as check
 from . import kernels
 
@@ -388,5 +387,3 @@ def theorem1_min_L(f_plus: float, p: float = 1e-9, a2: float = SECTION_VI["a2"],
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
     return hi
 
-
-__getattr__ = _deprecate.renamed(__name__, {"SCHEMES": ("DIFFERENTIATOR_SCHEMES", DIFFERENTIATOR_SCHEMES, "the closed loop's are stewart.simulation.LOOP_SCHEMES")})

@@ -547,7 +547,7 @@ def nonlinear_validity(points):
 
 
 @_styled
-def margin_slices(slices, titles, radii, points=None, clip=3.0):
+def margin_slices(slices, titles, radii, points=None, clip=3.0, mu=None):
     """Stabilization margins on planes of initial conditions, side by side (stewart.falsify.Slice).
 
     Each panel: the margin in colour (clipped to [-1, ``clip``]: below 0 the run diverges by 2T),
@@ -564,6 +564,8 @@ def margin_slices(slices, titles, radii, points=None, clip=3.0):
         Points on the planes, labelled.
     clip : float
         Upper end of the colour scale.
+    mu : float, optional
+        The ball's radius, drawn dashed (the plane cuts the ball in a disc of that radius).
     """
     fig, axes = plt.subplots(1, len(slices), figsize=(4.4 * len(slices) + 0.8, 3.9), constrained_layout=True,
                              squeeze=False)
@@ -575,6 +577,9 @@ def margin_slices(slices, titles, radii, points=None, clip=3.0):
         for k, (label, x) in enumerate((points or {}).items()):
             x = np.asarray(x, dtype=float)
             ax.plot(x @ sl.d1, x @ sl.d2, "*", ms=10, color="k", mfc="w", label=label)
+        if mu is not None:
+            t = np.linspace(0.0, 2.0 * np.pi, 200)
+            ax.plot(mu * np.cos(t), mu * np.sin(t), "--", color="k", lw=0.8, label=f"|x0| = {mu:g}")
         if np.isfinite(r):
             ax.plot([r], [0.0], "P", ms=9, color="C3", mec="k", label=f"failure radius {r:.4f}")
         ax.set_aspect("equal")
@@ -587,7 +592,7 @@ def margin_slices(slices, titles, radii, points=None, clip=3.0):
 
 
 @_styled
-def wind_rate_bound(omegas, margins_by_omega, w0):
+def wind_rate_bound(omegas, margins_by_omega, w0, assumption=None):
     """The worst identification margin over V against the winds' largest frequency.
 
     Parameters
@@ -598,6 +603,8 @@ def wind_rate_bound(omegas, margins_by_omega, w0):
         The worst margin each search found (< 0: a counterexample).
     w0 : float
         V's bound on |w|; a wind of frequencies up to omega_max has |dw/dtau| <= w0 omega_max.
+    assumption : float, optional
+        The rate the observer's assumption |dg/dtau| <= L allows, drawn as a vertical line.
     """
     om = np.asarray(omegas, dtype=float)
     m = np.asarray(margins_by_omega, dtype=float)
@@ -605,6 +612,8 @@ def wind_rate_bound(omegas, margins_by_omega, w0):
     ax.plot(w0 * om, m, "o-", color="C0", label="worst margin found in V")
     ax.plot(w0 * om[m < 0], m[m < 0], "x", ms=8, color="C3", label="counterexample")
     ax.axhline(0.0, color="k", lw=0.8)
+    if assumption is not None:
+        ax.axvline(assumption, color="C2", ls=":", label=f"|dg2/dtau| <= L needs |dw_y/dtau| <= {assumption:.2f}")
     ax.set_xlabel("bound on |dw/dtau| of the searched winds (w0 x omega_max)")
     ax.set_ylabel("identification margin log10(1e-2 / error)")
     ax.legend(fontsize=7)

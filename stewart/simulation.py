@@ -13,14 +13,12 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from . import _deprecate
 from . import _validate as check
 from . import kernels
 from .control import paper_gains
@@ -142,14 +140,6 @@ class Trajectory:
     def sample_dt(self) -> float:
         """Spacing of the recorded samples: the step dt times ``record_every`` (normalized time)."""
         return float(self.settings["dt"]) * int(self.settings["record_every"])
-
-    @property
-    def dt(self) -> float:
-        """Deprecated alias of :attr:`sample_dt` (it was never the step; use ``settings["dt"]``)."""
-        warnings.warn("Trajectory.dt is the spacing of the records, not the step: use Trajectory.sample_dt "
-                      "(or settings['dt'] for the step); the alias goes in the next release",
-                      DeprecationWarning, stacklevel=2)
-        return self.sample_dt
 
 
 def _interleave(triplets):
@@ -678,10 +668,8 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
     """
     from .symbolic import compiled_nonlinear  # SymPy: imported only for the nonlinear plant
 
-    if isinstance(model, PlatformParameters):  # the old first argument
-        warnings.warn("simulate_nonlinear(params, ...) is deprecated: pass params=... (the first argument is "
-                      "the model, as in simulate)", DeprecationWarning, stacklevel=2)
-        model, params = None, model
+    if model is not None and not isinstance(model, LinearModel):
+        raise TypeError(f"model must be a LinearModel (the plant's parameters go in params=), got {type(model).__name__}")
     if params is not None and not isinstance(params, PlatformParameters):
         raise TypeError(f"params must be a PlatformParameters, got {type(params).__name__}")
     params = params or (model.params if model is not None and model.params is not None else PlatformParameters.paper())
@@ -695,5 +683,3 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
     inp.run(plant.run, spec, plant.p)
     return _trajectory(spec, inp, f"nonlinear plant, observers on {model.name}", params)
 
-
-__getattr__ = _deprecate.renamed(__name__, {"SCHEMES": ("LOOP_SCHEMES", LOOP_SCHEMES, "the observers' differentiator schemes are stewart.observers.DIFFERENTIATOR_SCHEMES")})

@@ -7,7 +7,6 @@ Each study point is a plain function of its parameters returning a dataclass of 
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -23,7 +22,7 @@ from .simulation import X0_PAPER, SimulationDiverged, simulate, simulate_nonline
 
 __all__ = ["ERRORS", "LABELS", "THEORY", "Errors", "Chattering", "ErrorPoint", "error_point", "fit_slopes",
            "GainScaleRow", "gain_scale_rows", "MonteCarloSummary", "monte_carlo", "NonlinearPoint",
-           "nonlinear_point", "AxisPoint", "alpha_axis_scan", "bounded_noise", "wind_in_V", "wind_potential", "monte_carlo_point",
+           "nonlinear_point", "AxisPoint", "alpha_axis_scan", "wind_in_V", "wind_potential", "monte_carlo_point",
            "explore_run"]
 
 
@@ -240,21 +239,6 @@ def gain_scale_rows(points, p: float = 0.1) -> list[GainScaleRow]:
                                  identification_error_third=pt.errors.identification_third,
                                  theorem1_channels=int(holds), gdot_within_L=bool(pt.max_gdot <= pt.L)))
     return rows
-
-
-def bounded_noise(n: int, eps: float, seed: int = 0) -> np.ndarray:
-    """Deprecated: ``UniformNoise(eps, seed).samples(n)`` (the engine draws it in the loop).
-
-    Parameters
-    ----------
-    n : int
-    eps : float
-    seed : int
-    """
-    warnings.warn("studies.bounded_noise is deprecated: pass noise=disturbances.UniformNoise(eps, seed) to "
-                  "simulate (drawn in the loop, no array); the alias goes in the next release",
-                  DeprecationWarning, stacklevel=2)
-    return UniformNoise(eps, seed).samples(n)
 
 
 @dataclass(frozen=True)

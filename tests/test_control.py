@@ -137,10 +137,8 @@ def test_bad_types_and_the_old_positional_k0():
         c.cost(P31, KP, mu="1")
     with pytest.raises(TypeError, match="seed must be an integer, got float"):
         c.optimize_gains(P31, "printed", seed=0.5)
-    with pytest.warns(DeprecationWarning, match="by keyword"):
-        old = c.optimize_gains(P31, "printed", 0.0, 0, n_starts=2)
-    new = c.optimize_gains(P31, "printed", k0=0.0, seed=0, n_starts=2)
-    assert old.nu_max == new.nu_max
+    with pytest.raises(TypeError, match="positional"):  # k0 and seed by keyword only, as nu_max takes k0
+        c.optimize_gains(P31, "printed", 0.0, 0, n_starts=2)
 
 
 def test_named_results_still_unpack():

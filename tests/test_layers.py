@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "stewart"
 
 #: Bottom to top. A module may import only from layers below its own.
 LAYERS = [
-    {"_validate", "_deprecate", "paths", "kernels", "sweep", "records"},
+    {"_validate", "paths", "kernels", "sweep", "records"},
     {"parameters", "specialize"},
     {"symbolic"},
     {"model", "disturbances", "observers"},

@@ -58,8 +58,6 @@ def test_nonlinear_needs_gains_and_reports_divergence(K):
         sim.simulate_nonlinear(params=P, T=20.0, dt=1e-4, K=K, x0=2.0 * np.asarray(sim.X0_PAPER))
 
 
-def test_old_positional_params_still_work_with_a_deprecation_warning(K):
-    with pytest.warns(DeprecationWarning, match="params="):
-        old = sim.simulate_nonlinear(P, T=0.5, dt=1e-3, K=K)
-    new = sim.simulate_nonlinear(params=P, T=0.5, dt=1e-3, K=K)
-    np.testing.assert_array_equal(old.x, new.x)
+def test_parameters_as_the_first_argument_are_refused_by_name(K):
+    with pytest.raises(TypeError, match=r"model must be a LinearModel \(the plant's parameters go in params=\)"):
+        sim.simulate_nonlinear(P, T=0.5, dt=1e-3, K=K)

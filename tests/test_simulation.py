@@ -79,8 +79,7 @@ def test_record_every_subsamples_exactly_and_deterministic():
     np.testing.assert_array_equal(sub.z_third, full.z_third[::7])
     np.testing.assert_array_equal(sub.x, again.x)
     assert sub.sample_dt == pytest.approx(7e-3)
-    with pytest.warns(DeprecationWarning, match="sample_dt"):
-        assert sub.dt == sub.sample_dt
+    assert not hasattr(sub, "dt")  # the old alias of sample_dt (it never was the step) is gone
 
 
 def test_observers_converge_and_identify_in_closed_loop():
@@ -223,15 +222,12 @@ def test_noise_enters_the_measurement_only():
         sim.simulate(PAPER, T=2.0, dt=1e-3, noise=np.zeros((5, 3)))
 
 
-@pytest.mark.parametrize("module, new", [("observers", "DIFFERENTIATOR_SCHEMES"), ("simulation", "LOOP_SCHEMES")])
-def test_schemes_is_a_deprecated_alias(module, new):
+@pytest.mark.parametrize("module", ["observers", "simulation"])
+def test_the_old_schemes_name_is_gone(module):
     import importlib
 
-    mod = importlib.import_module(f"stewart.{module}")
-    with pytest.warns(DeprecationWarning, match=f"SCHEMES is renamed {new}"):
-        assert mod.SCHEMES == getattr(mod, new)
-    with pytest.raises(AttributeError, match="no attribute 'NOSUCH'"):
-        mod.NOSUCH
+    with pytest.raises(AttributeError, match="no attribute 'SCHEMES'"):
+        importlib.import_module(f"stewart.{module}").SCHEMES
 
 
 def test_the_divergence_test_on_bits_is_the_test_on_magnitudes():

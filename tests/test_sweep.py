@@ -91,11 +91,3 @@ def test_engine_draws_the_noise_it_documents():
     a = simulation.simulate(model.paper_model(), T=2.0, dt=1e-3, noise=noise)
     b = simulation.simulate(model.paper_model(), T=2.0, dt=1e-3, noise=noise.samples(2001))
     np.testing.assert_array_equal(a.xhat_third, b.xhat_third)
-
-
-def test_bounded_noise_is_a_deprecated_alias():
-    from stewart.disturbances import UniformNoise
-
-    with pytest.warns(DeprecationWarning, match="UniformNoise"):
-        n = studies.bounded_noise(100, 1e-3, seed=4)
-    np.testing.assert_array_equal(n, UniformNoise(1e-3, seed=4).samples(100))
