@@ -29,8 +29,7 @@ from .parameters import PlatformParameters
 from .specialize import one_lane
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
-           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "CHUNK", "RECORD_BYTES", "memory_budget",
-           "SPECIALIZE_MIN_STEPS", "one_run_kernel", "one_lane_kernel"]
+           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "RECORD_BYTES", "memory_budget"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
@@ -398,16 +397,16 @@ class RunSpec:
 #: (:mod:`stewart.specialize`: the same numbers to the last bit, about a fifth faster); shorter ones
 #: the generic loop, since a structure met for the first time compiles for about 7 s (once per
 #: machine: the compiled module is cached), which a run of under 100,000 steps (~10 ms) never repays.
-SPECIALIZE_MIN_STEPS = 100_000
+_SPECIALIZE_MIN_STEPS = 100_000
 
 
-def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
+def _one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     """The compiled loop :func:`simulate` calls for ``spec``: specialized to its inputs when the run is long.
 
     Parameters
     ----------
     spec : RunSpec
-        The run (its number of steps decides, see :data:`SPECIALIZE_MIN_STEPS`).
+        The run (its number of steps decides, see :data:`_SPECIALIZE_MIN_STEPS`).
     inputs : KernelInputs
         Its kernel inputs (:meth:`RunSpec.kernel_inputs`): their maps' structure and their wind's
         number of modes make the specialized loop.
@@ -417,10 +416,10 @@ def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     callable
         :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of those inputs.
     """
-    return one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS else kernels.run_linear
+    return _one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= _SPECIALIZE_MIN_STEPS else kernels.run_linear
 
 
-def one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
+def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
     """The one-lane loop written for this run: its maps' structure, wind modes and switches.
 
     Parameters
@@ -635,7 +634,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
                          gains_second=gains_second, gains_third=gains_third, noise=noise,
                          memory_budget_bytes=memory_budget_bytes)
     inp = spec.kernel_inputs()
-    inp.run(one_run_kernel(spec, inp), spec)
+    inp.run(_one_run_kernel(spec, inp), spec)
     return _trajectory(spec, inp, model.name, model.params)
 
 

@@ -33,7 +33,7 @@ def _both(spec, metrics=False, switches=True):
         if not one:
             kern = kernels.run_linear
         elif switches:
-            kern = simulation.one_lane_kernel(spec, inp)
+            kern = simulation._one_lane_kernel(spec, inp)
         else:
             kern = specialize.one_lane(inp.maps, inp.wind.modes_per_axis)
         inp.run(kern, spec)
@@ -129,10 +129,10 @@ def test_a_different_zero_pattern_is_a_different_module_and_values_are_not_baked
 def test_simulate_takes_the_specialized_loop_only_for_long_runs():
     short = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-4)
     long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
-    assert short.nsteps + 1 < simulation.SPECIALIZE_MIN_STEPS <= long.nsteps + 1
-    assert simulation.one_run_kernel(short, short.kernel_inputs()) is kernels.run_linear
+    assert short.nsteps + 1 < simulation._SPECIALIZE_MIN_STEPS <= long.nsteps + 1
+    assert simulation._one_run_kernel(short, short.kernel_inputs()) is kernels.run_linear
     inp = long.kernel_inputs()
-    assert simulation.one_run_kernel(long, inp) is simulation.one_lane_kernel(long, inp) is specialize.one_lane(
+    assert simulation._one_run_kernel(long, inp) is simulation._one_lane_kernel(long, inp) is specialize.one_lane(
         long.maps(), 1, implicit=False, recording=True, tracking=False, sampled_wind=False, sampled_noise=False,
         uniform=False)
 
