@@ -195,3 +195,20 @@ def test_perturbation_rate_of_a_single_sine_is_its_amplitude_times_its_frequency
     assert rate["wdot"][0] == 0.0 and rate["wdot"][1] == pytest.approx(0.3 * 2.5, rel=1e-3)
     # from x0 = 0 the state stays small: dg2/dtau is the w_y term's, Gw[3, 1] dw_y/dtau, to a few per cent
     assert rate["gdot"][1] == pytest.approx(abs(paper_model().Gw[3, 1]) * 0.75, rel=0.05)
+
+
+def test_a_search_cut_short_keeps_its_best_so_far(monkeypatch):
+    real, calls = falsify.simulate_ensemble, []
+
+    def ctrl_c_on_the_third_population(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+    monkeypatch.setattr(falsify, "simulate_ensemble", ctrl_c_on_the_third_population)
+    s = falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=96, popsize=2, seed=3)
+    assert s.interrupted and s.runs == 2 * 12 and len(s.history) == 2
+    assert s.margin == min(s.history) and np.linalg.norm(s.x0) <= 1.2 + 1e-12
+    monkeypatch.setattr(falsify, "simulate_ensemble", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    with pytest.raises(KeyboardInterrupt, match="before its first population"):
+        falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=96, popsize=2)
