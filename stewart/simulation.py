@@ -414,8 +414,11 @@ def _one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     Returns
     -------
     callable
-        :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of those inputs.
+        :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of those inputs;
+        always the former when the environment sets ``STEWART_SPECIALIZE=0``.
     """
+    if os.environ.get("STEWART_SPECIALIZE", "1") == "0":  # the generic loop only: the specializer out of the way
+        return kernels.run_linear
     return _one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= _SPECIALIZE_MIN_STEPS else kernels.run_linear
 
 

@@ -46,7 +46,20 @@ from pathlib import Path
 from . import _validate as check
 from . import kernels, paths
 
-__all__ = ["one_lane_source", "one_lane", "load_generated", "SWITCHES", "REGISTERS"]
+__all__ = ["one_lane_source", "one_lane", "load_generated", "SWITCHES", "REGISTERS", "SpecializationRefused"]
+
+
+class SpecializationRefused(ValueError):
+    """``closed_loop`` is written in a way the specializer cannot prove it rewrites faithfully.
+
+    The message names the rule and what broke it. Nothing is generated: a run that needs the
+    one-lane loop fails with this error, never with other numbers; ``STEWART_SPECIALIZE=0`` runs
+    the generic loop instead.
+    """
+
+    def __init__(self, rule: str, detail: str):
+        super().__init__(f"specialize refuses closed_loop ({rule}): {detail}")
+        self.rule = rule
 
 #: Arguments of the generated function: :func:`~stewart.kernels.closed_loop`'s, without ``lanes``.
 ARGS = ("V", "k_start", "k_stop", "cfg", "maps", "wind", "noise", "rec", "met", "status", "wk", "pdata")
@@ -140,6 +153,7 @@ def _constant_locals(fn, constants) -> set:
     locals (``pos = 2 * j``, ``xh = ROW_XS if o == 0 else ROW_XT``).
     """
     known = set(constants) | {"lanes"}
+    _refuse_shadowing(fn, _constants())
     for n in ast.walk(fn):
         if isinstance(n, ast.For) and isinstance(n.iter, (ast.Call, ast.Tuple)):
             free = {m.id for m in ast.walk(n.iter) if isinstance(m, ast.Name)} - {"range"}
@@ -159,8 +173,52 @@ def _constant_locals(fn, constants) -> set:
             not any(isinstance(m, (ast.Call, ast.Subscript, ast.Attribute)) for m in ast.walk(v))
             and {m.id for m in ast.walk(v) if isinstance(m, ast.Name)} <= known | pure for v in values)}
         if not new:
+            _refuse_conditional(fn, pure, known)
             return pure
         pure |= new
+
+
+def _refuse_shadowing(fn, constants) -> None:
+    """A local named like an integer constant of kernels.py would be replaced by the constant."""
+    for n in ast.walk(fn):
+        if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store) and n.id in constants:
+            raise SpecializationRefused("local shadows a module constant",
+                                        f"line {n.lineno} assigns {n.id}, which is kernels.{n.id} = {constants[n.id]}; "
+                                        "every load of it would become that literal: rename the local")
+
+
+def _refuse_conditional(fn, pure, known) -> None:
+    """A constant local assigned more than once, once under a run-time condition.
+
+    Propagation carries a local's value from its assignment to the loads that follow in the same
+    copy of the unrolled body; an assignment under an ``if``, a ``while`` or a loop over a run-time
+    range (between it and the nearest loop over a constant range) may or may not have run, so the
+    value after it is not a constant. One such assignment alone is harmless (there is one value).
+    """
+    sites: dict[str, list] = {}
+
+    def constant_for(node):
+        if not isinstance(node, ast.For):
+            return False
+        free = {m.id for m in ast.walk(node.iter) if isinstance(m, ast.Name)} - {"range"}
+        return isinstance(node.iter, (ast.Call, ast.Tuple)) and free <= known
+
+    def walk(node, conditional):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.Assign) and len(child.targets) == 1 and isinstance(child.targets[0], ast.Name) \
+                    and child.targets[0].id in pure:
+                sites.setdefault(child.targets[0].id, []).append((child.lineno, conditional))
+            if constant_for(child):
+                walk(child, False)
+            else:
+                walk(child, conditional or isinstance(child, (ast.If, ast.While, ast.For)))
+    walk(fn, False)
+    for name, where in sites.items():
+        if len(where) > 1 and any(c for _, c in where):
+            lines = ", ".join(str(line) for line, _ in where)
+            raise SpecializationRefused("constant local reassigned under a condition",
+                                        f"{name} is assigned at lines {lines} (of closed_loop's source), one of them "
+                                        "under a run-time if, while or loop: its value there on is not a constant")
 
 
 #: Arrays whose elements become locals wherever their index is a constant: the loop's state and
@@ -178,6 +236,19 @@ class _Specializer(ast.NodeTransformer):
         self.stored: set[str] = set()
         self.vals: set[int] = set()
         self.propagate: set[str] = set()
+        self.in_step_loop = False
+
+    def visit_Call(self, node):
+        if self.in_step_loop:
+            for a in [*node.args, *(k.value for k in node.keywords)]:
+                if isinstance(a, ast.Name) and a.id in REGISTERS:
+                    raise SpecializationRefused(
+                        f"{a.id} reaches a call inside the step loop",
+                        f"line {node.lineno}: {ast.unparse(node)}; the one-lane loop holds {a.id}'s elements in "
+                        "locals and writes them back only after the loop, so the call would read stale memory: "
+                        "inline it, or pass it the elements it needs")
+        self.generic_visit(node)
+        return node
 
     # --- expressions: substitute, fold, and turn V[row] into a local
     def visit_Name(self, node):
@@ -203,7 +274,8 @@ class _Specializer(ast.NodeTransformer):
         if isinstance(node.value, ast.Name) and node.value.id in REGISTERS:
             name = node.value.id
             if not (isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int)):
-                raise ValueError(f"{name} indexed by {ast.unparse(node.slice)!r}, not a constant: cannot specialize")
+                raise SpecializationRefused("index not a constant",
+                                            f"{name} indexed by {ast.unparse(node.slice)!r} (line {node.lineno})")
             self.used[name].add(node.slice.value)
             if isinstance(node.ctx, ast.Store):
                 self.stored.add(name)
@@ -237,9 +309,9 @@ class _Specializer(ast.NodeTransformer):
         # failed = plant(...): the linear plant does nothing and never fails
         if isinstance(node.value, ast.Call) and isinstance(node.value.func, ast.Name) and node.value.func.id == "plant":
             if kernels.plant is not kernels.linear_plant:
-                raise ValueError("only the linear plant's loop is specialized")
+                raise SpecializationRefused("linear plant only", "only the linear plant's loop is specialized")
             if not isinstance(target, ast.Name):
-                raise ValueError(f"{ast.unparse(node)}: the plant's result must be one name")
+                raise SpecializationRefused("plant call form", f"{ast.unparse(node)}: the plant's result must be one name")
             self.env[target.id] = 0
             return None
         # a fixed local's assignment becomes a check that the run is the one this loop was written for
@@ -273,11 +345,15 @@ class _Specializer(ast.NodeTransformer):
         return node
 
     def _triplets(self, call):
+        if call.keywords or len(call.args) != 10:
+            raise SpecializationRefused("apply_maps called in another form",
+                                        f"line {call.lineno}: {ast.unparse(call)}; the specializer reads its bounds and "
+                                        "'scaled' as the 6th to 8th of its 10 positional arguments")
         lo, hi, scaled = (self.visit(a) for a in call.args[5:8])
         index = [a.slice.value if isinstance(a, ast.Subscript) and isinstance(a.slice, ast.Constant) else None
                  for a in (lo, hi)]
         if None in index or not isinstance(scaled, ast.Constant):
-            raise ValueError(f"apply_maps({ast.unparse(call)}): bounds not of the form bnd[constant]")
+            raise SpecializationRefused("apply_maps bounds", f"{ast.unparse(call)}: bounds not of the form bnd[constant]")
         out = []
         for n in range(self.bounds[index[0]], self.bounds[index[1]]):
             d, s, c = int(self.dst[n]), int(self.src[n]), int(self.scale[n])
@@ -300,6 +376,12 @@ class _Specializer(ast.NodeTransformer):
         return node
 
     def visit_For(self, node):
+        if getattr(node.target, "id", None) == "k" and not self.in_step_loop:
+            self.in_step_loop = True
+            try:
+                return self.visit_For(node)
+            finally:
+                self.in_step_loop = False
         node.iter = self.visit(node.iter)
         values = self._values(node.iter)
         if values is None:
@@ -307,7 +389,8 @@ class _Specializer(ast.NodeTransformer):
             return node
         if _jumps_out(node.body):
             if len(values) != 1:
-                raise ValueError(f"for {ast.unparse(node.target)}: a loop that breaks is unrolled only for one pass")
+                raise SpecializationRefused("unrolled loop that breaks",
+                                            f"for {ast.unparse(node.target)}: a loop that breaks is unrolled only for one pass")
             body = self._bound(node.target, values[0], node.body)
             return ast.For(target=ast.Name("_", ast.Store()), iter=ast.parse("range(1)").body[0].value,
                            body=body or [ast.Pass()], orelse=[])
@@ -344,7 +427,20 @@ def _loop_tree():
 SWITCHES = ("implicit", "recording", "tracking", "sampled_wind", "sampled_noise", "uniform")
 
 
-def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches: dict | None = None) -> str:
+def _refuse_layout(fn) -> None:
+    """The conventions the rewrite rests on: a docstring first, one step loop ``for k in ...``."""
+    first = fn.body[0] if fn.body else None
+    if not (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str)):
+        raise SpecializationRefused("docstring first", "closed_loop's first statement must be its docstring "
+                                    f"(found {ast.unparse(first) if first is not None else 'nothing'!r}), which the rewrite drops")
+    loops = [s for s in fn.body if isinstance(s, ast.For) and getattr(s.target, "id", "") == "k"]
+    if len(loops) != 1:
+        raise SpecializationRefused("one step loop over k", f"closed_loop must hold exactly one top-level `for k in ...` "
+                                    f"(found {len(loops)}): the step loop is found by its variable k")
+
+
+def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches: dict | None = None, *,
+                    loop_source: str | None = None) -> str:
     """Python source of the one-lane closed loop for the structure of ``maps`` (see the module).
 
     Parameters
@@ -358,12 +454,22 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
         Values of some of :data:`SWITCHES` (``closed_loop``'s locals of those names: the implicit
         scheme, records, metrics, a sampled wind, sampled or uniform noise); their branches are
         decided in the source, and the loop refuses, naming the switch, a run that differs.
+    loop_source : str, optional
+        Another source of the loop (an edited ``closed_loop``, for the tests of the refusals).
 
     Returns
     -------
     str
         A module defining ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk,
         pdata)``, which does what :func:`stewart.kernels.run_linear` does for such a run.
+
+    Raises
+    ------
+    SpecializationRefused
+        The loop breaks a rule the rewrite rests on (named in the message): V or another register
+        array passed to a call inside the step loop, a local named like a constant of kernels.py,
+        a constant local reassigned under a condition, a non-constant index, ``apply_maps`` in
+        another form, no docstring first, no single step loop ``for k in ...``.
     """
     modes_per_axis = check.integer("modes_per_axis", modes_per_axis, minimum=0)
     switches = dict(switches or {})
@@ -371,7 +477,8 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     if unknown:
         raise ValueError(f"switches: {sorted(unknown)} are not among {SWITCHES}")
     switches = {k: check.boolean(f"switches[{k!r}]", v) for k, v in switches.items()}
-    fn = copy.deepcopy(_loop_tree())
+    fn = copy.deepcopy(_loop_tree() if loop_source is None else ast.parse(textwrap.dedent(loop_source)).body[0])
+    _refuse_layout(fn)
     fixed = {"lanes": 1, "nm": modes_per_axis, **switches}
     sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds), fixed)
     sp.propagate = _constant_locals(fn, sp.env)
@@ -380,7 +487,7 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
                                 "(generated by stewart.specialize)."))
     loop = next(i for i, s in enumerate(body) if isinstance(s, ast.For) and getattr(s.target, "id", "") == "k")
     if not isinstance(body[-1], ast.Return) or any(isinstance(n, ast.Return) for s in body[:-1] for n in ast.walk(s)):
-        raise ValueError("closed_loop must end in its only return")
+        raise SpecializationRefused("one return, last", "closed_loop must end in its only return")
     stmt = lambda text: ast.parse(text).body[0]  # noqa: E731
     # V is an argument: read at entry; the wind's arrays and the values are unpacked before the loop
     # scratch rows are neither read nor written back: a value kept for the write-back would stay
@@ -394,7 +501,7 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     # written back as the step loop ends: what follows it (the one run's divergence) takes V whole
     after = body[loop + 1:-1]
     if any(isinstance(n, ast.Name) and n.id in sp.local_names() for s in after for n in ast.walk(s)):
-        raise ValueError("closed_loop reads a state row after its step loop: cannot specialize")
+        raise SpecializationRefused("state read after the step loop", "closed_loop reads a state row after its step loop")
     fn.body = [doc] + load_v + body[:loop] + load + [body[loop]] + store + after + body[-1:]
     fn.name = "run"
     fn.args.args = [ast.arg(a) for a in ARGS]

@@ -161,5 +161,87 @@ def test_a_loop_written_for_one_scheme_refuses_the_other():
 def test_a_loop_that_cannot_be_specialized_is_refused_by_name():
     tree = ast.parse("def f(V, i):\n    V[i] = 1.0\n    return 0\n").body[0]
     sp = specialize._Specializer(((), (), (), (0,) * 12), {"lanes": 1})
-    with pytest.raises(ValueError, match="V indexed by 'i', not a constant"):
+    with pytest.raises(specialize.SpecializationRefused, match=r"index not a constant\): V indexed by 'i'"):
         sp.block(tree.body)
+
+
+# --- what the specializer refuses, each by name: edits of closed_loop that would otherwise give
+# other numbers (a, b, c) or a misleading error (d, e)
+import inspect  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+_LOOP = inspect.getsource(kernels.closed_loop.py_func)
+_INJECTION = ("            for j in range(3):\n                for l in range(lanes):\n"
+              "                    V[(ROW_ZEQ + j) * lanes + l] = ks1 * sign(V[(ROW_Y + j) * lanes + l] - "
+              "V[(ROW_XS + 2 * j) * lanes + l])\n")
+_STEP = "    for k in range(k_start, k_stop):\n"
+
+
+def _edited(old, new, count=1):
+    assert _LOOP.count(old) >= 1, old
+    return _LOOP.replace(old, new, count)
+
+
+EDITS = {
+    # (a) the injection moved into a helper that takes V, inside the step loop: it would read stale memory
+    "reaches a call inside the step loop": _edited(_INJECTION, "            injection(V, ks1, lanes)\n"),
+    # (b) a run-time local named like a module-level integer of kernels.py: it would become the constant
+    "local shadows a module constant": _edited(_STEP, "    RESYNC = max(1, (k_stop - k_start) // 64)\n" + _STEP),
+    "local shadows a module constant (NV)": _edited(_STEP, "    NV = 3\n    x = NV + 1\n" + _STEP),
+    # (c) a flag set before the loop and again under a run-time if: propagated as the value it starts with
+    "constant local reassigned under a condition": _edited(_STEP, "    gain_on = 1\n" + _STEP + "        if k == 1000:\n"
+                                                           "            gain_on = 0\n").replace(
+        "= ks1 * sign(", "= gain_on * ks1 * sign("),
+    # (d) the loop variable renamed: the step loop is found by its name
+    "one step loop over k": _LOOP.replace(_STEP, "    for step in range(k_start, k_stop):\n"),
+    # (e) a statement before the docstring: the rewrite drops the first statement
+    "docstring first": _edited('    """Steps k_start', '    lanes = lanes\n    """Steps k_start'),
+    # apply_maps with its bounds by keyword: read as positional arguments
+    "apply_maps called in another form": _edited(
+        "apply_maps(V, dst, src, scl, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], False, lanes, T)",
+        "apply_maps(V, dst, src, scl, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], False, lanes=lanes, T=T)"),
+}
+
+
+@pytest.mark.parametrize("rule", sorted(EDITS))
+def test_an_edit_it_cannot_prove_is_refused_by_name(rule):
+    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    with pytest.raises(specialize.SpecializationRefused, match=rule.split(" (")[0]) as err:
+        specialize.one_lane_source(maps, 1, loop_source=EDITS[rule])
+    assert rule.split(" (")[0] in err.value.rule
+
+
+def test_the_loop_as_written_is_accepted_from_its_own_source():
+    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    assert specialize.one_lane_source(maps, 1, loop_source=_LOOP) == specialize.one_lane_source(maps, 1)
+
+
+SNAPSHOT = Path(__file__).parent / "snapshots" / "one_lane_eq31.py"
+#: simulate()'s switches for Section VI's run on eq. (31) (Euler, every step recorded, no metrics).
+DEFAULT_SWITCHES = dict(implicit=False, recording=True, tracking=False, sampled_wind=False, sampled_noise=False,
+                        uniform=False)
+
+
+def test_the_generated_loop_for_eq31_is_the_reviewed_snapshot():
+    # what runs for simulate(paper_model()), kept for a reviewer; after an intended change of
+    # closed_loop or the specializer, review the diff and write it again with
+    #   python -c "from tests.test_specialize import write_snapshot; write_snapshot()"
+    got = specialize.one_lane_source(simulation.linear_maps(PAPER, control.paper_gains()), 1, DEFAULT_SWITCHES)
+    assert got == SNAPSHOT.read_text(), "the generated one-lane loop changed: review it, then write_snapshot()"
+
+
+def write_snapshot():
+    SNAPSHOT.write_text(specialize.one_lane_source(simulation.linear_maps(PAPER, control.paper_gains()), 1,
+                                                   DEFAULT_SWITCHES))
+
+
+def test_STEWART_SPECIALIZE_0_runs_the_generic_loop_with_the_same_numbers(monkeypatch):
+    spec = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
+    inp = spec.kernel_inputs()
+    assert simulation._one_run_kernel(spec, inp) is not kernels.run_linear
+    fast = simulation.simulate(PAPER, T=10.0, dt=1e-4, record_every=100)
+    monkeypatch.setenv("STEWART_SPECIALIZE", "0")
+    assert simulation._one_run_kernel(spec, inp) is kernels.run_linear
+    slow = simulation.simulate(PAPER, T=10.0, dt=1e-4, record_every=100)
+    np.testing.assert_array_equal(fast.x, slow.x)
+    np.testing.assert_array_equal(fast.z_third, slow.z_third)
