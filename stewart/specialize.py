@@ -55,6 +55,13 @@ class SpecializationRefused(ValueError):
     The message names the rule and what broke it. Nothing is generated: a run that needs the
     one-lane loop fails with this error, never with other numbers; ``STEWART_SPECIALIZE=0`` runs
     the generic loop instead.
+
+    Parameters
+    ----------
+    rule : str
+        The rule broken (kept as ``.rule``).
+    detail : str
+        Where and how.
     """
 
     def __init__(self, rule: str, detail: str):
