@@ -20,7 +20,7 @@ import numpy as np
 
 from . import _validate as check
 from . import kernels
-from .disturbances import SinusoidalWind
+from .disturbances import SinusoidalWind, UniformNoise
 from .model import LinearModel, to_seconds
 from .simulation import RECORD_WIDTHS, RunSpec, initial_state, linear_maps, memory_budget, noise_spec, wind_state
 
@@ -149,13 +149,14 @@ class EnsembleResult:
 _FIELDS = ("x", "u", "g", "w", "xhat_second", "z_second", "zeq_second", "xhat_third", "z_third")
 
 
-def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every):
+def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     """Run one block of <= LANES runs through the lanes kernel; returns its raw outputs."""
     L = kernels.LANES
     n = len(x0s)
     pad = L - n  # the last block is padded with copies of its last run, then dropped
     x0s = list(x0s) + [x0s[-1]] * pad
     winds = list(winds) + [winds[-1]] * pad
+    noises = list(noises) + [noises[-1]] * pad
     Vv = initial_state(x0s)
     M = np.zeros(kernels.NMET * L)
     M[kernels.MET_LAST_BAD * 6 * L:(kernels.MET_LAST_BAD + 1) * 6 * L] = -1.0
@@ -166,7 +167,7 @@ def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every):
     status = np.zeros((3, L), dtype=np.int64)
     kernels.run_linear_lanes(Vv, 0, spec.nsteps + 1, cfg, linear_maps(spec.model, spec.K, feedback=spec.feedback,
                                                                      compensate=spec.compensate, lanes=L),
-                             wind_state(winds, spec.dt), noise_spec([None] * L), rec, met, status, kernels.work(L), 0)
+                             wind_state(winds, spec.dt), noise_spec(noises), rec, met, status, kernels.work(L), 0)
     keep = slice(0, n)
     out = {"V": Vv.reshape(kernels.NV, L)[:, keep].copy(), "M": M.reshape(kernels.NMET, L)[:, keep].copy(),
            "status": status[:, keep].copy()}
@@ -176,10 +177,11 @@ def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every):
     return out
 
 
-def _chunk(spec: RunSpec, x0s, winds, tol, klo, khi, every):
+def _chunk(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     """Blocks of one chunk of runs, in order (a task of an executor: module-level, picklable)."""
     L = kernels.LANES
-    return [_block(spec, x0s[i:i + L], winds[i:i + L], tol, klo, khi, every) for i in range(0, len(x0s), L)]
+    return [_block(spec, x0s[i:i + L], winds[i:i + L], tol, klo, khi, every, noises[i:i + L])
+            for i in range(0, len(x0s), L)]
 
 
 def _window_steps(window, dt, nsteps):
@@ -198,7 +200,8 @@ def _window_steps(window, dt, nsteps):
 
 def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compensate=True, scheme="euler", K=None,
                       wind=None, tol=1e-2, window=None, workers=None, record_every=None, feedback="third",
-                      executor=None, chunk_runs=None) -> EnsembleResult:
+                      executor=None, chunk_runs=None, tau=None, gains_second=None, gains_third=None,
+                      noise=None) -> EnsembleResult:
     """N closed loops of :func:`~stewart.simulation.simulate` at once, with their metrics.
 
     Parameters
@@ -206,11 +209,14 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     model : LinearModel
     x0 : array_like, shape (N, 6)
         One initial state per run.
-    T, dt, L, compensate, scheme, K, feedback
+    T, dt, L, compensate, scheme, K, feedback, tau, gains_second, gains_third
         As in :func:`~stewart.simulation.simulate`, shared by every run.
     wind : None, SinusoidalWind, sequence of N SinusoidalWind, or WindInV
         None: Section VI's wind in every run; one wind for all; one per run; or per-run winds in
         the set V drawn from seeds (:class:`WindInV`). Every wind is evaluated in the loop.
+    noise : None, UniformNoise or sequence of N UniformNoise
+        Measurement noise, drawn in the loop from its seed: the same for every run, or one per run.
+        (A sampled noise, a callable or an array, is one run's: :func:`~stewart.simulation.simulate`.)
     tol : float
         Velocity-error tolerance of the convergence times.
     window : (float, float), optional
@@ -250,7 +256,9 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
         raise ValueError("x0 must hold at least one run, got shape (0, 6)")
     # the shared settings, checked as simulate() checks them (the ensemble's memory is checked below)
     spec = RunSpec.build(model, T=T, dt=dt, x0=x0[0], L=L, compensate=compensate, scheme=scheme, K=K,
-                         feedback=feedback, memory_budget_bytes=1 << 62)
+                         feedback=feedback, tau=tau, gains_second=gains_second, gains_third=gains_third,
+                         memory_budget_bytes=1 << 62)
+    noises = _noises(noise, N)
     tol = check.positive("tol", tol)
     window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window, within=(0.0, spec.T))
     klo, khi = _window_steps(window, spec.dt, spec.nsteps)
@@ -265,8 +273,8 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     else:
         chunk = math.ceil(check.integer("chunk_runs", chunk_runs, minimum=1) / LN) * LN
     starts = list(range(0, N, chunk))
-    args = [(spec, [x0[i] for i in range(s, min(s + chunk, N))], winds[s:s + chunk], tol, klo, khi, every)
-            for s in starts]
+    args = [(spec, [x0[i] for i in range(s, min(s + chunk, N))], winds[s:s + chunk], tol, klo, khi, every,
+             noises[s:s + chunk]) for s in starts]
     if executor is not None:
         futures = [executor.submit(_chunk, *a) for a in args]
         blocks = [b for f in futures for b in f.result()]
@@ -294,6 +302,17 @@ def _check_memory(N: int, nsteps: int, every: int | None) -> None:
         hint = "use a larger record_every or fewer runs" if every else "split x0 into smaller ensembles"
         raise ValueError(f"x0 holds N = {N} runs, which would take {need / 1e9:.3g} GB ({per_run} bytes a run), "
                          f"more than the memory budget of {budget / 1e9:.3g} GB (STEWART_MEMORY_BUDGET): {hint}")
+
+
+def _noises(noise, N):
+    """One UniformNoise (or None) per run."""
+    if noise is None or isinstance(noise, UniformNoise):
+        return [noise] * N
+    if isinstance(noise, (list, tuple)) and len(noise) == N and all(isinstance(n, UniformNoise) for n in noise):
+        return list(noise)
+    raise TypeError(f"noise must be None, a UniformNoise or a sequence of N = {N} UniformNoise, got "
+                    f"{type(noise).__name__}{f' of length {len(noise)}' if hasattr(noise, '__len__') else ''}; "
+                    "a sampled noise (callable or array) is one run's: use simulate()")
 
 
 def _winds(wind, N):

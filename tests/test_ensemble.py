@@ -128,3 +128,25 @@ def test_dask_cluster_runs_the_ensemble_in_chunks():
                                             chunk_runs=kernels.LANES)
     np.testing.assert_array_equal(local.x_final, remote.x_final)
     np.testing.assert_array_equal(local.convergence_t_third, remote.convergence_t_third)
+
+
+def test_noise_tau_and_gains_are_the_same_settings_as_simulate():
+    from stewart.disturbances import UniformNoise
+    from stewart.observers import second_order_gains, third_order_gains
+
+    T, dt, window = 3.0, 1e-3, (1.5, 3.0)
+    x0 = ensemble.sample_ball(0.5, 3, seed=5)
+    noises = [UniformNoise(1e-4, seed=20 + i) for i in range(3)]
+    kw = dict(T=T, dt=dt, tau=0.02, gains_second=second_order_gains(2.0), gains_third=third_order_gains(3.0))
+    res = ensemble.simulate_ensemble(PAPER, x0, window=window, noise=noises, **kw)
+    for i in range(3):
+        tr, rep = _reference(PAPER, x0[i], None, window, noise=noises[i], **kw)
+        np.testing.assert_allclose(res.x_final[i], tr.x[-1], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(res.identification_second[i], rep["second"]["perturbation"]["max"], rtol=1e-9)
+        np.testing.assert_allclose(res.max_velocity_error_third[i], rep["third"]["velocity"]["max"], rtol=1e-9)
+    quiet = ensemble.simulate_ensemble(PAPER, x0, window=window, **kw)
+    assert np.all(quiet.max_velocity_error_third < res.max_velocity_error_third)  # the noise reached every lane
+    one = ensemble.simulate_ensemble(PAPER, x0, window=window, noise=noises[0], **kw)
+    np.testing.assert_array_equal(one.x_final[0], res.x_final[0])
+    with pytest.raises(TypeError, match="noise must be None, a UniformNoise or a sequence of N = 3 UniformNoise"):
+        ensemble.simulate_ensemble(PAPER, x0, T=T, dt=dt, noise=np.zeros((3001, 3)))
