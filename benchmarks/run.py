@@ -212,20 +212,22 @@ def _compile_time():
     return [float(v) for v in cold.stdout.split()], [float(v) for v in warm.stdout.split()]
 
 
-def _search_lines(T: float = 35.0, dt: float = 1e-4, mu: float = 0.70) -> list[str]:
+def _search_lines(T: float = 35.0, dt: float = 1e-4, mu: float = 0.67) -> list[str]:
     """The worst-case search's own rate against simulate_ensemble's, and the budget to a counterexample.
 
     Both at Section VI's conditions (runs to 2T = 70, dt = 1e-4). The search's populations are of
     ``popsize`` x 6 runs, so the raw rate is simulate_ensemble's on populations of that size; the
-    search's overhead is everything else (the optimizer, the margins, the bookkeeping). mu = 0.70 sits
-    just above the smallest failure radius found (0.69, notebook 09), where only a thin cone of the
-    ball fails: random sampling of the same budget finds nothing there.
+    search's overhead is everything else (the optimizer, the margins, the bookkeeping). mu = 0.67 sits
+    just above the smallest failure radius found (0.63, notebook 09), where only a thin cone of the
+    ball fails: random sampling of the same budget finds nothing there. A population of 126 runs fills
+    two blocks of 64 lanes, one per core (24 runs would pad one block and leave a core idle).
     """
     from stewart import falsify
 
     m = paper_model()
-    budget, popsize = 240, 4
+    budget, popsize = 504, 21
     pop = popsize * 6
+    ensemble.simulate_ensemble(m, np.zeros((1, 6)), T=10 * dt, dt=dt)  # the compiled loop loaded before any timing
     t0 = time.perf_counter()
     s = falsify.worst_initial_condition(m, mu, T=T, dt=dt, budget=budget, popsize=popsize, seed=0)
     t_search = time.perf_counter() - t0
@@ -250,23 +252,31 @@ def _taliro_lines(m, T: float, dt: float, mu: float, budget: int) -> list[str]:
     """PSY-TaLiRo (psy-taliro) on the same problem and budget: its DualAnnealing optimizer, one run per sample.
 
     The cost is the same margin (stewart.falsify.margins) of the same run, x0 = ball_point(u, mu) of
-    u in [-1, 1]^6, so only the search differs: PSY-TaLiRo asks for one sample at a time.
+    u in [-1, 1]^6, so only the search differs: PSY-TaLiRo asks for one sample at a time, so each is
+    one simulate() (the one-lane loop; an ensemble of one run would pay for a block of 64 lanes).
     """
     import importlib.metadata
+    from types import SimpleNamespace
 
     import staliro
     from staliro.optimizers import DualAnnealing
 
     from stewart import falsify
+    from stewart.simulation import SimulationDiverged
 
     names = [f"u{i}" for i in range(6)]
     costs: list[float] = []
+    n = int(round(2 * T / dt))
 
     @staliro.costfunc
     def margin(inputs):
-        x0 = falsify.ball_point(np.array([inputs.static[k] for k in names]), mu)[None]
-        res = ensemble.simulate_ensemble(m, x0, T=2 * T, dt=dt, window=(T / 2, T), workers=1)
-        costs.append(float(falsify.margins(res, T)[0]))
+        x0 = falsify.ball_point(np.array([inputs.static[k] for k in names]), mu)
+        try:
+            x = simulate(m, T=2 * T, dt=dt, x0=x0, record_every=n).x[-1]
+            run = SimpleNamespace(diverged=np.array([False]), t_diverged=np.array([np.nan]), x_final=x[None])
+        except SimulationDiverged as exc:
+            run = SimpleNamespace(diverged=np.array([True]), t_diverged=np.array([exc.t]), x_final=np.full((1, 6), np.nan))
+        costs.append(float(falsify.margins(run, T)[0]))
         return costs[-1]
 
     opts = staliro.TestOptions(static_inputs={k: (-1.0, 1.0) for k in names}, iterations=budget, runs=1, seed=1)
