@@ -28,6 +28,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -306,7 +307,7 @@ def worst_initial_condition(model: LinearModel, mu: float, *, wind=None, T: floa
 
     def objective(U):
         x0s = ball_point(U.T, mu)
-        res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
+        res = _claim_runs(model, x0s, wind, T, dt, compensate)
         m = margins(res, T, claim)
         counter.take(m, x0s, res)
         return m
@@ -385,7 +386,7 @@ def worst_wind(model: LinearModel, mu: float, *, v0: float = 0.6, w0: float = 0.
         P = P.T
         x0s = ball_point(P[:, :6], mu) if mu > 0 else np.zeros((len(P), 6))
         winds = [wind_in_V(p[6:], v0, w0, omega_max) for p in P]
-        res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=winds, compensate=compensate, window=(T / 2, T))
+        res = _claim_runs(model, x0s, winds, T, dt, compensate)
         m = margins(res, T, claim)
         counter.take(m, x0s, res, winds)
         return m
@@ -410,9 +411,15 @@ def _wind_seeds(n: int, n_modes: int, guess) -> np.ndarray:
     return np.hstack([u, p.reshape(n, -1)])
 
 
+def _claim_runs(model, x0s, wind, T, dt, compensate, horizon: float = 2.0, **kw):
+    """The runs a claim of horizon T is judged on: to ``horizon`` T, steady window (T/2, T)."""
+    return simulate_ensemble(model, x0s, T=horizon * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T),
+                             **kw)
+
+
 def _diverges(model, x0s, wind, T, dt, compensate) -> np.ndarray:
     """Which runs from ``x0s`` diverge by 2T."""
-    return simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T)).diverged
+    return _claim_runs(model, x0s, wind, T, dt, compensate).diverged
 
 
 def failure_radius(model: LinearModel, directions, *, wind=None, T: float = 35.0, dt: float = 1e-4,
@@ -528,7 +535,7 @@ def basin(model: LinearModel, mu: float, n: int, *, wind=None, T: float = 35.0, 
     mu, n = check.positive("mu", mu), check.integer("n", n, minimum=1)
     claim, seed = check.choice("claim", claim, CLAIMS), check.integer("seed", seed, minimum=0)
     x0 = sample_ball(mu, n, seed=seed)
-    res = simulate_ensemble(model, x0, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
+    res = _claim_runs(model, x0, wind, T, dt, compensate)
     m = margins(res, T, claim)
     fail = m < 0
     k = int(fail.sum())
@@ -571,8 +578,7 @@ def longer_horizon(model: LinearModel, result: Basin, *, n: int = 200, factor: f
     T = s["T"]
     alive = np.flatnonzero(result.margin >= 0)
     pick = alive[np.argsort(result.margin[alive])[:n]]
-    res = simulate_ensemble(model, result.x0[pick], T=factor * T, dt=s["dt"], wind=wind, compensate=s["compensate"],
-                            window=(T / 2, T))
+    res = _claim_runs(model, result.x0[pick], wind, T, s["dt"], s["compensate"], horizon=factor)
     td = result.t_diverged[np.isfinite(result.t_diverged)]
     return {"rerun": int(pick.size), "horizon": factor * T, "newly_diverged": int(res.diverged.sum()),
             "latest_divergence": float(td.max()) if td.size else math.nan,
@@ -731,7 +737,7 @@ def margin_slice(model: LinearModel, d1, through, *, extent: float = 1.2, n: int
     a = b = np.linspace(-extent, extent, n)
     A, Bg = np.meshgrid(a, b)
     x0s = A.reshape(-1, 1) * d1 + Bg.reshape(-1, 1) * d2
-    res = simulate_ensemble(model, x0s, T=2 * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T))
+    res = _claim_runs(model, x0s, wind, T, dt, compensate)
     return Slice(a=a, b=b, margin=margins(res, T, claim).reshape(n, n), d1=d1, d2=d2,
                  settings=dict(T=T, dt=dt, compensate=compensate, claim=claim, extent=extent, n=n))
 
@@ -794,13 +800,9 @@ def recheck(model: LinearModel, search: Search, *, nonlinear: bool = True, K_non
     s = search.settings
     T, dt, compensate = s["T"], s["dt"], s["compensate"]
     out = {}
-    for name, kw in (("alone", dict(dt=dt)), ("half_dt", dict(dt=dt / 2)),
-                     ("implicit", dict(dt=dt, scheme="implicit"))):
-        res = simulate_ensemble(model, search.x0[None, :], T=2 * T, wind=search.wind, compensate=compensate,
-                                window=(T / 2, T), **kw)
-        m = float(margins(res, T, search.claim)[0])
-        out[name] = {"margin": m, "fails": m < 0, "diverged": bool(res.diverged[0]),
-                     "t_diverged": float(res.t_diverged[0])}
+    for name, step, scheme in (("alone", dt, "euler"), ("half_dt", dt / 2, "euler"), ("implicit", dt, "implicit")):
+        res = _claim_runs(model, search.x0[None, :], search.wind, T, step, compensate, scheme=scheme)
+        out[name] = _verdict(res, T, search.claim)
     if nonlinear:
         out["nonlinear"] = _recheck_nonlinear(search, T, dt, compensate, K_nonlinear)
     return out
@@ -813,13 +815,18 @@ def _recheck_nonlinear(search, T, dt, compensate, K) -> dict:
     try:
         tr = simulate_nonlinear(D, T=2 * T, dt=dt, x0=search.x0, compensate=compensate, K=K, wind=search.wind,
                                 record_every=10)
-    except SimulationDiverged as exc:
-        late = -(1.0 - exc.t / (2 * T)) if math.isfinite(exc.t) else -1.0
-        return {"margin": late if search.claim == "stabilization" else DIVERGED_ID + late, "fails": True,
-                "diverged": True, "t_diverged": float(exc.t)}
-    if search.claim == "stabilization":
-        m = math.log10(BLOWUP) - math.log10(max(float(np.max(np.abs(tr.x[-1]))), 1e-300))
-    else:
-        rep = metrics.observer_report(tr, 1e-2, (T / 2, T))
-        m = math.log10(ID_TOL / max(float(rep["third"]["perturbation"]["max"].max()), 1e-300))
-    return {"margin": m, "fails": m < 0, "diverged": False, "t_diverged": math.nan}
+    except SimulationDiverged as exc:  # a divergence of unknown time counts as the earliest
+        t = float(exc.t) if math.isfinite(exc.t) else 0.0
+        run = SimpleNamespace(diverged=np.array([True]), t_diverged=np.array([t]), x_final=np.full((1, 6), np.nan),
+                              identification_third=np.full((1, 3), np.nan))
+        return dict(_verdict(run, T, search.claim), t_diverged=float(exc.t))
+    ident = metrics.observer_report(tr, 1e-2, (T / 2, T))["third"]["perturbation"]["max"]
+    run = SimpleNamespace(diverged=np.array([False]), t_diverged=np.array([math.nan]), x_final=tr.x[-1][None],
+                          identification_third=np.asarray(ident)[None])
+    return _verdict(run, T, search.claim)
+
+
+def _verdict(res, T, claim) -> dict:
+    """One run's margin (:func:`margins`) and whether it fails, from an ensemble result or its likeness."""
+    m = float(margins(res, T, claim)[0])
+    return {"margin": m, "fails": m < 0, "diverged": bool(res.diverged[0]), "t_diverged": float(res.t_diverged[0])}
