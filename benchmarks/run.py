@@ -10,7 +10,8 @@ mean anything on a noisy machine.
 * the same loop with dense matrices (``dense.c``) for the derived, coupled model;
 * ``simulate()`` end to end on both, recording every step like the C loops (fresh arrays each call):
   at T = 35 it takes the one-lane loop written for the run's structure (:mod:`stewart.specialize`);
-  the generic one-body loop (``kernels.run_linear``) is the line below it;
+  the generic one-body loop (``specialize.generic().run_linear``: closed_loop, its phases substituted) is
+  the line below it;
 * ``simulate_ensemble``: 1,000 runs of T = 35 against the fastest C loop on all cores;
 * the worst-case search (:func:`stewart.falsify.worst_initial_condition`): its runs per second against
   ``simulate_ensemble`` on populations of the same size, and the runs it needs to a first
@@ -30,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart import control, ensemble, kernels, paths
+from stewart import control, ensemble, kernels, paths, specialize
 from stewart.model import derived_model, paper_model
 from stewart.observers import differentiate, nonrecursive_gains, second_order_gains, third_order_gains
 from stewart.simulation import RECORD_WIDTHS, X0_PAPER, RunSpec, simulate
@@ -119,7 +120,7 @@ def _generic_call(model, T, dt, K=None, record_every=1):
     spec = RunSpec.build(model, T=T, dt=dt, K=K, record_every=record_every)
 
     def call():
-        spec.kernel_inputs().run(kernels.run_linear, spec)
+        spec.kernel_inputs().run(specialize.generic().run_linear, spec)
     return call
 
 

@@ -23,6 +23,7 @@ from . import kernels
 from .disturbances import SinusoidalWind, UniformNoise
 from .model import LinearModel, to_seconds
 from .simulation import RECORD_WIDTHS, RunSpec, initial_state, linear_maps, memory_budget, noise_spec, wind_state
+from .specialize import generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
 
@@ -149,9 +150,29 @@ class EnsembleResult:
 _FIELDS = ("x", "u", "g", "w", "xhat_second", "z_second", "zeq_second", "xhat_third", "z_third")
 
 
+#: A block of at most this many runs goes through the one-lane loop, one run at a time: a block of
+#: LANES lanes costs the same for one run as for 64, so a handful of runs (a counterexample's
+#: rechecks, a bisection over a few directions, an ensemble's last partial block) is cheaper one
+#: lane at a time. Measured on eq. (31) to 2T = 70 at dt = 1e-4, one thread: 1 run 0.06 s alone,
+#: 4 runs 0.37 s, against 1.6 s for any block of LANES lanes (crossover near 24 runs). A lane
+#: performs the same floating-point operations either way (tests/test_ensemble.py).
+SMALL_BLOCK = 16
+
+
 def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
-    """Run one block of <= LANES runs through the lanes kernel; returns its raw outputs."""
-    L = kernels.LANES
+    """Run one block of <= LANES runs; returns its raw outputs (rows x runs)."""
+    if len(x0s) <= SMALL_BLOCK:
+        parts = [_lanes(spec, [x], [w], tol, klo, khi, every, [nz], 1, generic().run_linear)
+                 for x, w, nz in zip(x0s, winds, noises)]
+        out = {key: np.concatenate([p[key] for p in parts], axis=1) for key in ("V", "M", "status")}
+        if "records" in parts[0]:
+            out["records"] = [np.concatenate([p["records"][i] for p in parts], axis=0) for i in range(len(_FIELDS))]
+        return out
+    return _lanes(spec, x0s, winds, tol, klo, khi, every, noises, kernels.LANES, generic().run_linear_lanes)
+
+
+def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, run):
+    """Run <= L runs through the loop ``run`` of L lanes; returns its raw outputs."""
     n = len(x0s)
     pad = L - n  # the last block is padded with copies of its last run, then dropped
     x0s = list(x0s) + [x0s[-1]] * pad
@@ -165,9 +186,9 @@ def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     rec = kernels.Records(*(np.empty(n_rec * w * L) for w in RECORD_WIDTHS))
     cfg = spec.config()._replace(every=every or spec.nsteps + 1)
     status = np.zeros((3, L), dtype=np.int64)
-    kernels.run_linear_lanes(Vv, 0, spec.nsteps + 1, cfg, linear_maps(spec.model, spec.K, feedback=spec.feedback,
-                                                                     compensate=spec.compensate, lanes=L),
-                             wind_state(winds, spec.dt), noise_spec(noises), rec, met, status, kernels.work(L), 0)
+    run(Vv, 0, spec.nsteps + 1, cfg, linear_maps(spec.model, spec.K, feedback=spec.feedback,
+                                                 compensate=spec.compensate, lanes=L),
+        wind_state(winds, spec.dt), noise_spec(noises), rec, met, status, kernels.work(L), 0)
     keep = slice(0, n)
     out = {"V": Vv.reshape(kernels.NV, L)[:, keep].copy(), "M": M.reshape(kernels.NMET, L)[:, keep].copy(),
            "status": status[:, keep].copy()}

@@ -28,8 +28,11 @@ would not promise.
 """
 from __future__ import annotations
 
+import hashlib
+import inspect
 import math
 from collections import namedtuple
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -61,6 +64,7 @@ __all__ = [
     "Metrics",
     "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
     "constant",
+    "source_of",
     "fma",
     "cbrt",
     "sign",
@@ -71,6 +75,14 @@ __all__ = [
     "differentiate_implicit",
     "lowpass",
     "splitmix",
+    "super_twisting_step",
+    "injection",
+    "lowpass_step",
+    "third_order_step",
+    "super_twisting_implicit_step",
+    "third_order_implicit_step",
+    "euler",
+    "rotate",
     "apply_maps",
     "diverged_lanes",
     "record_times",
@@ -79,6 +91,16 @@ __all__ = [
     "linear_plant",
     "nonlinear_rhs",
     "nonlinear_plant",
+    "measure",
+    "observe_explicit",
+    "observe_implicit",
+    "hold_measurement",
+    "blow",
+    "clear_control_and_plant",
+    "inject",
+    "record",
+    "track",
+    "advance",
     "closed_loop",
     "plant",
     "uniform_noise",
@@ -154,6 +176,34 @@ Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "z
 Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
 MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ = range(5)
 NMET = 30
+
+
+#: The text of this file as this process imported it: the generated modules copy its kernels' sources.
+_IMPORTED_SHA = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
+
+def source_of(fn) -> str:
+    """The source of a kernel of this file, as this process compiled it.
+
+    The generated modules (the one-lane loop, the nonlinear plant's loop) copy the sources of
+    kernels and are named by a hash of this file as it is on disk. ``inspect`` reads the file
+    anew, at the line numbers of the import: after an edit of the file, a running process would
+    copy the wrong lines under the new file's name. Refused instead.
+
+    Parameters
+    ----------
+    fn : numba dispatcher
+        A kernel of this module.
+
+    Raises
+    ------
+    RuntimeError
+        This file changed since the process imported it.
+    """
+    if hashlib.sha256(Path(__file__).read_bytes()).hexdigest() != _IMPORTED_SHA:
+        raise RuntimeError(f"{__file__} changed since this process imported it: its kernels' sources cannot be "
+                           "copied into a generated module; restart the Python process (in Lab: restart the kernel)")
+    return inspect.getsource(fn.py_func)
 
 
 # --- compile-time constants -----------------------------------------------------------------------
@@ -493,6 +543,225 @@ def lowpass(z, dt, tau, out):
             out[j, c] = s[c]
             s[c] += dt / tau * (z[j, c] - s[c])
     return out
+
+
+# --- the paper's equations, one scalar function each ------------------------------------------------
+# Each is compiled inline into the loop that calls it (``inline="always"``: Numba substitutes its IR,
+# so it costs nothing) and reads like the formula it names; the step loop of :func:`closed_loop` only
+# moves a lane's values in and out of V and calls them. Every product-sum is one explicit fma, so
+# each path that calls them rounds the same way.
+@numba.njit(inline="always", **_JIT)
+def super_twisting_step(y, x1, x2, F, v, k1, dt):
+    """One explicit Euler step of the super-twisting observer (7) of one channel.
+
+    x1' = x2 + k1 |e|^(1/2) sign(e) and x2' = F + v, with e = y - x1, every right-hand side at
+    step k - 1; v is the injection (11), k2 sign(e), held from step k - 1 (:func:`injection`).
+
+    Parameters
+    ----------
+    y : float
+        The measurement y_j(k - 1).
+    x1, x2 : float
+        The estimates of position and velocity at k - 1.
+    F : float
+        The known term F_j of (7) at k - 1.
+    v : float
+        The injection (11) at k - 1.
+    k1 : float
+        The gain of the square-root term.
+    dt : float
+        The step Delta.
+
+    Returns
+    -------
+    x1, x2 : float
+        The estimates at k.
+
+    Examples
+    --------
+    >>> [float(v) for v in super_twisting_step(1.0, 0.0, 0.0, 0.0, 0.5, 2.0, 0.1)]
+    [0.2, 0.05]
+    """
+    e = y - x1
+    return fma(dt, fma(k1 * sign(e), math.sqrt(abs(e)), x2), x1), fma(dt, F + v, x2)
+
+
+@numba.njit(inline="always", **_JIT)
+def injection(y, x1, k2):
+    """The equivalent-output injection (11) of the super-twisting observer: k2 sign(y - x1).
+
+    Parameters
+    ----------
+    y : float
+        The measurement y_j.
+    x1 : float
+        The observer's position estimate.
+    k2 : float
+        The gain of the discontinuous term.
+    """
+    return k2 * sign(y - x1)
+
+
+@numba.njit(inline="always", **_JIT)
+def lowpass_step(z, v, dt_over_tau):
+    """One explicit Euler step of the filter (12), tau z' = v - z, that recovers the perturbation from (11).
+
+    Parameters
+    ----------
+    z : float
+        The filter's output at k - 1.
+    v : float
+        The injection (11) at k - 1.
+    dt_over_tau : float
+        Delta / tau.
+
+    Examples
+    --------
+    >>> float(lowpass_step(0.0, 1.0, 0.25))
+    0.25
+    """
+    return fma(dt_over_tau, v - z, z)
+
+
+@numba.njit(inline="always", **_JIT)
+def third_order_step(y, x1, x2, z, F, k1, k2, k3, dt):
+    """One explicit Euler step of the third-order HOSM observer (14) of one channel.
+
+    x1' = x2 + k1 |e|^(2/3) sign(e), x2' = F + z + k2 |e|^(1/3) sign(e) and z' = k3 sign(e), with
+    e = y - x1, every right-hand side at step k - 1; z estimates the perturbation g of (2).
+
+    Parameters
+    ----------
+    y : float
+        The measurement y_j(k - 1).
+    x1, x2, z : float
+        The estimates of position, velocity and perturbation at k - 1.
+    F : float
+        The known term F_j of (14) at k - 1.
+    k1, k2, k3 : float
+        The gains of the |e|^(2/3), |e|^(1/3) and sign terms.
+    dt : float
+        The step Delta.
+
+    Returns
+    -------
+    x1, x2, z : float
+        The estimates at k.
+
+    Examples
+    --------
+    >>> [float(v) for v in third_order_step(8.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.5)]
+    [2.0, 1.0, 0.5]
+    """
+    e = y - x1
+    s = sign(e)
+    r = cbrt(abs(e))  # |e|^(1/3); |e|^(2/3) = r r
+    return fma(dt, fma(k1 * s, r * r, x2), x1), fma(dt, fma(k2 * s, r, F) + z, x2), fma(dt * k3, s, z)
+
+
+@numba.njit(inline="always", **_JIT)
+def super_twisting_implicit_step(y_new, x1, x2, F, k, W, dt, pred, z, c, h):
+    """One step of the super-twisting observer (7), implicit: the Euler predictor of its chain, then
+    one set-valued correction at the new measurement y(k) (:func:`implicit_step`).
+
+    Parameters
+    ----------
+    y_new : float
+        The measurement y_j(k).
+    x1, x2 : float
+        The estimates at k - 1.
+    F : float
+        The known term F_j at k - 1.
+    k : ndarray (2,)
+        The gains (k1, k2).
+    W : ndarray (2, 2)
+        Correction shapes (:func:`stewart.observers.deadbeat_weights`).
+    dt : float
+        The step Delta.
+    pred, z, c, h : ndarray
+        Work arrays of sizes 2, 2, 2 and 3.
+
+    Returns
+    -------
+    x1, x2, v : float
+        The estimates at k and the injection k2 sigma that replaces (11), sigma the selection of Sgn.
+    """
+    pred[0] = fma(dt, x2, x1)
+    pred[1] = fma(dt, F, x2)
+    sigma = implicit_step(pred, y_new, k, W, dt, z, c, h)
+    return z[0], z[1], k[1] * sigma
+
+
+@numba.njit(inline="always", **_JIT)
+def third_order_implicit_step(y_new, x1, x2, zeta, F, k, W, dt, pred, z, c, h):
+    """One step of the third-order observer (14), implicit: the Euler predictor of its chain, then
+    one set-valued correction at the new measurement y(k) (:func:`implicit_step`).
+
+    Parameters
+    ----------
+    y_new : float
+        The measurement y_j(k).
+    x1, x2, zeta : float
+        The estimates of position, velocity and perturbation at k - 1.
+    F : float
+        The known term F_j at k - 1.
+    k : ndarray (3,)
+        The gains (k1, k2, k3).
+    W : ndarray (3, 3)
+        Correction shapes.
+    dt : float
+        The step Delta.
+    pred, z, c, h : ndarray
+        Work arrays of sizes 3, 3, 3 and 4.
+
+    Returns
+    -------
+    x1, x2, zeta : float
+        The estimates at k.
+    """
+    pred[0] = fma(dt, x2, x1)
+    pred[1] = fma(dt, F + zeta, x2)
+    pred[2] = zeta
+    implicit_step(pred, y_new, k, W, dt, z, c, h)
+    return z[0], z[1], z[2]
+
+
+@numba.njit(inline="always", **_JIT)
+def euler(x, dx, dt):
+    """x + dt dx: the forward Euler step of the plant (2) (or the nonlinear plant) of one coordinate.
+
+    Parameters
+    ----------
+    x, dx : float
+        The coordinate and its derivative at k.
+    dt : float
+        The step Delta.
+    """
+    return fma(dt, dx, x)
+
+
+@numba.njit(inline="always", **_JIT)
+def rotate(sn, cs, cd, sd):
+    """(sin, cos) of omega t advanced to omega (t + dt) by the rotation (cos omega dt, sin omega dt).
+
+    The wind's sinusoids, one product-sum each instead of two libm calls per step; the loop resyncs
+    them exactly every :data:`RESYNC` steps.
+
+    Parameters
+    ----------
+    sn, cs : float
+        sin and cos of omega t.
+    cd, sd : float
+        cos and sin of omega dt.
+
+    Examples
+    --------
+    >>> import math
+    >>> s, c = rotate(0.0, 1.0, math.cos(0.5), math.sin(0.5))
+    >>> bool(abs(s - math.sin(0.5)) < 1e-15 and abs(c - math.cos(0.5)) < 1e-15)
+    True
+    """
+    return fma(sn, cd, cs * sd), fma(cs, cd, -(sn * sd))
 
 
 # --- the closed loop -----------------------------------------------------------------------------------
@@ -835,18 +1104,318 @@ def nonlinear_plant(pdata, V, lanes, fail):
     return failed
 
 
+# --- the phases of one step ----------------------------------------------------------------------------
+# Each phase moves the lanes' values out of V, calls the equations above and moves the results
+# back. They are compiled inline (Numba substitutes their bodies into closed_loop), and the one-lane
+# loop of stewart.specialize substitutes the same bodies in its source, refusing any phase it cannot
+# substitute exactly: a phase takes positional names, never rebinds them and returns nothing.
+@numba.njit(inline="always", **_JIT)
+def measure(V, k, lanes, sampled_noise, uniform, n_samples, n_k0, n_seed, n_eps):
+    """y(k) = C x(k) plus the measurement noise (eq. (3)): the rows y_next of every lane.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array (NV x lanes).
+    k : int
+        The step.
+    lanes : int
+    sampled_noise, uniform : bool
+        The noise is a chunk's samples ``n_samples`` (from step ``n_k0``), or uniform in
+        [-n_eps, n_eps] from the seeds ``n_seed`` (:func:`uniform_noise`), or none.
+    n_samples, n_k0, n_seed, n_eps
+        The fields of :class:`NoiseSpec`.
+    """
+    for j in range(3):
+        for l in range(lanes):
+            V[(ROW_YNEW + j) * lanes + l] = V[(ROW_X + 2 * j) * lanes + l]
+            if sampled_noise:
+                V[(ROW_YNEW + j) * lanes + l] += n_samples[k - n_k0, j]
+            elif uniform:
+                V[(ROW_YNEW + j) * lanes + l] += uniform_noise(n_seed[l], k, j, n_eps[l])
+
+
+@numba.njit(inline="always", **_JIT)
+def observe_explicit(V, lanes, dt, gain_f, ks0, kt0, kt1, kt2):
+    """Step k - 1 of the filter (12) and of the observers (7) and (14), explicit Euler, every channel.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    dt : float
+        The step Delta.
+    gain_f : float
+        Delta / tau of the filter.
+    ks0 : float
+        The super-twisting observer's k1 (its k2 is in the injection, :func:`inject`).
+    kt0, kt1, kt2 : float
+        The third-order observer's gains.
+    """
+    for j in range(3):
+        for l in range(lanes):
+            V[(ROW_ZS + j) * lanes + l] = lowpass_step(V[(ROW_ZS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], gain_f)
+    for j in range(3):
+        pos = 2 * j
+        for l in range(lanes):
+            y = V[(ROW_Y + j) * lanes + l]
+            V[(ROW_XS + pos) * lanes + l], V[(ROW_XS + pos + 1) * lanes + l] = super_twisting_step(
+                y, V[(ROW_XS + pos) * lanes + l], V[(ROW_XS + pos + 1) * lanes + l],
+                V[(ROW_FS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], ks0, dt)
+            V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l], V[(ROW_ZT + j) * lanes + l] = \
+                third_order_step(y, V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l],
+                                 V[(ROW_ZT + j) * lanes + l], V[(ROW_FT + j) * lanes + l], kt0, kt1, kt2, dt)
+
+
+@numba.njit(inline="always", **_JIT)
+def observe_implicit(V, lanes, dt, gain_f, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4):
+    """Step k - 1 of the filter (12), then the observers (7) and (14), implicit, at y(k), every channel.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    dt, gain_f : float
+        The step Delta and Delta / tau.
+    ks, kt : ndarray
+        The observers' gains.
+    W2, W3 : ndarray
+        Their correction shapes.
+    pred2, z2, c2, h3, pred3, z3, c3, h4 : ndarray
+        Work arrays (:class:`Work`).
+    """
+    for j in range(3):
+        for l in range(lanes):
+            V[(ROW_ZS + j) * lanes + l] = lowpass_step(V[(ROW_ZS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], gain_f)
+    for j in range(3):
+        pos = 2 * j
+        for l in range(lanes):
+            y = V[(ROW_YNEW + j) * lanes + l]
+            V[(ROW_XS + pos) * lanes + l], V[(ROW_XS + pos + 1) * lanes + l], V[(ROW_ZEQ + j) * lanes + l] = \
+                super_twisting_implicit_step(y, V[(ROW_XS + pos) * lanes + l], V[(ROW_XS + pos + 1) * lanes + l],
+                                             V[(ROW_FS + j) * lanes + l], ks, W2, dt, pred2, z2, c2, h3)
+            V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l], V[(ROW_ZT + j) * lanes + l] = \
+                third_order_implicit_step(y, V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l],
+                                          V[(ROW_ZT + j) * lanes + l], V[(ROW_FT + j) * lanes + l], kt, W3, dt,
+                                          pred3, z3, c3, h4)
+
+
+@numba.njit(inline="always", **_JIT)
+def hold_measurement(V, lanes):
+    """y(k) becomes the measurement step k of the observers completes at k + 1.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    """
+    for j in range(3):
+        for l in range(lanes):
+            V[(ROW_Y + j) * lanes + l] = V[(ROW_YNEW + j) * lanes + l]
+
+
+@numba.njit(inline="always", **_JIT)
+def blow(V, k, lanes, dt, sampled_wind, w_samples, w_k0, w_off, w_modes, nm):
+    """The wind w(t_k) of every lane: a chunk's samples, or the sinusoids advanced by one :func:`rotate`.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    k : int
+        The step.
+    lanes : int
+    dt : float
+    sampled_wind : bool
+        The wind is ``w_samples`` (n, 2) from step ``w_k0``; else the sinusoids of ``w_off`` and
+        ``w_modes`` (:class:`WindState`), ``nm`` of them per axis, recomputed exactly every
+        :data:`RESYNC` steps.
+    w_samples, w_k0, w_off, w_modes, nm
+        The fields of :class:`WindState`.
+    """
+    if sampled_wind:
+        for a in range(2):
+            for l in range(lanes):
+                V[(ROW_W + a) * lanes + l] = w_samples[k - w_k0, a]
+    else:
+        if k % RESYNC == 0:
+            for a in range(2):
+                for m in range(nm):
+                    for l in range(lanes):
+                        ph = w_modes[((WIND_OMEGA * 2 + a) * nm + m) * lanes + l] * (k * dt) + w_modes[((WIND_PHASE * 2 + a) * nm + m) * lanes + l]
+                        w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l] = math.sin(ph)
+                        w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = math.cos(ph)
+        for a in range(2):
+            for l in range(lanes):
+                V[(ROW_W + a) * lanes + l] = w_off[a * lanes + l]
+            for m in range(nm):
+                for l in range(lanes):
+                    sn = w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l]
+                    cs = w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l]
+                    cd = w_modes[((WIND_CD * 2 + a) * nm + m) * lanes + l]
+                    sd = w_modes[((WIND_SD * 2 + a) * nm + m) * lanes + l]
+                    V[(ROW_W + a) * lanes + l] = fma(w_modes[((WIND_AMP * 2 + a) * nm + m) * lanes + l], sn, V[(ROW_W + a) * lanes + l])
+                    w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l], w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = \
+                        rotate(sn, cs, cd, sd)
+
+
+@numba.njit(inline="always", **_JIT)
+def clear_control_and_plant(V, lanes):
+    """u, g and dx set to zero, for the triplets of the control (6)/(30) and of the plant (2) to sum into.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    """
+    for i in range(ROW_U, ROW_U + 3):
+        for l in range(lanes):
+            V[i * lanes + l] = 0.0
+    for i in range(ROW_G, ROW_DX + 6):
+        for l in range(lanes):
+            V[i * lanes + l] = 0.0
+
+
+@numba.njit(inline="always", **_JIT)
+def inject(V, lanes, ks1):
+    """The injection (11) of the explicit super-twisting observer at y(k), every channel.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    ks1 : float
+        The observer's k2.
+    """
+    for j in range(3):
+        for l in range(lanes):
+            V[(ROW_ZEQ + j) * lanes + l] = injection(V[(ROW_Y + j) * lanes + l], V[(ROW_XS + 2 * j) * lanes + l], ks1)
+
+
+@numba.njit(inline="always", **_JIT)
+def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt):
+    """Step k's sample of every lane into the records (:class:`Records`), k a multiple of ``every``.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    k, lanes, every : int
+    rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt : ndarray
+        The fields of :class:`Records`, flat.
+    """
+    # unsigned record offsets: a signed index costs a negative-index test on each store
+    r = numba.uint64(k) // numba.uint64(every)
+    r6, r3, r2 = r * numba.uint64(6 * lanes), r * numba.uint64(3 * lanes), r * numba.uint64(2 * lanes)
+    for l in range(lanes):
+        for i in range(6):
+            ro = r6 + numba.uint64(i * lanes + l)
+            rx[ro] = V[(ROW_X + i) * lanes + l]
+            rxs[ro] = V[(ROW_XS + i) * lanes + l]
+            rxt[ro] = V[(ROW_XT + i) * lanes + l]
+        for j in range(3):
+            ro = r3 + numba.uint64(j * lanes + l)
+            ru[ro] = V[(ROW_U + j) * lanes + l]
+            rg[ro] = V[(ROW_G + 2 * j + 1) * lanes + l]
+            rzs[ro] = V[(ROW_ZS + j) * lanes + l]
+            rzeq[ro] = V[(ROW_ZEQ + j) * lanes + l]
+            rzt[ro] = V[(ROW_ZT + j) * lanes + l]
+        rw[r2 + numba.uint64(l)] = V[ROW_W * lanes + l]
+        rw[r2 + numba.uint64(lanes + l)] = V[(ROW_W + 1) * lanes + l]
+
+
+@numba.njit(inline="always", **_JIT)
+def track(V, k, lanes, tol, klo, khi, met_M):
+    """The metrics of step k (:class:`Metrics`), branch-free per lane so that the lanes vectorize.
+
+    For each observer and channel: the last step with |velocity error| > tol, and over the window
+    klo <= k <= khi the largest velocity, position and identification (z against g) errors and the
+    sum of the squared identification errors.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    k, lanes : int
+    tol : float
+    klo, khi : int
+    met_M : ndarray
+        :attr:`Metrics.M`, flat.
+    """
+    inwin = klo <= k <= khi
+    for o in range(2):
+        xh = ROW_XS if o == 0 else ROW_XT
+        zh = ROW_ZS if o == 0 else ROW_ZT
+        for j in range(3):
+            q = o * 3 + j
+            for l in range(lanes):
+                ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+                i_last = (MET_LAST_BAD * 6 + q) * lanes + l
+                met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
+            if inwin:
+                for l in range(lanes):
+                    ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+                    ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
+                    ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
+                    i_vel = (MET_VEL * 6 + q) * lanes + l
+                    i_pos = (MET_POS * 6 + q) * lanes + l
+                    i_id = (MET_ID * 6 + q) * lanes + l
+                    met_M[i_vel] = max(met_M[i_vel], ev)
+                    met_M[i_pos] = max(met_M[i_pos], ep)
+                    met_M[i_id] = max(met_M[i_id], ez)
+                    met_M[(MET_ID_SQ * 6 + q) * lanes + l] += ez * ez
+
+
+@numba.njit(inline="always", **_JIT)
+def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
+    """The plant's forward Euler step to k + 1, then the observers' known terms F_j of step k.
+
+    F_j (measured positions, estimated velocities, u) is the MAP_KNOWN triplets, common to both
+    observers, plus each observer's own velocity terms (MAP_OWN), used when step k completes.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    dt : float
+    dst, src, scl, val, bnd
+        The fields of :class:`LinearMaps`.
+    T : ndarray (lanes,)
+        Scratch of :func:`apply_maps`.
+    """
+    for i in range(6):
+        for l in range(lanes):
+            V[(ROW_X + i) * lanes + l] = euler(V[(ROW_X + i) * lanes + l], V[(ROW_DX + i) * lanes + l], dt)
+    for i in range(ROW_FS, ROW_FS + 3):
+        for l in range(lanes):
+            V[i * lanes + l] = 0.0
+    apply_maps(V, dst, src, scl, val, bnd[MAP_KNOWN], bnd[MAP_KNOWN + 1], False, lanes, T)
+    for i in range(3):
+        for l in range(lanes):
+            V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
+    apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
+
+
 @numba.njit(**_JIT)
 def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
     """Steps k_start .. k_stop - 1 of the closed loop of Section VI, for ``lanes`` runs at once.
 
-    Plant (2) (or the nonlinear one), observers (7) and (14), filter (12), control (6)/(30). Step
-    k (t_k = k dt) measures y(k); completes step k - 1 of the observers and the filter (explicit
-    Euler with every right-hand side at k - 1, or the Euler predictor of each observer's chain and
-    one implicit correction at y(k)); then computes the control from the estimates, the plant's
-    derivative and perturbation and the injection (11), takes the sample (recorded when k is a
-    multiple of ``every``, metrics when ``met.on``), and, unless k = nsteps, steps the plant by
-    forward Euler and forms the observers' known terms of step k. Whatever a step leaves pending
-    lives in V, so a run can be cut into chunks of steps at any k.
+    Plant (2) (or the nonlinear one), observers (7) and (14), filter (12), control (6)/(30), one
+    phase each. Step k (t_k = k dt) measures y(k) (:func:`measure`); completes step k - 1 of the
+    filter and the observers (:func:`observe_explicit`: explicit Euler with every right-hand side at
+    k - 1; :func:`observe_implicit`: the Euler predictor of each observer's chain and one implicit
+    correction at y(k)); checks for divergence; takes the wind (:func:`blow`), computes the control
+    from the estimates, the plant's derivative and perturbation and the injection (11)
+    (:func:`inject`); takes the sample (:func:`record` when k is a multiple of ``every``,
+    :func:`track` when ``met.on``), and, unless k = nsteps, steps the plant by forward Euler and forms
+    the observers' known terms of step k (:func:`advance`). Whatever a step leaves pending lives in
+    V, so a run can be cut into chunks of steps at any k.
 
     The plant is the module-level name ``plant``, ``failed = plant(pdata, V, lanes, fail)`` (the
     number of lanes whose plant failed, each flagged in ``fail``), called after
@@ -899,63 +1468,18 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
         V[ROW_ONE * lanes + l] = 1.0
         alive += status[0, l] == 0
     for k in range(k_start, k_stop):
-        # y(k) = C x (eq. (3)) plus the measurement noise
-        for j in range(3):
-            for l in range(lanes):
-                V[(ROW_YNEW + j) * lanes + l] = V[(ROW_X + 2 * j) * lanes + l]
-                if sampled_noise:
-                    V[(ROW_YNEW + j) * lanes + l] += n_samples[k - n_k0, j]
-                elif uniform:
-                    V[(ROW_YNEW + j) * lanes + l] += uniform_noise(n_seed[l], k, j, n_eps[l])
+        measure(V, k, lanes, sampled_noise, uniform, n_samples, n_k0, n_seed, n_eps)
         if k > 0:
-            # step k - 1 of the filter (12) and the observers (7), (14)
-            for j in range(3):
-                for l in range(lanes):
-                    zs = V[(ROW_ZS + j) * lanes + l]
-                    V[(ROW_ZS + j) * lanes + l] = fma(gain_f, V[(ROW_ZEQ + j) * lanes + l] - zs, zs)
             if not implicit:
-                for j in range(3):
-                    pos = 2 * j
-                    for l in range(lanes):
-                        y = V[(ROW_Y + j) * lanes + l]
-                        es = y - V[(ROW_XS + pos) * lanes + l]
-                        et = y - V[(ROW_XT + pos) * lanes + l]
-                        ss = sign(es)
-                        st = sign(et)
-                        r = cbrt(abs(et))
-                        xs0 = V[(ROW_XS + pos) * lanes + l]
-                        xs1 = V[(ROW_XS + pos + 1) * lanes + l]
-                        xt0 = V[(ROW_XT + pos) * lanes + l]
-                        xt1 = V[(ROW_XT + pos + 1) * lanes + l]
-                        zt = V[(ROW_ZT + j) * lanes + l]
-                        V[(ROW_XS + pos) * lanes + l] = fma(dt, fma(ks0 * ss, math.sqrt(abs(es)), xs1), xs0)
-                        V[(ROW_XS + pos + 1) * lanes + l] = fma(dt, V[(ROW_FS + j) * lanes + l] + V[(ROW_ZEQ + j) * lanes + l], xs1)
-                        V[(ROW_XT + pos) * lanes + l] = fma(dt, fma(kt0 * st, r * r, xt1), xt0)
-                        V[(ROW_XT + pos + 1) * lanes + l] = fma(dt, fma(kt1 * st, r, V[(ROW_FT + j) * lanes + l]) + zt, xt1)
-                        V[(ROW_ZT + j) * lanes + l] = fma(dt * kt2, st, zt)
+                observe_explicit(V, lanes, dt, gain_f, ks0, kt0, kt1, kt2)
             else:
-                for j in range(3):
-                    pos = 2 * j
-                    for l in range(lanes):
-                        pred2[0] = fma(dt, V[(ROW_XS + pos + 1) * lanes + l], V[(ROW_XS + pos) * lanes + l])
-                        pred2[1] = fma(dt, V[(ROW_FS + j) * lanes + l], V[(ROW_XS + pos + 1) * lanes + l])
-                        sig = implicit_step(pred2, V[(ROW_YNEW + j) * lanes + l], ks, W2, dt, z2, c2, h3)
-                        V[(ROW_XS + pos) * lanes + l] = z2[0]
-                        V[(ROW_XS + pos + 1) * lanes + l] = z2[1]
-                        V[(ROW_ZEQ + j) * lanes + l] = ks1 * sig
-                        pred3[0] = fma(dt, V[(ROW_XT + pos + 1) * lanes + l], V[(ROW_XT + pos) * lanes + l])
-                        pred3[1] = fma(dt, V[(ROW_FT + j) * lanes + l] + V[(ROW_ZT + j) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l])
-                        pred3[2] = V[(ROW_ZT + j) * lanes + l]
-                        implicit_step(pred3, V[(ROW_YNEW + j) * lanes + l], kt, W3, dt, z3, c3, h4)
-                        V[(ROW_XT + pos) * lanes + l] = z3[0]
-                        V[(ROW_XT + pos + 1) * lanes + l] = z3[1]
-                        V[(ROW_ZT + j) * lanes + l] = z3[2]
+                observe_implicit(V, lanes, dt, gain_f, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4)
             # divergence: a non-finite state, or one beyond BLOWUP
             # |x| <= BLOWUP exactly when the bits of |x| are at most BLOWUP's (IEEE order), and a NaN's
             # are above: an integer max, which may be reassociated (a float max may not), so it
             # vectorizes over lanes and is a short tree for one lane
             worst = numba.uint64(0)
-            for i in range(18):
+            for i in range(ROW_X, ROW_XT + 6):
                 for l in range(lanes):
                     worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
             if worst > numba.uint64(BLOWUP_BITS):
@@ -968,112 +1492,29 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                     alive -= diverged_lanes(V, status, k, lanes)
                     if alive == 0:
                         break
-        for j in range(3):
-            for l in range(lanes):
-                V[(ROW_Y + j) * lanes + l] = V[(ROW_YNEW + j) * lanes + l]
-        # the wind w(t_k): a chunk's samples, or the sinusoids, advanced by one rotation per step
-        if sampled_wind:
-            for a in range(2):
-                for l in range(lanes):
-                    V[(ROW_W + a) * lanes + l] = w_samples[k - w_k0, a]
-        else:
-            if k % RESYNC == 0:
-                for a in range(2):
-                    for m in range(nm):
-                        for l in range(lanes):
-                            ph = w_modes[((WIND_OMEGA * 2 + a) * nm + m) * lanes + l] * (k * dt) + w_modes[((WIND_PHASE * 2 + a) * nm + m) * lanes + l]
-                            w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l] = math.sin(ph)
-                            w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = math.cos(ph)
-            for a in range(2):
-                for l in range(lanes):
-                    V[(ROW_W + a) * lanes + l] = w_off[a * lanes + l]
-                for m in range(nm):
-                    for l in range(lanes):
-                        sn = w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l]
-                        cs = w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l]
-                        cd = w_modes[((WIND_CD * 2 + a) * nm + m) * lanes + l]
-                        sd = w_modes[((WIND_SD * 2 + a) * nm + m) * lanes + l]
-                        V[(ROW_W + a) * lanes + l] = fma(w_modes[((WIND_AMP * 2 + a) * nm + m) * lanes + l], sn, V[(ROW_W + a) * lanes + l])
-                        w_modes[((WIND_SIN * 2 + a) * nm + m) * lanes + l] = fma(sn, cd, cs * sd)
-                        w_modes[((WIND_COS * 2 + a) * nm + m) * lanes + l] = fma(cs, cd, -(sn * sd))
+        hold_measurement(V, lanes)
+        blow(V, k, lanes, dt, sampled_wind, w_samples, w_k0, w_off, w_modes, nm)
         # control (6), (30) u = K xhat - B^+ zhat; the plant's g and dx (eqs. (2), (4))
-        for i in range(ROW_U, ROW_U + 3):
-            for l in range(lanes):
-                V[i * lanes + l] = 0.0
-        for i in range(ROW_G, ROW_DX + 6):
-            for l in range(lanes):
-                V[i * lanes + l] = 0.0
+        clear_control_and_plant(V, lanes)
         apply_maps(V, dst, src, scl, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], False, lanes, T)
         failed = plant(pdata, V, lanes, fail)
         apply_maps(V, dst, src, scl, val, bnd[MAP_WIND], bnd[MAP_WIND + 1], True, lanes, T)
         apply_maps(V, dst, src, scl, val, bnd[MAP_PLANT], bnd[MAP_PLANT + 1], False, lanes, T)
-        if not implicit:  # the injection (11)
-            for j in range(3):
-                for l in range(lanes):
-                    V[(ROW_ZEQ + j) * lanes + l] = ks1 * sign(V[(ROW_Y + j) * lanes + l] - V[(ROW_XS + 2 * j) * lanes + l])
+        if not implicit:
+            inject(V, lanes, ks1)
         for l in range(lanes if failed > 0 else 0):  # the linear plant never fails: no test per step
             if fail[l] and status[0, l] == 0:
                 status[0, l], status[1, l], status[2, l] = 4, k, -1
                 alive -= 1
                 for i in range(NSTATE):
                     V[i * lanes + l] = 0.0
-        # unsigned record offsets: a signed index costs a negative-index test on each store
         if recording and numba.uint64(k) % numba.uint64(every) == numba.uint64(0):
-            r = numba.uint64(k) // numba.uint64(every)
-            r6, r3, r2 = r * numba.uint64(6 * lanes), r * numba.uint64(3 * lanes), r * numba.uint64(2 * lanes)
-            for l in range(lanes):
-                for i in range(6):
-                    ro = r6 + numba.uint64(i * lanes + l)
-                    rx[ro] = V[(ROW_X + i) * lanes + l]
-                    rxs[ro] = V[(ROW_XS + i) * lanes + l]
-                    rxt[ro] = V[(ROW_XT + i) * lanes + l]
-                for j in range(3):
-                    ro = r3 + numba.uint64(j * lanes + l)
-                    ru[ro] = V[(ROW_U + j) * lanes + l]
-                    rg[ro] = V[(ROW_G + 2 * j + 1) * lanes + l]
-                    rzs[ro] = V[(ROW_ZS + j) * lanes + l]
-                    rzeq[ro] = V[(ROW_ZEQ + j) * lanes + l]
-                    rzt[ro] = V[(ROW_ZT + j) * lanes + l]
-                rw[r2 + numba.uint64(l)] = V[ROW_W * lanes + l]
-                rw[r2 + numba.uint64(lanes + l)] = V[(ROW_W + 1) * lanes + l]
-        if tracking:  # one array, branch-free per lane, so the lanes vectorize
-            inwin = klo <= k <= khi
-            for o in range(2):
-                xh = ROW_XS if o == 0 else ROW_XT
-                zh = ROW_ZS if o == 0 else ROW_ZT
-                for j in range(3):
-                    q = o * 3 + j
-                    for l in range(lanes):
-                        ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                        i_last = (MET_LAST_BAD * 6 + q) * lanes + l
-                        met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
-                    if inwin:
-                        for l in range(lanes):
-                            ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                            ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
-                            ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
-                            i_vel = (MET_VEL * 6 + q) * lanes + l
-                            i_pos = (MET_POS * 6 + q) * lanes + l
-                            i_id = (MET_ID * 6 + q) * lanes + l
-                            met_M[i_vel] = max(met_M[i_vel], ev)
-                            met_M[i_pos] = max(met_M[i_pos], ep)
-                            met_M[i_id] = max(met_M[i_id], ez)
-                            met_M[(MET_ID_SQ * 6 + q) * lanes + l] += ez * ez
+            record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt)
+        if tracking:
+            track(V, k, lanes, tol, klo, khi, met_M)
         if k == nsteps or alive == 0:
             break
-        # the plant steps by forward Euler; the observers' known terms F_j of step k (measured
-        # positions, estimated velocities, u), used when step k completes
-        for i in range(6):
-            for l in range(lanes):
-                V[(ROW_X + i) * lanes + l] = fma(dt, V[(ROW_DX + i) * lanes + l], V[(ROW_X + i) * lanes + l])
-        for i in range(ROW_FS, ROW_FS + 3):
-            for l in range(lanes):
-                V[i * lanes + l] = 0.0
-        apply_maps(V, dst, src, scl, val, bnd[MAP_KNOWN], bnd[MAP_KNOWN + 1], False, lanes, T)
-        for i in range(3):
-            for l in range(lanes):
-                V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
-        apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
+        advance(V, lanes, dt, dst, src, scl, val, bnd, T)
     if lanes == 1 and k_bad >= 0:
         alive -= diverged_lanes(V, status, k_bad, lanes)
     return alive

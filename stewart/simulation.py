@@ -26,7 +26,7 @@ from .disturbances import SinusoidalWind, UniformNoise, paper_wind
 from .model import LinearModel, derived_model, to_seconds
 from .observers import deadbeat_weights, second_order_gains, third_order_gains
 from .parameters import PlatformParameters
-from .specialize import one_lane
+from .specialize import generic, one_lane
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
            "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "RECORD_BYTES", "memory_budget"]
@@ -414,12 +414,13 @@ def _one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     Returns
     -------
     callable
-        :func:`stewart.kernels.run_linear` or :func:`stewart.specialize.one_lane` of those inputs;
+        The generic loop (:func:`stewart.specialize.generic`, which is :func:`stewart.kernels.run_linear`
+        compiled with its phases substituted) or :func:`stewart.specialize.one_lane` of those inputs;
         always the former when the environment sets ``STEWART_SPECIALIZE=0``.
     """
     if os.environ.get("STEWART_SPECIALIZE", "1") == "0":  # the generic loop only: the specializer out of the way
-        return kernels.run_linear
-    return _one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= _SPECIALIZE_MIN_STEPS else kernels.run_linear
+        return generic().run_linear
+    return _one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= _SPECIALIZE_MIN_STEPS else generic().run_linear
 
 
 def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):

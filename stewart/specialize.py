@@ -8,6 +8,9 @@ reloads them all at every step (``make bench``: 1.7x the fastest C loop, which k
 registers). This module writes the one-lane loop of a given map *structure* mechanically from
 ``closed_loop``'s own source, so there is still one body to read and edit:
 
+* each call of a phase (an ``inline="always"`` function of :mod:`stewart.kernels` called as a
+  statement, as Numba inlines it into the generic loop) is replaced by the phase's body, its
+  parameters renamed to the names passed and its own locals prefixed ``_<phase>_``;
 * ``lanes`` is 1 and the integer constants of :mod:`stewart.kernels` are literals;
 * a loop over a constant range is unrolled (one whose body breaks or continues out of it is kept
   as a single pass), and a local that is a constant in each unrolled copy is propagated;
@@ -36,17 +39,18 @@ import copy
 import functools
 import hashlib
 import importlib.util
-import inspect
 import os
 import sys
 import textwrap
 import threading
 from pathlib import Path
 
+import numba
+
 from . import _validate as check
 from . import kernels, paths
 
-__all__ = ["one_lane_source", "one_lane", "load_generated", "SWITCHES", "REGISTERS", "SpecializationRefused"]
+__all__ = ["one_lane_source", "one_lane", "inlined_loop_source", "generic", "load_generated", "SWITCHES", "REGISTERS", "SpecializationRefused"]
 
 
 class SpecializationRefused(ValueError):
@@ -110,6 +114,15 @@ def load_generated(stem: str, source) -> object:
     module
         The imported module, registered in ``sys.modules`` as ``stewart_generated_<stem>``.
     """
+    with _IMPORTING:  # threads of one ensemble may ask at once: one writes and imports, the others wait for it
+        return _load_generated(stem, source)
+
+
+#: Held while a generated module is written and imported: ``sys.modules`` holds it before it has run.
+_IMPORTING = threading.RLock()
+
+
+def _load_generated(stem, source):
     f = paths.CACHE / f"{stem}.py"
     if f.exists() and not _intact(f):
         print(f"{f} does not match its checksum (truncated or edited): written again", file=sys.stderr)
@@ -121,7 +134,11 @@ def load_generated(stem: str, source) -> object:
     spec = importlib.util.spec_from_file_location(name, f)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod  # Numba's on-disk cache re-imports the module by name
-    spec.loader.exec_module(mod)
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        del sys.modules[name]  # never served half-run
+        raise
     return mod
 
 
@@ -427,11 +444,114 @@ class _Specializer(ast.NodeTransformer):
 
 @functools.lru_cache(maxsize=1)
 def _loop_tree():
-    return ast.parse(textwrap.dedent(inspect.getsource(kernels.closed_loop.py_func))).body[0]
+    return ast.parse(textwrap.dedent(kernels.source_of(kernels.closed_loop))).body[0]
 
 
 #: The closed loop's run-time switches that a one-lane loop may have fixed (see :func:`one_lane_source`).
 SWITCHES = ("implicit", "recording", "tracking", "sampled_wind", "sampled_noise", "uniform")
+
+
+#: Inline functions of kernels.py the rewrite has its own rule for (the triplets of apply_maps).
+_OWN_RULES = ("apply_maps",)
+
+
+def _phase(name):
+    """The function of kernels.py named ``name`` if it is a phase the rewrite may inline, else None.
+
+    A phase is an njit function of kernels.py compiled ``inline="always"``: Numba substitutes its
+    body into the generic loop, and the one-lane loop substitutes the same body here, so both run
+    the same operations.
+    """
+    f = getattr(kernels, name, None)
+    if not isinstance(f, numba.core.registry.CPUDispatcher) or f.targetoptions.get("inline") != "always":
+        return None
+    return f
+
+
+@functools.lru_cache(maxsize=None)
+def _phase_tree(name):
+    return ast.parse(textwrap.dedent(kernels.source_of(getattr(kernels, name)))).body[0]
+
+
+def _inline_phases(fn, overrides=None, depth: int = 0):
+    """Substitute, in place, the body of every phase called as a statement (see :func:`_phase`).
+
+    The call ``phase(a, b, ...)`` becomes the phase's body with each parameter renamed to the name
+    passed for it and each of its own locals renamed ``_<phase>_<local>``: the same statements in the
+    same order, so the same operations. Refused, by name, wherever the substitution is not exactly
+    the call: an argument that is not a plain name (it would be evaluated at each use), a keyword
+    or starred argument, defaults or a parameter count that differs, a phase that rebinds a
+    parameter (the caller's variable would change), returns a value or returns early, breaks or
+    continues out of its body, or defines, imports or declares names.
+    """
+    overrides = overrides or {}
+    if depth > 8:
+        raise SpecializationRefused("phase inlining", "phases nested more than 8 deep (a phase calling itself?)")
+
+    def visit_block(stmts):
+        out = []
+        for st in stmts:
+            call = st.value if isinstance(st, ast.Expr) and isinstance(st.value, ast.Call) else None
+            name = call.func.id if call is not None and isinstance(call.func, ast.Name) else None
+            if name is not None and name not in _OWN_RULES and (name in overrides or _phase(name) is not None):
+                out.extend(_substitute(name, call, overrides, depth))
+                continue
+            for field in ("body", "orelse"):
+                if isinstance(getattr(st, field, None), list) and not isinstance(st, ast.FunctionDef):
+                    setattr(st, field, visit_block(getattr(st, field)))
+            out.append(st)
+        return out
+
+    fn.body = visit_block(fn.body)
+    return fn
+
+
+def _substitute(name, call, overrides, depth):
+    where = f"line {call.lineno}: {ast.unparse(call)}"
+    tree = copy.deepcopy(ast.parse(textwrap.dedent(overrides[name])).body[0] if name in overrides else _phase_tree(name))
+    a = tree.args
+    params = [p.arg for p in a.posonlyargs + a.args]
+    if a.vararg or a.kwarg or a.kwonlyargs or a.defaults or a.kw_defaults:
+        raise SpecializationRefused("phase signature", f"{where}: phase {name} must take positional parameters only, "
+                                    "without defaults")
+    if call.keywords or any(isinstance(x, ast.Starred) for x in call.args) or len(call.args) != len(params):
+        raise SpecializationRefused("phase call form", f"{where}: a phase is called with exactly its {len(params)} "
+                                    "parameters, by position")
+    if not all(isinstance(x, ast.Name) for x in call.args):
+        raise SpecializationRefused("phase argument not a name",
+                                    f"{where}: every argument of a phase must be a plain name (an expression would be "
+                                    "evaluated at each use of its parameter): assign it to a local first")
+    body = tree.body[1:] if (tree.body and isinstance(tree.body[0], ast.Expr) and isinstance(tree.body[0].value,
+                                                                                             ast.Constant)) else tree.body
+    for n in ast.walk(ast.Module(body=body, type_ignores=[])):
+        if isinstance(n, (ast.Return, ast.Yield, ast.YieldFrom)):
+            raise SpecializationRefused("phase returns", f"{where}: phase {name} returns (line {n.lineno} of its "
+                                        "source); a phase changes its arrays and returns nothing")
+        if isinstance(n, (ast.FunctionDef, ast.Lambda, ast.ClassDef, ast.Global, ast.Nonlocal, ast.Import,
+                          ast.ImportFrom)):
+            raise SpecializationRefused("phase defines names", f"{where}: phase {name} defines, imports or declares "
+                                        f"names ({type(n).__name__})")
+        if isinstance(n, ast.Name) and isinstance(n.ctx, (ast.Store, ast.Del)) and n.id in params:
+            raise SpecializationRefused("phase rebinds a parameter",
+                                        f"{where}: phase {name} assigns its parameter {n.id} (line {n.lineno} of its "
+                                        "source), which inlined would assign the caller's variable")
+    if _jumps_out(body):
+        raise SpecializationRefused("phase breaks out", f"{where}: phase {name} breaks or continues outside a loop "
+                                    "of its own")
+    own = {n.id for n in ast.walk(ast.Module(body=body, type_ignores=[]))
+           if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+    renames = {p: x.id for p, x in zip(params, call.args)} | {v: f"_{name}_{v}" for v in own}
+
+    class Rename(ast.NodeTransformer):
+        def visit_Name(self, node):
+            if node.id in renames:
+                return ast.copy_location(ast.Name(renames[node.id], node.ctx), node)
+            return node
+
+    inlined = ast.Module(body=[Rename().visit(s) for s in body], type_ignores=[])
+    holder = ast.parse("def _():\n    pass").body[0]
+    holder.body = inlined.body
+    return _inline_phases(holder, overrides, depth + 1).body
 
 
 def _refuse_layout(fn) -> None:
@@ -447,7 +567,7 @@ def _refuse_layout(fn) -> None:
 
 
 def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches: dict | None = None, *,
-                    loop_source: str | None = None) -> str:
+                    loop_source: str | None = None, phase_sources: dict | None = None) -> str:
     """Python source of the one-lane closed loop for the structure of ``maps`` (see the module).
 
     Parameters
@@ -463,6 +583,8 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
         decided in the source, and the loop refuses, naming the switch, a run that differs.
     loop_source : str, optional
         Another source of the loop (an edited ``closed_loop``, for the tests of the refusals).
+    phase_sources : dict, optional
+        Other sources of phases by name (edited phases, for the tests of the refusals).
 
     Returns
     -------
@@ -486,6 +608,7 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     switches = {k: check.boolean(f"switches[{k!r}]", v) for k, v in switches.items()}
     fn = copy.deepcopy(_loop_tree() if loop_source is None else ast.parse(textwrap.dedent(loop_source)).body[0])
     _refuse_layout(fn)
+    _inline_phases(fn, phase_sources)
     fixed = {"lanes": 1, "nm": modes_per_axis, **switches}
     sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds), fixed)
     sp.propagate = _constant_locals(fn, sp.env)
@@ -520,6 +643,70 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     text = ast.unparse(fn)
     return (f"# generated by stewart.specialize from stewart.kernels.closed_loop: do not edit\n"
             f"import math\n\nimport numba\n\nfrom stewart.kernels import {', '.join(imports)}\n\n\n{text}\n")
+
+
+def inlined_loop_source(loop_source: str | None = None, plant: str = "linear_plant") -> str:
+    """Python source of a module defining ``closed_loop`` with every phase substituted, and its entry points.
+
+    This is what every compiled loop runs. Numba's own inlining of the phases (``inline="always"``)
+    hands each phase's array arguments on through a new variable, which costs two reference-count
+    updates per array per step (the generic loop of one lane 1.6x slower, ``make bench``); the
+    phases substituted in the source cost nothing: the loop is one body again, as if written so.
+
+    Parameters
+    ----------
+    loop_source : str, optional
+        Another source of the loop (for the tests).
+    plant : str
+        The plant function the loop calls under the name ``plant``: ``linear_plant`` here;
+        :mod:`stewart.symbolic` compiles the same body against its ``nonlinear_plant``.
+
+    Returns
+    -------
+    str
+        A module defining ``closed_loop``, ``run_linear`` (one lane) and ``run_linear_lanes``
+        (:data:`stewart.kernels.LANES` lanes), the same calls as those of :mod:`stewart.kernels`.
+    """
+    fn = _inlined_loop(loop_source)
+    text = ast.unparse(fn)
+    entry = ("\n\n@numba.njit(nogil=True, cache=True, error_model=\"numpy\")\n"
+             "def {name}(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):\n"
+             "    return closed_loop({lanes}, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)\n")
+    stored = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+    loaded = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+    imports = sorted((loaded - stored - set(ARGS) - {"lanes", "plant"} - set(dir(builtins)) - {"math", "numba"})
+                     | {plant, "LANES"})
+    return (f"# generated by stewart.specialize from stewart.kernels.closed_loop, its phases substituted: do not edit\n"
+            f"import math\n\nimport numba\n\nfrom stewart.kernels import {', '.join(imports)}\n\n"
+            f"plant = {plant}\n\n\n{text}\n" + entry.format(name="run_linear", lanes=1)
+            + entry.format(name="run_linear_lanes", lanes="LANES"))
+
+
+def _inlined_loop(loop_source=None) -> ast.FunctionDef:
+    fn = copy.deepcopy(_loop_tree() if loop_source is None else ast.parse(textwrap.dedent(loop_source)).body[0])
+    _refuse_layout(fn)
+    _inline_phases(fn)
+    fn.decorator_list = [ast.parse('numba.njit(cache=True, error_model="numpy")').body[0].value]
+    return ast.fix_missing_locations(fn)
+
+
+def inlined_closed_loop() -> str:
+    """The definition of ``closed_loop`` with its phases substituted (see :func:`inlined_loop_source`)."""
+    return ast.unparse(_inlined_loop())
+
+
+@functools.lru_cache(maxsize=1)
+def generic():
+    """The compiled generic loop (:func:`inlined_loop_source`), generated and compiled once.
+
+    Returns
+    -------
+    module
+        With ``run_linear`` and ``run_linear_lanes``, the calls of :func:`stewart.kernels.run_linear`
+        and :func:`stewart.kernels.run_linear_lanes`, bit for bit (tests/test_specialize.py).
+    """
+    text = inlined_loop_source()
+    return load_generated(f"generic_{_key(text)}", lambda: text)
 
 
 def _key(text: str) -> str:

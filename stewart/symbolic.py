@@ -32,7 +32,7 @@ Two routes from the same kinematics and loads:
 from __future__ import annotations
 
 import functools
-import inspect
+import hashlib
 import math
 import sys
 from pathlib import Path
@@ -42,9 +42,9 @@ import numpy as np
 import sympy as sp
 from sympy.physics import mechanics as me
 
-from . import kernels, paths
+from . import kernels, paths, specialize
 from .parameters import PlatformParameters
-from .specialize import load_generated
+from .specialize import inlined_closed_loop, load_generated
 
 __all__ = [
     "SYMBOLS",
@@ -247,18 +247,14 @@ def derive_linear():
 
 def _cache_key() -> str:
     """Key of the cached derivation: this file and the SymPy version."""
-    import hashlib
-
     src = Path(__file__).read_bytes() + sp.__version__.encode()
     return hashlib.sha256(src).hexdigest()[:16]
 
 
 def _module_key() -> str:
-    """Key of the generated nonlinear module: the derivation's key and the kernels it is compiled with."""
-    import hashlib
-
-
-    src = _cache_key().encode() + Path(kernels.__file__).read_bytes()
+    """Key of the generated nonlinear module: the derivation's key, the kernels it is compiled with and
+    the specializer that substitutes their phases."""
+    src = _cache_key().encode() + Path(kernels.__file__).read_bytes() + Path(specialize.__file__).read_bytes()
     return hashlib.sha256(src).hexdigest()[:16]
 
 
@@ -511,8 +507,9 @@ def _nonlinear_source() -> str:
     # the kernels' own sources, compiled here against these equations: one closed-loop body
 
     for fn in (kernels.nonlinear_rhs, kernels.nonlinear_plant):
-        src += ["", ""] + inspect.getsource(fn.py_func).rstrip().splitlines()
-    src += ["", "", "plant = nonlinear_plant", "", ""] + inspect.getsource(kernels.closed_loop.py_func).rstrip().splitlines()
+        src += ["", ""] + kernels.source_of(fn).rstrip().splitlines()
+    # the loop with its phases substituted (specialize.inlined_closed_loop): one body, no calls that hand arrays on
+    src += ["", "", "plant = nonlinear_plant", "", ""] + inlined_closed_loop().splitlines()
     src += ["", "", '@numba.njit(cache=True, nogil=True, error_model="numpy")',
             "def run(S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):",
             "    return closed_loop(1, S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)"]

@@ -61,7 +61,9 @@ def test_a_lane_is_bit_identical_to_a_single_run_and_blocks_are_padded(derived_g
     np.testing.assert_array_equal(serial.identification_third, res.identification_third)
 
 
-def test_diverging_runs_are_flagged_with_their_time_and_do_not_stop_the_others():
+@pytest.mark.parametrize("small_block", [0, ensemble.SMALL_BLOCK], ids=["lanes", "one-lane"])
+def test_diverging_runs_are_flagged_with_their_time_and_do_not_stop_the_others(small_block, monkeypatch):
+    monkeypatch.setattr(ensemble, "SMALL_BLOCK", small_block)  # both paths of a block of 4 runs
     x0 = np.zeros((4, 6))
     x0[0, 0] = 0.1
     x0[1, 1] = 1e5  # diverges (plant state beyond 1e6)
@@ -150,3 +152,23 @@ def test_noise_tau_and_gains_are_the_same_settings_as_simulate():
     np.testing.assert_array_equal(one.x_final[0], res.x_final[0])
     with pytest.raises(TypeError, match="noise must be None, a UniformNoise or a sequence of N = 3 UniformNoise"):
         ensemble.simulate_ensemble(PAPER, x0, T=T, dt=dt, noise=np.zeros((3001, 3)))
+
+
+def test_a_small_block_one_lane_at_a_time_equals_the_lanes_block_to_the_bit(monkeypatch):
+    # a few runs go through the one-lane loop (SMALL_BLOCK), the rest through LANES lanes: the same
+    # numbers, records, divergence times and NaNs after a divergence either way
+    x0 = ensemble.sample_ball(0.5, 5, seed=4)
+    x0[1, 1] = 9e5  # diverges (at tau = 2.6)
+    kw = dict(T=3.0, dt=1e-3, record_every=7, wind=ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(5)),
+              noise=[simulation.UniformNoise(1e-3, seed=i) for i in range(5)])
+    monkeypatch.setattr(ensemble, "SMALL_BLOCK", 16)
+    one = ensemble.simulate_ensemble(PAPER, x0, **kw)
+    monkeypatch.setattr(ensemble, "SMALL_BLOCK", 0)
+    lanes = ensemble.simulate_ensemble(PAPER, x0, **kw)
+    assert one.diverged.tolist() == lanes.diverged.tolist() == [False, True, False, False, False]
+    for f in ("x_final", "t_diverged", "convergence_t_second", "convergence_t_third", "identification_second",
+              "identification_third", "identification_rms_third", "max_velocity_error_second",
+              "max_position_error_third"):
+        np.testing.assert_array_equal(getattr(one, f), getattr(lanes, f), err_msg=f)
+    for name in lanes.records:
+        np.testing.assert_array_equal(one.records[name], lanes.records[name], err_msg=name)

@@ -130,7 +130,7 @@ def test_simulate_takes_the_specialized_loop_only_for_long_runs():
     short = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-4)
     long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
     assert short.nsteps + 1 < simulation._SPECIALIZE_MIN_STEPS <= long.nsteps + 1
-    assert simulation._one_run_kernel(short, short.kernel_inputs()) is kernels.run_linear
+    assert simulation._one_run_kernel(short, short.kernel_inputs()) is specialize.generic().run_linear
     inp = long.kernel_inputs()
     assert simulation._one_run_kernel(long, inp) is simulation._one_lane_kernel(long, inp) is specialize.one_lane(
         long.maps(), 1, implicit=False, recording=True, tracking=False, sampled_wind=False, sampled_noise=False,
@@ -171,9 +171,7 @@ import inspect  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 _LOOP = inspect.getsource(kernels.closed_loop.py_func)
-_INJECTION = ("            for j in range(3):\n                for l in range(lanes):\n"
-              "                    V[(ROW_ZEQ + j) * lanes + l] = ks1 * sign(V[(ROW_Y + j) * lanes + l] - "
-              "V[(ROW_XS + 2 * j) * lanes + l])\n")
+_INJECTION = "            inject(V, lanes, ks1)\n"
 _STEP = "    for k in range(k_start, k_stop):\n"
 
 
@@ -184,14 +182,19 @@ def _edited(old, new, count=1):
 
 EDITS = {
     # (a) the injection moved into a helper that takes V, inside the step loop: it would read stale memory
-    "reaches a call inside the step loop": _edited(_INJECTION, "            injection(V, ks1, lanes)\n"),
+    "reaches a call inside the step loop": _edited(_INJECTION, "            inject_elsewhere(V, ks1, lanes)\n"),
+    # ... likewise a compiled helper of kernels.py that is not a phase (not compiled inline)
+    "reaches a call inside the step loop (not a phase)": _edited(_INJECTION, "            diverged_lanes(V, status, k, lanes)\n"),
     # (b) a run-time local named like a module-level integer of kernels.py: it would become the constant
     "local shadows a module constant": _edited(_STEP, "    RESYNC = max(1, (k_stop - k_start) // 64)\n" + _STEP),
     "local shadows a module constant (NV)": _edited(_STEP, "    NV = 3\n    x = NV + 1\n" + _STEP),
     # (c) a flag set before the loop and again under a run-time if: propagated as the value it starts with
     "constant local reassigned under a condition": _edited(_STEP, "    gain_on = 1\n" + _STEP + "        if k == 1000:\n"
                                                            "            gain_on = 0\n").replace(
-        "= ks1 * sign(", "= gain_on * ks1 * sign("),
+        _INJECTION, "            ks1_on = gain_on * ks1\n            inject(V, lanes, ks1_on)\n"),
+    # a phase given an expression: substituted for each use of its parameter, it would be evaluated each time
+    "phase argument not a name": _edited(_INJECTION, "            inject(V, lanes, 2.0 * ks1)\n"),
+    "phase call form": _edited(_INJECTION, "            inject(V, lanes, ks1=ks1)\n"),
     # (d) the loop variable renamed: the step loop is found by its name
     "one step loop over k": _LOOP.replace(_STEP, "    for step in range(k_start, k_stop):\n"),
     # (e) a statement before the docstring: the rewrite drops the first statement
@@ -209,6 +212,38 @@ def test_an_edit_it_cannot_prove_is_refused_by_name(rule):
     with pytest.raises(specialize.SpecializationRefused, match=rule.split(" (")[0]) as err:
         specialize.one_lane_source(maps, 1, loop_source=EDITS[rule])
     assert rule.split(" (")[0] in err.value.rule
+
+
+_PHASE = inspect.getsource(kernels.inject.py_func)
+#: Edits of a phase (kernels.inject) that inlined would not be the call it replaces.
+PHASE_EDITS = {
+    "phase rebinds a parameter": _PHASE.replace("    for j in range(3):", "    ks1 = 2.0 * ks1\n    for j in range(3):"),
+    "phase returns": _PHASE.replace("    for j in range(3):", "    if ks1 == 0.0:\n        return\n    for j in range(3):"),
+    "phase breaks out": _PHASE.replace("    for j in range(3):", "    if ks1 == 0.0:\n        break\n    for j in range(3):"),
+    "phase defines names": _PHASE.replace("    for j in range(3):", "    import math\n    for j in range(3):"),
+    "phase signature": _PHASE.replace("def inject(V, lanes, ks1):", "def inject(V, lanes, ks1=1.0):"),
+}
+
+
+@pytest.mark.parametrize("rule", sorted(PHASE_EDITS))
+def test_a_phase_it_cannot_substitute_exactly_is_refused_by_name(rule):
+    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    with pytest.raises(specialize.SpecializationRefused, match=rule) as err:
+        specialize.one_lane_source(maps, 1, phase_sources={"inject": PHASE_EDITS[rule]})
+    assert err.value.rule == rule
+
+
+def test_a_phase_is_substituted_with_its_parameters_renamed_and_its_locals_its_own():
+    # a phase of the loop's source given as an edited copy: the rewrite inlines exactly the copy
+    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    doubled = _PHASE.replace("ks1)\n", "ks1 + ks1)\n")
+    assert doubled != _PHASE
+    text = specialize.one_lane_source(maps, 1, phase_sources={"inject": doubled})
+    assert "injection(V30, V6, ks1 + ks1)" in text and "injection(V30, V6, ks1)" not in text
+    assert "inject(" not in text.replace("injection(", "")  # no call of the phase is left
+    tree = specialize._inline_phases(ast.parse("def f(V, lanes, ks1):\n    inject(V, lanes, ks1)\n").body[0])
+    assert {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)} == \
+        {"_inject_j", "_inject_l"}
 
 
 def test_the_loop_as_written_is_accepted_from_its_own_source():
@@ -238,10 +273,73 @@ def write_snapshot():
 def test_STEWART_SPECIALIZE_0_runs_the_generic_loop_with_the_same_numbers(monkeypatch):
     spec = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
     inp = spec.kernel_inputs()
-    assert simulation._one_run_kernel(spec, inp) is not kernels.run_linear
+    assert simulation._one_run_kernel(spec, inp) is not specialize.generic().run_linear
     fast = simulation.simulate(PAPER, T=10.0, dt=1e-4, record_every=100)
     monkeypatch.setenv("STEWART_SPECIALIZE", "0")
-    assert simulation._one_run_kernel(spec, inp) is kernels.run_linear
+    assert simulation._one_run_kernel(spec, inp) is specialize.generic().run_linear
     slow = simulation.simulate(PAPER, T=10.0, dt=1e-4, record_every=100)
     np.testing.assert_array_equal(fast.x, slow.x)
     np.testing.assert_array_equal(fast.z_third, slow.z_third)
+
+
+def test_a_kernels_file_edited_since_import_is_refused_not_copied(monkeypatch):
+    # inspect reads the file anew at the import's line numbers: after an edit a running process would
+    # copy the wrong lines into a module named by the new file's hash
+    monkeypatch.setattr(kernels, "_IMPORTED_SHA", "0" * 64)
+    monkeypatch.setattr(specialize, "_loop_tree", specialize._loop_tree.__wrapped__)
+    with pytest.raises(RuntimeError, match="changed since this process imported it.*restart"):
+        specialize.one_lane_source(simulation.linear_maps(PAPER, control.paper_gains()), 1)
+
+
+@pytest.mark.parametrize("lanes", [1, kernels.LANES])
+def test_the_generic_loop_with_its_phases_substituted_equals_numba_inlining_them(lanes):
+    # what runs (specialize.generic: the phases substituted in the source) against closed_loop compiled as
+    # written (Numba inlines the phases): two independent inlinings, the same numbers to the last bit
+    x0s = [np.asarray(simulation.X0_PAPER) * (1 + 0.1 * i) for i in range(lanes)]
+    spec = simulation.RunSpec.build(PAPER, T=3.0, dt=1e-3)
+    out = []
+    for run in (specialize.generic().run_linear if lanes == 1 else specialize.generic().run_linear_lanes,
+                kernels.run_linear if lanes == 1 else kernels.run_linear_lanes):
+        V = simulation.initial_state(x0s)
+        M = np.zeros(kernels.NMET * lanes)
+        met = kernels.Metrics(on=True, tol=1e-2, klo=1000, khi=3000, M=M)
+        n_rec = spec.nsteps // 10 + 1
+        rec = kernels.Records(*(np.empty(n_rec * w * lanes) for w in simulation.RECORD_WIDTHS))
+        status = np.zeros((3, lanes), dtype=np.int64)
+        winds = [simulation.SinusoidalWind.paper()] * lanes
+        run(V, 0, spec.nsteps + 1, spec.config()._replace(every=10),
+            simulation.linear_maps(PAPER, control.paper_gains(), lanes=lanes), simulation.wind_state(winds, spec.dt),
+            simulation.noise_spec([simulation.UniformNoise(1e-3, seed=1)] * lanes), rec, met, status,
+            kernels.work(lanes), 0)
+        out.append((V, M, rec, status))
+    for a, b in zip(out[0][:2] + (out[0][3],), out[1][:2] + (out[1][3],)):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(out[0][2], out[1][2]):
+        np.testing.assert_array_equal(a, b)
+    assert "inject(" not in specialize.inlined_closed_loop().replace("injection(", "")
+
+
+def test_threads_asking_for_one_generated_module_at_once_all_get_it_whole(tmp_path, monkeypatch):
+    # the ensemble's worker threads ask for the generic loop at once; sys.modules holds a module before
+    # it has run, so without the lock a second thread got it half-imported (no attribute run_linear_lanes)
+    import threading
+    import uuid
+
+    from stewart import paths
+
+    monkeypatch.setattr(paths, "CACHE", tmp_path)
+    stem = f"probe_{uuid.uuid4().hex}"
+    text = "import time\ntime.sleep(0.3)\nready = 1\n"
+    got, errors = [], []
+
+    def ask():
+        try:
+            got.append(specialize.load_generated(stem, lambda: text).ready)
+        except Exception as exc:  # noqa: BLE001 - the test reports any failure of a thread
+            errors.append(repr(exc))
+    threads = [threading.Thread(target=ask) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and got == [1, 1, 1, 1]
