@@ -33,7 +33,7 @@ test:
 suite: $(VENV)/.stamp
 	rm -rf build/nbval
 	$(PY) -m pytest -q -p no:cacheprovider -p tests.nbval_executed -n $(or $(TEST_JOBS),auto) --dist loadgroup \
-	    --doctest-modules stewart tests --ignore=tests/browser --nbval-lax --nbval-current-env \
+	    --durations=20 --doctest-modules stewart tests --ignore=tests/browser --nbval-lax --nbval-current-env \
 	    --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
 
 # the unit tests and every docstring example, spread over the cores (pytest-xdist)

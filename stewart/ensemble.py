@@ -147,7 +147,7 @@ class EnsembleResult:
         return to_seconds(self.t_diverged, self.settings.get("params"))
 
 
-_FIELDS = ("x", "u", "g", "w", "xhat_second", "z_second", "zeq_second", "xhat_third", "z_third")
+_FIELDS = tuple(kernels.RECORD_FIELDS)
 
 
 #: A block of at most this many runs goes through the one-lane loop, one run at a time: a block of
@@ -180,7 +180,7 @@ def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, run):
     noises = list(noises) + [noises[-1]] * pad
     Vv = initial_state(x0s)
     M = np.zeros(kernels.NMET * L)
-    M[kernels.MET_LAST_BAD * 6 * L:(kernels.MET_LAST_BAD + 1) * 6 * L] = -1.0
+    M[kernels.MET_LAST_BAD * kernels.NQ * L:(kernels.MET_LAST_BAD + 1) * kernels.NQ * L] = -1.0
     met = kernels.Metrics(on=True, tol=float(tol), klo=int(klo), khi=int(khi), M=M)
     n_rec = (spec.nsteps // every + 1) if every else 0
     rec = kernels.Records(*(np.empty(n_rec * w * L) for w in RECORD_WIDTHS))
@@ -364,12 +364,14 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
     n_win = _window_steps(window, dt, nsteps)
     n_in = n_win[1] - n_win[0] + 1
 
-    def q(row):  # (2 observers, 3 channels, N) -> second, third arrays (N, 3)
-        a = M[row * 6:(row + 1) * 6].reshape(2, 3, N).transpose(0, 2, 1).copy()
+    nq, shape = kernels.NQ, (kernels.NOBS, kernels.CHANNELS, N)
+
+    def q(row):  # (observers, channels, N) -> one array (N, channels) per observer
+        a = M[row * nq:(row + 1) * nq].reshape(shape).transpose(0, 2, 1).copy()
         a[:, diverged] = np.nan
         return a[0], a[1]
 
-    last = M[kernels.MET_LAST_BAD * 6:(kernels.MET_LAST_BAD + 1) * 6].reshape(2, 3, N).transpose(0, 2, 1)
+    last = M[kernels.MET_LAST_BAD * nq:(kernels.MET_LAST_BAD + 1) * nq].reshape(shape).transpose(0, 2, 1)
     conv = np.where(last < 0, 0.0, (last + 1) * dt)
     conv = np.where(last >= nsteps, np.nan, conv)
     conv[:, diverged] = np.nan

@@ -63,6 +63,7 @@ __all__ = [
     "Records",
     "Metrics",
     "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
+    "OBSERVERS", "NOBS", "CHANNELS", "NX", "MET_FIELDS", "NQ", "RECORD_FIELDS",
     "constant",
     "source_of",
     "fma",
@@ -170,12 +171,27 @@ NoiseSpec = namedtuple("NoiseSpec", ["eps", "seed", "samples", "k0"])
 #: Recorded samples, arrays (n_records, width, lanes); n_records = 0 records nothing.
 Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "zt"])
 #: Metrics on the fly, in one array ``M`` (NMET rows x lanes, flat): for each quantity q, observer
-#: o (0 second, 1 third) and channel j, row q * 6 + o * 3 + j holds MET_LAST_BAD the last step with
+#: o (0 second, 1 third) and channel j, row q * NQ + o * CHANNELS + j holds MET_LAST_BAD the last step with
 #: |velocity error| > tol (-1: none), MET_VEL/MET_POS/MET_ID the max velocity, position and
 #: identification errors and MET_ID_SQ the summed squared identification errors over steps klo..khi.
 Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
 MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ = range(5)
-NMET = 30
+
+# --- the counts, in one table: every other file takes them from here --------------------------------
+#: The loop's observers, in the order of their metric rows (o = 0, 1) and their status codes (2, 3).
+OBSERVERS = ("second", "third")
+NOBS = len(OBSERVERS)
+#: Channels: the legs, one measured position y_j = x_(2j) each.
+CHANNELS = 3
+#: Coordinates of the plant's state (position and velocity of each channel).
+NX = 2 * CHANNELS
+#: The metric quantities (MET_* rows of blocks of NQ = NOBS x CHANNELS rows).
+MET_FIELDS = ("last_bad", "velocity", "position", "identification", "identification_sq")
+NQ = NOBS * CHANNELS
+NMET = len(MET_FIELDS) * NQ
+#: The recorded fields and their widths, in the order of :class:`Records`.
+RECORD_FIELDS = {"x": NX, "u": CHANNELS, "g": CHANNELS, "w": 2, "xhat_second": NX, "z_second": CHANNELS,
+                 "zeq_second": CHANNELS, "xhat_third": NX, "z_third": CHANNELS}
 
 
 #: The text of this file as this process imported it: the generated modules copy its kernels' sources.
@@ -1126,7 +1142,7 @@ def measure(V, k, lanes, sampled_noise, uniform, n_samples, n_k0, n_seed, n_eps)
     n_samples, n_k0, n_seed, n_eps
         The fields of :class:`NoiseSpec`.
     """
-    for j in range(3):
+    for j in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_YNEW + j) * lanes + l] = V[(ROW_X + 2 * j) * lanes + l]
             if sampled_noise:
@@ -1153,10 +1169,10 @@ def observe_explicit(V, lanes, dt, gain_f, ks0, kt0, kt1, kt2):
     kt0, kt1, kt2 : float
         The third-order observer's gains.
     """
-    for j in range(3):
+    for j in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_ZS + j) * lanes + l] = lowpass_step(V[(ROW_ZS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], gain_f)
-    for j in range(3):
+    for j in range(CHANNELS):
         pos = 2 * j
         for l in range(lanes):
             y = V[(ROW_Y + j) * lanes + l]
@@ -1186,10 +1202,10 @@ def observe_implicit(V, lanes, dt, gain_f, ks, kt, W2, W3, pred2, z2, c2, h3, pr
     pred2, z2, c2, h3, pred3, z3, c3, h4 : ndarray
         Work arrays (:class:`Work`).
     """
-    for j in range(3):
+    for j in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_ZS + j) * lanes + l] = lowpass_step(V[(ROW_ZS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], gain_f)
-    for j in range(3):
+    for j in range(CHANNELS):
         pos = 2 * j
         for l in range(lanes):
             y = V[(ROW_YNEW + j) * lanes + l]
@@ -1212,7 +1228,7 @@ def hold_measurement(V, lanes):
         The loop's flat array.
     lanes : int
     """
-    for j in range(3):
+    for j in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_Y + j) * lanes + l] = V[(ROW_YNEW + j) * lanes + l]
 
@@ -1292,7 +1308,7 @@ def inject(V, lanes, ks1):
     ks1 : float
         The observer's k2.
     """
-    for j in range(3):
+    for j in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_ZEQ + j) * lanes + l] = injection(V[(ROW_Y + j) * lanes + l], V[(ROW_XS + 2 * j) * lanes + l], ks1)
 
@@ -1311,14 +1327,14 @@ def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt):
     """
     # unsigned record offsets: a signed index costs a negative-index test on each store
     r = numba.uint64(k) // numba.uint64(every)
-    r6, r3, r2 = r * numba.uint64(6 * lanes), r * numba.uint64(3 * lanes), r * numba.uint64(2 * lanes)
+    r6, r3, r2 = r * numba.uint64(NX * lanes), r * numba.uint64(CHANNELS * lanes), r * numba.uint64(2 * lanes)
     for l in range(lanes):
-        for i in range(6):
+        for i in range(NX):
             ro = r6 + numba.uint64(i * lanes + l)
             rx[ro] = V[(ROW_X + i) * lanes + l]
             rxs[ro] = V[(ROW_XS + i) * lanes + l]
             rxt[ro] = V[(ROW_XT + i) * lanes + l]
-        for j in range(3):
+        for j in range(CHANNELS):
             ro = r3 + numba.uint64(j * lanes + l)
             ru[ro] = V[(ROW_U + j) * lanes + l]
             rg[ro] = V[(ROW_G + 2 * j + 1) * lanes + l]
@@ -1348,27 +1364,27 @@ def track(V, k, lanes, tol, klo, khi, met_M):
         :attr:`Metrics.M`, flat.
     """
     inwin = klo <= k <= khi
-    for o in range(2):
+    for o in range(NOBS):
         xh = ROW_XS if o == 0 else ROW_XT
         zh = ROW_ZS if o == 0 else ROW_ZT
-        for j in range(3):
-            q = o * 3 + j
+        for j in range(CHANNELS):
+            q = o * CHANNELS + j
             for l in range(lanes):
                 ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                i_last = (MET_LAST_BAD * 6 + q) * lanes + l
+                i_last = (MET_LAST_BAD * NQ + q) * lanes + l
                 met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
             if inwin:
                 for l in range(lanes):
                     ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
                     ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
                     ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
-                    i_vel = (MET_VEL * 6 + q) * lanes + l
-                    i_pos = (MET_POS * 6 + q) * lanes + l
-                    i_id = (MET_ID * 6 + q) * lanes + l
+                    i_vel = (MET_VEL * NQ + q) * lanes + l
+                    i_pos = (MET_POS * NQ + q) * lanes + l
+                    i_id = (MET_ID * NQ + q) * lanes + l
                     met_M[i_vel] = max(met_M[i_vel], ev)
                     met_M[i_pos] = max(met_M[i_pos], ep)
                     met_M[i_id] = max(met_M[i_id], ez)
-                    met_M[(MET_ID_SQ * 6 + q) * lanes + l] += ez * ez
+                    met_M[(MET_ID_SQ * NQ + q) * lanes + l] += ez * ez
 
 
 @numba.njit(inline="always", **_JIT)
@@ -1389,14 +1405,14 @@ def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
     T : ndarray (lanes,)
         Scratch of :func:`apply_maps`.
     """
-    for i in range(6):
+    for i in range(NX):
         for l in range(lanes):
             V[(ROW_X + i) * lanes + l] = euler(V[(ROW_X + i) * lanes + l], V[(ROW_DX + i) * lanes + l], dt)
     for i in range(ROW_FS, ROW_FS + 3):
         for l in range(lanes):
             V[i * lanes + l] = 0.0
     apply_maps(V, dst, src, scl, val, bnd[MAP_KNOWN], bnd[MAP_KNOWN + 1], False, lanes, T)
-    for i in range(3):
+    for i in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
     apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
@@ -1479,7 +1495,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             # are above: an integer max, which may be reassociated (a float max may not), so it
             # vectorizes over lanes and is a short tree for one lane
             worst = numba.uint64(0)
-            for i in range(ROW_X, ROW_XT + 6):
+            for i in range(ROW_X, ROW_XT + NX):
                 for l in range(lanes):
                     worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
             if worst > numba.uint64(BLOWUP_BITS):

@@ -41,7 +41,7 @@ BLOWUP = kernels.BLOWUP
 #: Steps per call of the compiled loop when a wind or noise is a user's callable or array.
 CHUNK = 1 << 16
 #: Widths of the recorded arrays, in the order of :class:`stewart.kernels.Records`.
-RECORD_WIDTHS = (6, 3, 3, 2, 6, 3, 3, 6, 3)
+RECORD_WIDTHS = tuple(kernels.RECORD_FIELDS.values())
 #: Bytes per recorded sample: t and the records.
 RECORD_BYTES = 8 * (1 + sum(RECORD_WIDTHS))
 
@@ -551,9 +551,7 @@ def _trajectory(spec: RunSpec, inp: KernelInputs, label: str, params) -> Traject
     flat = [a.reshape(-1, width) for a, width in zip(inp.records, RECORD_WIDTHS)]
     settings = spec.settings()
     settings.update(model=label, params=params)
-    return Trajectory(t=spec.t_record(), x=flat[0], u=flat[1], g=flat[2], w=flat[3], xhat_second=flat[4],
-                      z_second=flat[5], zeq_second=flat[6], xhat_third=flat[7], z_third=flat[8],
-                      settings=settings, spec=spec)
+    return Trajectory(t=spec.t_record(), **dict(zip(kernels.RECORD_FIELDS, flat)), settings=settings, spec=spec)
 
 
 def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compensate=True,

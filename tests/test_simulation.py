@@ -265,16 +265,17 @@ def test_linear_maps_are_keyed_on_values_and_owned_by_the_caller():
 def test_no_call_reads_the_scratch_rows_a_previous_call_left(kw):
     # kernels.SCRATCH_ROWS may be left stale by a call (the one-lane loop does): poisoning them
     # with NaN before every call of a chunked run must change nothing
-    from stewart import kernels
+    from stewart import kernels, specialize
 
+    run_linear = specialize.generic().run_linear  # the generic loop that runs
     spec = sim.RunSpec.build(PAPER, T=0.5, dt=1e-3, **kw)
     whole = spec.kernel_inputs()
-    whole.run(kernels.run_linear, spec)
+    whole.run(run_linear, spec)
     cut = spec.kernel_inputs()
     rows = np.array(kernels.SCRATCH_ROWS)
     for k0, k1 in ((0, 1), (1, 137), (137, 138), (138, spec.nsteps + 1)):
         cut.V[rows] = np.nan
-        kernels.run_linear(cut.V, k0, k1, cut.config, cut.maps, cut.wind, cut.noise, cut.records, cut.metrics,
+        run_linear(cut.V, k0, k1, cut.config, cut.maps, cut.wind, cut.noise, cut.records, cut.metrics,
                            cut.status, cut.work, 0)
     assert not np.any(cut.status)
     carried = np.setdiff1d(np.arange(kernels.NV), rows)
@@ -285,6 +286,6 @@ def test_no_call_reads_the_scratch_rows_a_previous_call_left(kw):
     bad = spec.kernel_inputs()
     for k0, k1 in ((0, 137), (137, spec.nsteps + 1)):
         bad.V[kernels.STATE_ROWS["F_second"]] = np.nan
-        kernels.run_linear(bad.V, k0, k1, bad.config, bad.maps, bad.wind, bad.noise, bad.records, bad.metrics,
+        run_linear(bad.V, k0, k1, bad.config, bad.maps, bad.wind, bad.noise, bad.records, bad.metrics,
                            bad.status, bad.work, 0)
     assert not np.array_equal(bad.records.x, whole.records.x, equal_nan=True)

@@ -1,6 +1,7 @@
 """The one-lane loop written from closed_loop's source does what closed_loop does, to the last bit.
 
-The reference is the generic compiled loop itself (:func:`stewart.kernels.run_linear`), which the
+The reference is the generic compiled loop itself (:func:`stewart.specialize.generic`, equal to the bit
+to :func:`stewart.kernels.run_linear`, closed_loop compiled as written: tested here), which the
 engine-vs-pure-Python tests of test_simulation.py check independently: whatever the specialized
 loop computes differently, in any branch (scheme, noise, wind, divergence, chunks, records,
 metrics), shows as a differing bit here.
@@ -28,10 +29,10 @@ def _both(spec, metrics=False, switches=True):
         inp = spec.kernel_inputs()
         if metrics:
             M = np.zeros(kernels.NMET)
-            M[kernels.MET_LAST_BAD * 6:(kernels.MET_LAST_BAD + 1) * 6] = -1.0
+            M[kernels.MET_LAST_BAD * kernels.NQ:(kernels.MET_LAST_BAD + 1) * kernels.NQ] = -1.0
             inp.metrics = kernels.Metrics(on=True, tol=1e-2, klo=spec.nsteps // 2, khi=spec.nsteps, M=M)
-        if not one:
-            kern = kernels.run_linear
+        if not one:  # the generic loop that runs (its equality to closed_loop compiled as written: below)
+            kern = specialize.generic().run_linear
         elif switches:
             kern = simulation._one_lane_kernel(spec, inp)
         else:
@@ -217,10 +218,10 @@ def test_an_edit_it_cannot_prove_is_refused_by_name(rule):
 _PHASE = inspect.getsource(kernels.inject.py_func)
 #: Edits of a phase (kernels.inject) that inlined would not be the call it replaces.
 PHASE_EDITS = {
-    "phase rebinds a parameter": _PHASE.replace("    for j in range(3):", "    ks1 = 2.0 * ks1\n    for j in range(3):"),
-    "phase returns": _PHASE.replace("    for j in range(3):", "    if ks1 == 0.0:\n        return\n    for j in range(3):"),
-    "phase breaks out": _PHASE.replace("    for j in range(3):", "    if ks1 == 0.0:\n        break\n    for j in range(3):"),
-    "phase defines names": _PHASE.replace("    for j in range(3):", "    import math\n    for j in range(3):"),
+    "phase rebinds a parameter": _PHASE.replace("    for j in range(CHANNELS):", "    ks1 = 2.0 * ks1\n    for j in range(CHANNELS):"),
+    "phase returns": _PHASE.replace("    for j in range(CHANNELS):", "    if ks1 == 0.0:\n        return\n    for j in range(CHANNELS):"),
+    "phase breaks out": _PHASE.replace("    for j in range(CHANNELS):", "    if ks1 == 0.0:\n        break\n    for j in range(CHANNELS):"),
+    "phase defines names": _PHASE.replace("    for j in range(CHANNELS):", "    import math\n    for j in range(CHANNELS):"),
     "phase signature": _PHASE.replace("def inject(V, lanes, ks1):", "def inject(V, lanes, ks1=1.0):"),
 }
 
