@@ -21,6 +21,7 @@ import numpy as np
 from . import _validate as check
 from . import kernels
 from .disturbances import SinusoidalWind, UniformNoise
+from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
 from .simulation import RECORD_WIDTHS, RunSpec, initial_state, linear_maps, memory_budget, noise_spec, wind_state
 from .specialize import generic
@@ -145,6 +146,19 @@ class EnsembleResult:
     @property
     def t_diverged_seconds(self) -> np.ndarray:
         return to_seconds(self.t_diverged, self.settings.get("params"))
+
+    @property
+    def metrics(self) -> dict:
+        """Every observer's numbers keyed by its name, as one run gives them (:func:`stewart.metrics.observer_metrics`).
+
+        ``res.metrics["third"].identification`` is ``res.identification_third``: arrays (N, 3).
+        """
+        return {name: ObserverMetrics(convergence_t=getattr(self, f"convergence_t_{name}"),
+                                      identification=getattr(self, f"identification_{name}"),
+                                      identification_rms=getattr(self, f"identification_rms_{name}"),
+                                      max_velocity_error=getattr(self, f"max_velocity_error_{name}"),
+                                      max_position_error=getattr(self, f"max_position_error_{name}"))
+                for name in kernels.OBSERVERS}
 
 
 _FIELDS = tuple(kernels.RECORD_FIELDS)

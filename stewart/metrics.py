@@ -1,12 +1,15 @@
 """Convergence times and steady errors of recorded trajectories (Sections III, IV, VI)."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .model import to_seconds
 from .observers import lowpass
 
-__all__ = ["convergence_time", "window_errors", "chattering_amplitude", "observer_report", "filter_tradeoff"]
+__all__ = ["convergence_time", "window_errors", "chattering_amplitude", "observer_report", "ObserverMetrics",
+           "observer_metrics", "filter_tradeoff"]
 
 
 def convergence_time(t, err, tol):
@@ -119,6 +122,56 @@ def observer_report(traj, tol: float, window) -> dict:
             "perturbation": window_errors(traj.t, traj.g - z, window),
         }
     return out
+
+
+@dataclass(frozen=True)
+class ObserverMetrics:
+    """One observer's numbers, the same shape for one run and for many.
+
+    Each field is per channel: an array (3,) for one run (:func:`observer_metrics`), (N, 3) for an
+    ensemble (:attr:`stewart.ensemble.EnsembleResult.metrics`), with the definitions of
+    :func:`observer_report`.
+
+    Attributes
+    ----------
+    convergence_t : ndarray
+        First time (normalized) after which |velocity error| stays <= tol to the end (NaN: never).
+    identification, identification_rms : ndarray
+        Max and RMS of |g - zhat| over the window.
+    max_velocity_error, max_position_error : ndarray
+        Max |x_2j - xhat_2j| and |x_(2j-1) - xhat_(2j-1)| over the window.
+    """
+
+    convergence_t: np.ndarray
+    identification: np.ndarray
+    identification_rms: np.ndarray
+    max_velocity_error: np.ndarray
+    max_position_error: np.ndarray
+
+
+def observer_metrics(traj, tol: float, window) -> dict:
+    """Every observer's :class:`ObserverMetrics` on one trajectory, keyed by observer name.
+
+    The same numbers as :func:`observer_report` in the shape an ensemble gives them
+    (``res.metrics[name].identification``).
+
+    Parameters
+    ----------
+    traj : stewart.simulation.Trajectory
+    tol : float
+        Velocity-error tolerance for the convergence time.
+    window : (float, float)
+        Normalized-time window of the steady errors.
+
+    Returns
+    -------
+    dict
+        ``{"second": ObserverMetrics, "third": ObserverMetrics}``.
+    """
+    return {name: ObserverMetrics(convergence_t=r["convergence_t"], identification=r["perturbation"]["max"],
+                                  identification_rms=r["perturbation"]["rms"], max_velocity_error=r["velocity"]["max"],
+                                  max_position_error=r["position"]["max"])
+            for name, r in observer_report(traj, tol, window).items()}
 
 
 def filter_tradeoff(traj, taus, window) -> dict:

@@ -172,3 +172,20 @@ def test_a_small_block_one_lane_at_a_time_equals_the_lanes_block_to_the_bit(monk
         np.testing.assert_array_equal(getattr(one, f), getattr(lanes, f), err_msg=f)
     for name in lanes.records:
         np.testing.assert_array_equal(one.records[name], lanes.records[name], err_msg=name)
+
+
+def test_one_metrics_shape_for_one_run_and_for_many():
+    # res.metrics[name].field[i] is observer_metrics(simulate(run i))[name].field, for every observer and field
+    T, dt, window = 4.0, 1e-3, (2.0, 4.0)
+    x0 = ensemble.sample_ball(0.5, 3, seed=5)
+    res = ensemble.simulate_ensemble(PAPER, x0, T=T, dt=dt, window=window)
+    assert set(res.metrics) == set(kernels.OBSERVERS) == {"second", "third"}
+    for i in range(3):
+        one = metrics.observer_metrics(simulation.simulate(PAPER, T=T, dt=dt, x0=x0[i]), 1e-2, window)
+        assert set(one) == set(res.metrics)
+        for name, m in one.items():
+            for f in ("identification", "identification_rms", "max_velocity_error", "max_position_error"):
+                np.testing.assert_allclose(getattr(res.metrics[name], f)[i], getattr(m, f), rtol=1e-9, atol=1e-12,
+                                           err_msg=f"{name}.{f}")
+            assert np.all(np.abs(res.metrics[name].convergence_t[i] - m.convergence_t) <= dt * (1 + 1e-9))
+            assert getattr(m, "identification").shape == (3,) and res.metrics[name].identification.shape == (3, 3)
