@@ -104,7 +104,7 @@ BROWSER_CHECK = if [ ! -x /usr/bin/chromium ] || [ ! -x /usr/bin/chromedriver ];
 
 test-lab: $(VENV)/.stamp
 	@$(BROWSER_CHECK); \
-	$(PY) -m pytest tests/browser/test_lab_in_chromium.py -q -p no:cacheprovider -n $(or $(LAB_JOBS),2) && \
+	$(PY) -m pytest tests/browser/test_lab_in_chromium.py -q -p no:cacheprovider --durations=12 -n $(or $(LAB_JOBS),2) && \
 	$(PY) -c "import json; d = json.load(open('build/browser/latency.json')); print('explorer latency [s]: median', \
 	    round(d['median_s'], 3), '(goal', d['goal_median_s'], 's:', d['goal'] + ')', 'all', [round(x, 3) for x in d['latencies_s']])"
 

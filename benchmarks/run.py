@@ -9,7 +9,7 @@ mean anything on a noisy machine.
   and the fast loop with ``-ffp-contract=off`` (no fused multiply-adds) for what fusing is worth;
 * the same loop with dense matrices (``dense.c``) for the derived, coupled model;
 * ``simulate()`` end to end on both, recording every step like the C loops (fresh arrays each call):
-  at T = 35 it takes the one-lane loop written for the run's structure (:mod:`stewart.specialize`);
+  at T = 35 it takes the one-lane loop written for the run's structure (:mod:`stewart._specialize`);
   the generic one-body loop (``specialize.generic().run_linear``: closed_loop, its phases substituted) is
   the line below it;
 * ``simulate_ensemble``: 1,000 runs of T = 35 against the fastest C loop on all cores;
@@ -31,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from stewart import control, ensemble, kernels, paths, specialize
+from stewart import _kernels as kernels
+from stewart import _specialize as specialize
+from stewart import control, ensemble, paths
 from stewart.model import derived_model, paper_model
 from stewart.observers import differentiate, nonrecursive_gains, second_order_gains, third_order_gains
 from stewart.simulation import RECORD_WIDTHS, X0_PAPER, RunSpec, simulate

@@ -37,7 +37,7 @@ from . import metrics
 from .control import optimize_gains
 from .disturbances import SinusoidalWind
 from .ensemble import sample_ball, simulate_ensemble
-from .kernels import BLOWUP
+from ._kernels import BLOWUP
 from .model import LinearModel, derived_model
 from .records import Record
 from .simulation import SimulationDiverged, simulate, simulate_nonlinear

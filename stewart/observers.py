@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _validate as check
-from . import kernels
+from . import _kernels as kernels
 
 __all__ = [
     "LEVANT_LAMBDAS",
@@ -201,7 +201,7 @@ def differentiate(y, dt, *, order=2, L=1.0, lambdas=None, scheme="euler"):
         same corrections with the Taylor terms of the integrator chain (Livne & Levant, Automatica
         2014, "Proper discretization of homogeneous differentiators"); "implicit": the exact
         (zero-order-hold) chain with the corrections evaluated at the new sample and the sign taken
-        set-valued, solved per sample by :func:`stewart.kernels.implicit_solve` (after Acary & Brogliato, Systems
+        set-valued, solved per sample by :func:`stewart._kernels.implicit_solve` (after Acary & Brogliato, Systems
         & Control Letters 2010, and Mojallizadeh, Brogliato & Acary, IJRNC 2021), with the
         correction shapes of :func:`deadbeat_weights`. Exact on polynomials of degree <= order
         after convergence, no chattering; its row j uses y[0..j] (the explicit schemes' row j uses

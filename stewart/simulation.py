@@ -2,7 +2,7 @@
 
 :func:`simulate` (the linear plant (2)) and :func:`simulate_nonlinear` (the constrained Lagrangian
 plant) take the same keywords and return a :class:`Trajectory`. Both validate their arguments once
-into a frozen :class:`RunSpec`, hand the compiled loop (:func:`stewart.kernels.closed_loop`) its
+into a frozen :class:`RunSpec`, hand the compiled loop (:func:`stewart._kernels.closed_loop`) its
 arguments through :meth:`RunSpec.kernel_inputs`, and end in the same tail.
 
 Memory is that of the records: the wind and the noise are evaluated inside the loop (or, for a
@@ -20,13 +20,13 @@ from typing import Callable
 import numpy as np
 
 from . import _validate as check
-from . import kernels
+from . import _kernels as kernels
 from .control import paper_gains
 from .disturbances import SinusoidalWind, UniformNoise, paper_wind
 from .model import LinearModel, derived_model, to_seconds
 from .observers import deadbeat_weights, second_order_gains, third_order_gains
 from .parameters import PlatformParameters
-from .specialize import generic, one_lane
+from ._specialize import generic, one_lane
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
            "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "RECORD_BYTES", "memory_budget"]
@@ -40,7 +40,7 @@ FEEDBACK = ("third", "second")
 BLOWUP = kernels.BLOWUP
 #: Steps per call of the compiled loop when a wind or noise is a user's callable or array.
 CHUNK = 1 << 16
-#: Widths of the recorded arrays, in the order of :class:`stewart.kernels.Records`.
+#: Widths of the recorded arrays, in the order of :class:`stewart._kernels.Records`.
 RECORD_WIDTHS = tuple(kernels.RECORD_FIELDS.values())
 #: Bytes per recorded sample: t and the records.
 RECORD_BYTES = 8 * (1 + sum(RECORD_WIDTHS))
@@ -156,7 +156,7 @@ def _interleave(triplets):
 
 def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: bool = True,
                 plant: str = "linear", lanes: int = 1) -> kernels.LinearMaps:
-    """One step's linear algebra as triplets of the loop's array V (:class:`stewart.kernels.LinearMaps`).
+    """One step's linear algebra as triplets of the loop's array V (:class:`stewart._kernels.LinearMaps`).
 
     * control: u = K xhat - B^+ zhat (eqs. (6), (30)), the estimates of the ``feedback`` observer,
       the compensation only when ``compensate``;
@@ -357,7 +357,7 @@ class RunSpec:
                     gains_second=self.gains_second.tolist(), gains_third=self.gains_third.tolist())
 
     def config(self) -> kernels.LoopConfig:
-        """The loop's scalar settings and gains (:class:`stewart.kernels.LoopConfig`)."""
+        """The loop's scalar settings and gains (:class:`stewart._kernels.LoopConfig`)."""
 
         return kernels.LoopConfig(
             dt=self.dt, nsteps=self.nsteps, every=self.record_every, tau=self.tau,
@@ -394,7 +394,7 @@ class RunSpec:
 
 
 #: Runs of at least this many steps take the one-lane loop written for their map structure
-#: (:mod:`stewart.specialize`: the same numbers to the last bit, about a fifth faster); shorter ones
+#: (:mod:`stewart._specialize`: the same numbers to the last bit, about a fifth faster); shorter ones
 #: the generic loop, since a structure met for the first time compiles for about 7 s (once per
 #: machine: the compiled module is cached), which a run of under 100,000 steps (~10 ms) never repays.
 _SPECIALIZE_MIN_STEPS = 100_000
@@ -414,8 +414,8 @@ def _one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     Returns
     -------
     callable
-        The generic loop (:func:`stewart.specialize.generic`, which is :func:`stewart.kernels.run_linear`
-        compiled with its phases substituted) or :func:`stewart.specialize.one_lane` of those inputs;
+        The generic loop (:func:`stewart._specialize.generic`, which is :func:`stewart._kernels.run_linear`
+        compiled with its phases substituted) or :func:`stewart._specialize.one_lane` of those inputs;
         always the former when the environment sets ``STEWART_SPECIALIZE=0``.
     """
     if os.environ.get("STEWART_SPECIALIZE", "1") == "0":  # the generic loop only: the specializer out of the way
@@ -436,7 +436,7 @@ def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
     Returns
     -------
     callable
-        :func:`stewart.specialize.one_lane` with every switch of :data:`stewart.specialize.SWITCHES`
+        :func:`stewart._specialize.one_lane` with every switch of :data:`stewart._specialize.SWITCHES`
         decided.
     """
 
@@ -460,7 +460,7 @@ def initial_state(x0s) -> np.ndarray:
 
 @dataclass
 class KernelInputs:
-    """The arguments of a compiled loop call, in order (see :func:`stewart.kernels.closed_loop`)."""
+    """The arguments of a compiled loop call, in order (see :func:`stewart._kernels.closed_loop`)."""
 
     V: np.ndarray
     config: kernels.LoopConfig
@@ -581,7 +581,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
         set-valued (Acary & Brogliato 2010; Brogliato, Polyakov & Efimov, IEEE TAC 2020 for the
         super-twisting case), with deadbeat correction shapes (:func:`stewart.observers.deadbeat_weights`,
         chain "euler"). The scalar implicit equation per channel and step is solved by
-        :func:`stewart.kernels.implicit_solve`. The injection (11) is then the Sgn selection
+        :func:`stewart._kernels.implicit_solve`. The injection (11) is then the Sgn selection
         alpha_1 sigma, already smooth; filter (12) still runs on it.
     record_every : int
         Keep every ``record_every``-th step (>= 1).

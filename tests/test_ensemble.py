@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from stewart import ensemble, kernels, metrics, model, simulation
+from stewart import _kernels as kernels
+from stewart import ensemble, metrics, model, simulation
 from stewart.disturbances import SinusoidalWind
 
 PAPER = model.paper_model()

@@ -144,7 +144,7 @@ def test_the_derivation_cache_is_written_through_a_unique_temporary_name(tmp_pat
 
 @pytest.mark.parametrize("damage", ["truncated", "garbage", "hand-edited"])
 def test_a_damaged_generated_module_is_written_again_and_said(damage, tmp_path, monkeypatch, capsys):
-    from stewart import specialize
+    from stewart import _specialize as specialize
 
     monkeypatch.setattr(paths, "CACHE", tmp_path)
     stem = f"probe_{damage.replace('-', '_')}_{os.getpid()}"

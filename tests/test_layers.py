@@ -14,8 +14,8 @@ PACKAGE = Path(__file__).resolve().parent.parent / "stewart"
 
 #: Bottom to top. A module may import only from layers below its own.
 LAYERS = [
-    {"_validate", "paths", "kernels", "sweep", "records"},
-    {"parameters", "specialize"},
+    {"_validate", "paths", "_kernels", "sweep", "records"},
+    {"parameters", "_specialize"},
     {"symbolic"},
     {"model", "disturbances", "observers"},
     {"control", "metrics"},

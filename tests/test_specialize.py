@@ -1,7 +1,7 @@
 """The one-lane loop written from closed_loop's source does what closed_loop does, to the last bit.
 
-The reference is the generic compiled loop itself (:func:`stewart.specialize.generic`, equal to the bit
-to :func:`stewart.kernels.run_linear`, closed_loop compiled as written: tested here), which the
+The reference is the generic compiled loop itself (:func:`stewart._specialize.generic`, equal to the bit
+to :func:`stewart._kernels.run_linear`, closed_loop compiled as written: tested here), which the
 engine-vs-pure-Python tests of test_simulation.py check independently: whatever the specialized
 loop computes differently, in any branch (scheme, noise, wind, divergence, chunks, records,
 metrics), shows as a differing bit here.
@@ -11,7 +11,9 @@ import ast
 import numpy as np
 import pytest
 
-from stewart import control, kernels, simulation, specialize
+from stewart import _kernels as kernels
+from stewart import _specialize as specialize
+from stewart import control, simulation
 from stewart.disturbances import SinusoidalWind, UniformNoise
 from stewart.model import derived_model, paper_model
 

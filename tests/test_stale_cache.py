@@ -1,8 +1,8 @@
 """Compiled code follows every edit: a fresh process sees an edited kernel helper, and its revert.
 
 Numba's on-disk cache checks only the file that defines a cached function. Every kernel the loops
-call lives in stewart/kernels.py, so an edit there must reach the next process; the generated
-nonlinear module and the one-lane loops (stewart.specialize) are named by hashes that cover kernels.py. The test edits a temporary copy of the
+call lives in stewart/_kernels.py, so an edit there must reach the next process; the generated
+nonlinear module and the one-lane loops (stewart._specialize) are named by hashes that cover _kernels.py. The test edits a temporary copy of the
 package, so the repository's own caches are never touched.
 """
 import os
@@ -16,7 +16,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 PROBE = (
-    "from stewart import model, simulation, specialize, symbolic;"
+    "from stewart import _specialize as specialize, model, simulation, symbolic;"
     "tr = simulation.simulate(model.paper_model(), T=0.05, dt=1e-3);"
     "spec = simulation.RunSpec.build(model.paper_model(), T=0.05, dt=1e-3);"
     "inp = spec.kernel_inputs(); inp.run(specialize.one_lane(inp.maps, 1), spec);"  # the one-lane loop too
@@ -43,7 +43,7 @@ def package_copy(tmp_path):
 
 
 def test_an_edited_kernel_helper_and_its_revert_reach_the_next_process(package_copy):
-    kernels = package_copy / "stewart" / "kernels.py"
+    kernels = package_copy / "stewart" / "_kernels.py"
     original = kernels.read_text()
     edited = original.replace("return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)",
                               "return 0.5 if e > 0.0 else (-0.5 if e < 0.0 else 0.0)")
@@ -51,7 +51,7 @@ def test_an_edited_kernel_helper_and_its_revert_reach_the_next_process(package_c
 
     before, key_before = _run(package_copy)  # compiles and fills the copy's cache
     assert before == pytest.approx(1.1)  # the injection (11) is alpha_1 sign(e), alpha_1 = 1.1
-    assert list((package_copy / "stewart" / "__pycache__").glob("kernels.*.nbi")), "nothing was cached"
+    assert list((package_copy / "stewart" / "__pycache__").glob("_kernels.*.nbi")), "nothing was cached"
 
     kernels.write_text(edited)
     after_edit, key_edit = _run(package_copy)

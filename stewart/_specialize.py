@@ -1,21 +1,21 @@
-"""The one-run closed loop, derived from :func:`stewart.kernels.closed_loop` by partial evaluation.
+"""The one-run closed loop, derived from :func:`stewart._kernels.closed_loop` by partial evaluation.
 
-:func:`~stewart.kernels.closed_loop` is the one body of the closed loop: its state lives in a flat
-array ``V`` that the sparse triplets of :class:`~stewart.kernels.LinearMaps` update through
+:func:`~stewart._kernels.closed_loop` is the one body of the closed loop: its state lives in a flat
+array ``V`` that the sparse triplets of :class:`~stewart._kernels.LinearMaps` update through
 indices known only at run time. For many lanes that is what vectorizes; for one lane it keeps
 every state in memory, and because any store to ``V`` may alias any later load, the compiler
 reloads them all at every step (``make bench``: 1.7x the fastest C loop, which keeps its state in
 registers). This module writes the one-lane loop of a given map *structure* mechanically from
 ``closed_loop``'s own source, so there is still one body to read and edit:
 
-* each call of a phase (an ``inline="always"`` function of :mod:`stewart.kernels` called as a
+* each call of a phase (an ``inline="always"`` function of :mod:`stewart._kernels` called as a
   statement, as Numba inlines it into the generic loop) is replaced by the phase's body, its
   parameters renamed to the names passed and its own locals prefixed ``_<phase>_``;
-* ``lanes`` is 1 and the integer constants of :mod:`stewart.kernels` are literals;
+* ``lanes`` is 1 and the integer constants of :mod:`stewart._kernels` are literals;
 * a loop over a constant range is unrolled (one whose body breaks or continues out of it is kept
   as a single pass), and a local that is a constant in each unrolled copy is propagated;
 * each ``V[constant]`` becomes a local ``V<row>``, read once at entry and written back when the
-  step loop ends (the :data:`~stewart.kernels.SCRATCH_ROWS`, which no call reads from the last,
+  step loop ends (the :data:`~stewart._kernels.SCRATCH_ROWS`, which no call reads from the last,
   neither), and so do the wind's sinusoids and offsets (the number of modes per axis is a literal too);
 * each ``apply_maps`` call becomes the straight-line sum of its triplets (their rows are the
   structure, written into the source; their values are read from ``maps.vals`` once per call);
@@ -28,7 +28,7 @@ registers). This module writes the one-lane loop of a given map *structure* mech
 The operations and their order are those of ``closed_loop`` with one lane, so the result (all of
 ``V`` but its scratch rows, the records, status and metrics) is the same to the last bit (tested).
 The generated module lives in the cache directory under a name that hashes its own text and
-``kernels.py``, whose helpers it inlines; one structure (a model's zero pattern, the gains', the
+``_kernels.py``, whose helpers it inlines; one structure (a model's zero pattern, the gains', the
 feedback and the compensation) and one number of wind modes is one module, compiled once.
 """
 from __future__ import annotations
@@ -48,7 +48,8 @@ from pathlib import Path
 import numba
 
 from . import _validate as check
-from . import kernels, paths
+from . import _kernels as kernels
+from . import paths
 
 __all__ = ["one_lane_source", "one_lane", "inlined_loop_source", "generic", "load_generated", "SWITCHES", "REGISTERS", "SpecializationRefused"]
 
@@ -72,7 +73,7 @@ class SpecializationRefused(ValueError):
         super().__init__(f"specialize refuses closed_loop ({rule}): {detail}")
         self.rule = rule
 
-#: Arguments of the generated function: :func:`~stewart.kernels.closed_loop`'s, without ``lanes``.
+#: Arguments of the generated function: :func:`~stewart._kernels.closed_loop`'s, without ``lanes``.
 ARGS = ("V", "k_start", "k_stop", "cfg", "maps", "wind", "noise", "rec", "met", "status", "wk", "pdata")
 
 
@@ -143,7 +144,7 @@ def _load_generated(stem, source):
 
 
 def _constants() -> dict:
-    """The integer constants of kernels.py, by name (what becomes a literal)."""
+    """The integer constants of _kernels.py, by name (what becomes a literal)."""
     return {k: v for k, v in vars(kernels).items()
             if isinstance(v, int) and not isinstance(v, bool) and not k.startswith("__")}
 
@@ -203,7 +204,7 @@ def _constant_locals(fn, constants) -> set:
 
 
 def _refuse_shadowing(fn, constants) -> None:
-    """A local named like an integer constant of kernels.py would be replaced by the constant."""
+    """A local named like an integer constant of _kernels.py would be replaced by the constant."""
     for n in ast.walk(fn):
         if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store) and n.id in constants:
             raise SpecializationRefused("local shadows a module constant",
@@ -451,14 +452,14 @@ def _loop_tree():
 SWITCHES = ("implicit", "recording", "tracking", "sampled_wind", "sampled_noise", "uniform")
 
 
-#: Inline functions of kernels.py the rewrite has its own rule for (the triplets of apply_maps).
+#: Inline functions of _kernels.py the rewrite has its own rule for (the triplets of apply_maps).
 _OWN_RULES = ("apply_maps",)
 
 
 def _phase(name):
-    """The function of kernels.py named ``name`` if it is a phase the rewrite may inline, else None.
+    """The function of _kernels.py named ``name`` if it is a phase the rewrite may inline, else None.
 
-    A phase is an njit function of kernels.py compiled ``inline="always"``: Numba substitutes its
+    A phase is an njit function of _kernels.py compiled ``inline="always"``: Numba substitutes its
     body into the generic loop, and the one-lane loop substitutes the same body here, so both run
     the same operations.
     """
@@ -575,7 +576,7 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     maps : LinearMaps
         The run's triplets; only their rows and bounds enter the source, not their values.
     modes_per_axis : int
-        Sinusoids per wind axis (:attr:`stewart.kernels.WindState.modes_per_axis`; 0 for a
+        Sinusoids per wind axis (:attr:`stewart._kernels.WindState.modes_per_axis`; 0 for a
         sampled wind).
     switches : dict, optional
         Values of some of :data:`SWITCHES` (``closed_loop``'s locals of those names: the implicit
@@ -590,13 +591,13 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     -------
     str
         A module defining ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk,
-        pdata)``, which does what :func:`stewart.kernels.run_linear` does for such a run.
+        pdata)``, which does what :func:`stewart._kernels.run_linear` does for such a run.
 
     Raises
     ------
     SpecializationRefused
         The loop breaks a rule the rewrite rests on (named in the message): V or another register
-        array passed to a call inside the step loop, a local named like a constant of kernels.py,
+        array passed to a call inside the step loop, a local named like a constant of _kernels.py,
         a constant local reassigned under a condition, a non-constant index, ``apply_maps`` in
         another form, no docstring first, no single step loop ``for k in ...``.
     """
@@ -613,8 +614,8 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     sp = _Specializer((maps.dst, maps.src, maps.scale, maps.bounds), fixed)
     sp.propagate = _constant_locals(fn, sp.env)
     body = sp.block(fn.body[1:])
-    doc = ast.Expr(ast.Constant("stewart.kernels.closed_loop with one lane, for one map structure "
-                                "(generated by stewart.specialize)."))
+    doc = ast.Expr(ast.Constant("stewart._kernels.closed_loop with one lane, for one map structure "
+                                "(generated by stewart._specialize)."))
     loop = next(i for i, s in enumerate(body) if isinstance(s, ast.For) and getattr(s.target, "id", "") == "k")
     if not isinstance(body[-1], ast.Return) or any(isinstance(n, ast.Return) for s in body[:-1] for n in ast.walk(s)):
         raise SpecializationRefused("one return, last", "closed_loop must end in its only return")
@@ -641,8 +642,8 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     loaded = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
     imports = sorted(loaded - stored - set(ARGS) - set(dir(builtins)) - {"math", "numba"})
     text = ast.unparse(fn)
-    return (f"# generated by stewart.specialize from stewart.kernels.closed_loop: do not edit\n"
-            f"import math\n\nimport numba\n\nfrom stewart.kernels import {', '.join(imports)}\n\n\n{text}\n")
+    return (f"# generated by stewart._specialize from stewart._kernels.closed_loop: do not edit\n"
+            f"import math\n\nimport numba\n\nfrom stewart._kernels import {', '.join(imports)}\n\n\n{text}\n")
 
 
 def inlined_loop_source(loop_source: str | None = None, plant: str = "linear_plant") -> str:
@@ -665,7 +666,7 @@ def inlined_loop_source(loop_source: str | None = None, plant: str = "linear_pla
     -------
     str
         A module defining ``closed_loop``, ``run_linear`` (one lane) and ``run_linear_lanes``
-        (:data:`stewart.kernels.LANES` lanes), the same calls as those of :mod:`stewart.kernels`.
+        (:data:`stewart._kernels.LANES` lanes), the same calls as those of :mod:`stewart._kernels`.
     """
     fn = _inlined_loop(loop_source)
     text = ast.unparse(fn)
@@ -676,8 +677,8 @@ def inlined_loop_source(loop_source: str | None = None, plant: str = "linear_pla
     loaded = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
     imports = sorted((loaded - stored - set(ARGS) - {"lanes", "plant"} - set(dir(builtins)) - {"math", "numba"})
                      | {plant, "LANES"})
-    return (f"# generated by stewart.specialize from stewart.kernels.closed_loop, its phases substituted: do not edit\n"
-            f"import math\n\nimport numba\n\nfrom stewart.kernels import {', '.join(imports)}\n\n"
+    return (f"# generated by stewart._specialize from stewart._kernels.closed_loop, its phases substituted: do not edit\n"
+            f"import math\n\nimport numba\n\nfrom stewart._kernels import {', '.join(imports)}\n\n"
             f"plant = {plant}\n\n\n{text}\n" + entry.format(name="run_linear", lanes=1)
             + entry.format(name="run_linear_lanes", lanes="LANES"))
 
@@ -702,15 +703,15 @@ def generic():
     Returns
     -------
     module
-        With ``run_linear`` and ``run_linear_lanes``, the calls of :func:`stewart.kernels.run_linear`
-        and :func:`stewart.kernels.run_linear_lanes`, bit for bit (tests/test_specialize.py).
+        With ``run_linear`` and ``run_linear_lanes``, the calls of :func:`stewart._kernels.run_linear`
+        and :func:`stewart._kernels.run_linear_lanes`, bit for bit (tests/test_specialize.py).
     """
     text = inlined_loop_source()
     return load_generated(f"generic_{_key(text)}", lambda: text)
 
 
 def _key(text: str) -> str:
-    # kernels.py too: the helpers the module inlines (cbrt, sign, implicit_step) are compiled into it
+    # _kernels.py too: the helpers the module inlines (cbrt, sign, implicit_step) are compiled into it
     return hashlib.sha256(text.encode() + Path(kernels.__file__).read_bytes()).hexdigest()[:16]
 
 
@@ -738,7 +739,7 @@ def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1, **switches):
     -------
     callable
         ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)``, the same
-        call as :func:`stewart.kernels.run_linear`, bit for bit, for the runs it was written for.
+        call as :func:`stewart._kernels.run_linear`, bit for bit, for the runs it was written for.
 
     Examples
     --------

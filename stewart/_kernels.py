@@ -1123,7 +1123,7 @@ def nonlinear_plant(pdata, V, lanes, fail):
 # --- the phases of one step ----------------------------------------------------------------------------
 # Each phase moves the lanes' values out of V, calls the equations above and moves the results
 # back. They are compiled inline (Numba substitutes their bodies into closed_loop), and the one-lane
-# loop of stewart.specialize substitutes the same bodies in its source, refusing any phase it cannot
+# loop of stewart._specialize substitutes the same bodies in its source, refusing any phase it cannot
 # substitute exactly: a phase takes positional names, never rebinds them and returns nothing.
 @numba.njit(inline="always", **_JIT)
 def measure(V, k, lanes, sampled_noise, uniform, n_samples, n_k0, n_seed, n_eps):
