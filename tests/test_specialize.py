@@ -129,7 +129,8 @@ def test_a_different_zero_pattern_is_a_different_module_and_values_are_not_baked
     assert repr(float(K[0, 1])) not in specialize.one_lane_source(m1)
 
 
-def test_simulate_takes_the_specialized_loop_only_for_long_runs():
+def test_simulate_takes_the_specialized_loop_only_for_long_runs(monkeypatch):
+    monkeypatch.delenv("STEWART_SPECIALIZE", raising=False)  # the default choice, also in a suite run with it 0
     short = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-4)
     long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
     assert short.nsteps + 1 < simulation._SPECIALIZE_MIN_STEPS <= long.nsteps + 1
@@ -274,6 +275,7 @@ def write_snapshot():
 
 
 def test_STEWART_SPECIALIZE_0_runs_the_generic_loop_with_the_same_numbers(monkeypatch):
+    monkeypatch.delenv("STEWART_SPECIALIZE", raising=False)
     spec = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
     inp = spec.kernel_inputs()
     assert simulation._one_run_kernel(spec, inp) is not specialize.generic().run_linear
