@@ -93,6 +93,7 @@ __all__ = [
     "nonlinear_rhs",
     "nonlinear_plant",
     "measure",
+    "filter_injection",
     "observe_explicit",
     "observe_implicit",
     "hold_measurement",
@@ -1152,8 +1153,25 @@ def measure(V, k, lanes, sampled_noise, uniform, n_samples, n_k0, n_seed, n_eps)
 
 
 @numba.njit(inline="always", **_JIT)
-def observe_explicit(V, lanes, dt, gain_f, ks0, kt0, kt1, kt2):
-    """Step k - 1 of the filter (12) and of the observers (7) and (14), explicit Euler, every channel.
+def filter_injection(V, lanes, gain_f):
+    """Step k - 1 of the filter (12) of the super-twisting observer's injection, every channel.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    gain_f : float
+        Delta / tau.
+    """
+    for j in range(CHANNELS):
+        for l in range(lanes):
+            V[(ROW_ZS + j) * lanes + l] = lowpass_step(V[(ROW_ZS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], gain_f)
+
+
+@numba.njit(inline="always", **_JIT)
+def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2):
+    """Step k - 1 of the observers (7) and (14), explicit Euler, every channel.
 
     Parameters
     ----------
@@ -1162,16 +1180,11 @@ def observe_explicit(V, lanes, dt, gain_f, ks0, kt0, kt1, kt2):
     lanes : int
     dt : float
         The step Delta.
-    gain_f : float
-        Delta / tau of the filter.
     ks0 : float
         The super-twisting observer's k1 (its k2 is in the injection, :func:`inject`).
     kt0, kt1, kt2 : float
         The third-order observer's gains.
     """
-    for j in range(CHANNELS):
-        for l in range(lanes):
-            V[(ROW_ZS + j) * lanes + l] = lowpass_step(V[(ROW_ZS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], gain_f)
     for j in range(CHANNELS):
         pos = 2 * j
         for l in range(lanes):
@@ -1185,16 +1198,16 @@ def observe_explicit(V, lanes, dt, gain_f, ks0, kt0, kt1, kt2):
 
 
 @numba.njit(inline="always", **_JIT)
-def observe_implicit(V, lanes, dt, gain_f, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4):
-    """Step k - 1 of the filter (12), then the observers (7) and (14), implicit, at y(k), every channel.
+def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4):
+    """Step k - 1 of the observers (7) and (14), implicit, at y(k), every channel.
 
     Parameters
     ----------
     V : ndarray
         The loop's flat array.
     lanes : int
-    dt, gain_f : float
-        The step Delta and Delta / tau.
+    dt : float
+        The step Delta.
     ks, kt : ndarray
         The observers' gains.
     W2, W3 : ndarray
@@ -1202,9 +1215,6 @@ def observe_implicit(V, lanes, dt, gain_f, ks, kt, W2, W3, pred2, z2, c2, h3, pr
     pred2, z2, c2, h3, pred3, z3, c3, h4 : ndarray
         Work arrays (:class:`Work`).
     """
-    for j in range(CHANNELS):
-        for l in range(lanes):
-            V[(ROW_ZS + j) * lanes + l] = lowpass_step(V[(ROW_ZS + j) * lanes + l], V[(ROW_ZEQ + j) * lanes + l], gain_f)
     for j in range(CHANNELS):
         pos = 2 * j
         for l in range(lanes):
@@ -1424,7 +1434,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
 
     Plant (2) (or the nonlinear one), observers (7) and (14), filter (12), control (6)/(30), one
     phase each. Step k (t_k = k dt) measures y(k) (:func:`measure`); completes step k - 1 of the
-    filter and the observers (:func:`observe_explicit`: explicit Euler with every right-hand side at
+    filter (:func:`filter_injection`) and the observers (:func:`observe_explicit`: explicit Euler with every right-hand side at
     k - 1; :func:`observe_implicit`: the Euler predictor of each observer's chain and one implicit
     correction at y(k)); checks for divergence; takes the wind (:func:`blow`), computes the control
     from the estimates, the plant's derivative and perturbation and the injection (11)
@@ -1486,10 +1496,11 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     for k in range(k_start, k_stop):
         measure(V, k, lanes, sampled_noise, uniform, n_samples, n_k0, n_seed, n_eps)
         if k > 0:
+            filter_injection(V, lanes, gain_f)
             if not implicit:
-                observe_explicit(V, lanes, dt, gain_f, ks0, kt0, kt1, kt2)
+                observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2)
             else:
-                observe_implicit(V, lanes, dt, gain_f, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4)
+                observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4)
             # divergence: a non-finite state, or one beyond BLOWUP
             # |x| <= BLOWUP exactly when the bits of |x| are at most BLOWUP's (IEEE order), and a NaN's
             # are above: an integer max, which may be reassociated (a float max may not), so it

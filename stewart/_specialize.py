@@ -706,8 +706,9 @@ def generic():
         With ``run_linear`` and ``run_linear_lanes``, the calls of :func:`stewart._kernels.run_linear`
         and :func:`stewart._kernels.run_linear_lanes`, bit for bit (tests/test_specialize.py).
     """
-    text = inlined_loop_source()
-    return load_generated(f"generic_{_key(text)}", lambda: text)
+    with _IMPORTING:  # ast.parse is not thread-safe in CPython 3.11 (a shared AST recursion counter, gh-106905)
+        text = inlined_loop_source()
+        return load_generated(f"generic_{_key(text)}", lambda: text)
 
 
 def _key(text: str) -> str:
@@ -719,8 +720,9 @@ def _key(text: str) -> str:
 def _compiled(structure: tuple, modes_per_axis: int, switches: tuple):
     dst, src, scale, bounds = structure
     maps = kernels.LinearMaps(dst=dst, src=src, scale=scale, vals=(), bounds=bounds)
-    text = one_lane_source(maps, modes_per_axis, dict(switches))
-    return load_generated(f"one_lane_{_key(text)}", lambda: text).run
+    with _IMPORTING:  # threads may ask at once, and ast.parse is not thread-safe in CPython 3.11
+        text = one_lane_source(maps, modes_per_axis, dict(switches))
+        return load_generated(f"one_lane_{_key(text)}", lambda: text).run
 
 
 def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1, **switches):

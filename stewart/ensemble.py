@@ -307,6 +307,7 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
         chunk = max(LN, math.ceil(N / (4 * LN)) * LN) if executor is not None else LN
     else:
         chunk = math.ceil(check.integer("chunk_runs", chunk_runs, minimum=1) / LN) * LN
+    generic()  # the loop generated and imported here, before any worker thread asks for it
     starts = list(range(0, N, chunk))
     args = [(spec, [x0[i] for i in range(s, min(s + chunk, N))], winds[s:s + chunk], tol, klo, khi, every,
              noises[s:s + chunk]) for s in starts]

@@ -348,3 +348,23 @@ def test_threads_asking_for_one_generated_module_at_once_all_get_it_whole(tmp_pa
     for t in threads:
         t.join()
     assert not errors and got == [1, 1, 1, 1]
+
+
+def test_the_generic_loop_is_parsed_and_generated_under_the_lock(monkeypatch):
+    # CI: two ensemble threads generating the loop at once hit CPython 3.11's shared AST recursion counter
+    # ("SystemError: AST constructor recursion depth mismatch", gh-106905): every parse goes under the lock
+    parse, seen = ast.parse, []
+
+    def checked(*a, **kw):
+        seen.append(specialize._IMPORTING._is_owned())
+        return parse(*a, **kw)
+    monkeypatch.setattr(specialize.ast, "parse", checked)
+    specialize.generic.cache_clear()
+    specialize._loop_tree.cache_clear()
+    specialize._phase_tree.cache_clear()
+    try:
+        specialize.generic()
+    finally:
+        specialize._loop_tree.cache_clear()
+        specialize._phase_tree.cache_clear()
+    assert seen and all(seen)
