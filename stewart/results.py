@@ -384,6 +384,13 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: i
         Keys of the columns; those of the first row by default.
     digits : int
         Significant digits of floats.
+
+    Examples
+    --------
+    >>> print(markdown_table([{"|dw/dtau| <=": 0.6, "fails": False}]))
+    | \\|dw/dtau\\| <= | fails |
+    |---|---|
+    | 0.6 | False |
     """
     columns = columns or list(rows[0])
 
@@ -392,7 +399,8 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: i
             return f"{v:.{digits}g}"
         return str(v).replace("|", "\\|")  # GFM's escaped pipe: |x0| stays |x0|, in a cell
 
-    out = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    # a header is a cell too: an unescaped "|dw/dtau| <=" split the header row and the table was not drawn
+    out = ["| " + " | ".join(cell(c) for c in columns) + " |", "|" + "---|" * len(columns)]
     out += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(out)
 
