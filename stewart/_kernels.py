@@ -80,6 +80,8 @@ __all__ = [
     "injection",
     "lowpass_step",
     "third_order_step",
+    "high_gain_step",
+    "high_gain_implicit_step",
     "super_twisting_implicit_step",
     "third_order_implicit_step",
     "euler",
@@ -119,13 +121,15 @@ _JIT = dict(cache=True, error_model="numpy")
 #: arrays within L1/L2 and wastes little on ensembles of a few hundred runs.
 LANES = 64
 #: Rows of the loop's array V (NV x lanes): the state of a run (NSTATE rows, carried from call
-#: to call), then the work rows of a step: the measurements y(k) and y(k + 1), u, w, a row of
-#: ones, g, dx and the observers' known terms F_j (second, third).
-STATE_ROWS = {"x": 0, "xhat_second": 6, "xhat_third": 12, "z_second": 18, "z_third": 21, "zeq_second": 24,
-              "dependent": 27, "y": 30, "y_next": 33, "u": 36, "w": 39, "one": 41, "g": 42, "dx": 48,
-              "F_second": 54, "F_third": 57}
-NSTATE = 30
-NV = 60
+#: to call: the plant, each observer's estimates xhat (in the order of OBSERVERS, contiguous, so
+#: that one pass checks them all for divergence), each one's perturbation estimate z, the
+#: injection (11), the nonlinear plant's dependent coordinates), then the work rows of a step: the
+#: measurements y(k) and y(k + 1), u, w, a row of ones, g, dx and each observer's known term F_j.
+STATE_ROWS = {"x": 0, "xhat_second": 6, "xhat_third": 12, "xhat_ehgo": 18, "z_second": 24, "z_third": 27,
+              "z_ehgo": 30, "zeq_second": 33, "dependent": 36, "y": 39, "y_next": 42, "u": 45, "w": 48, "one": 50,
+              "g": 51, "dx": 57, "F_second": 63, "F_third": 66, "F_ehgo": 69}
+NSTATE = 39
+NV = 72
 #: Rows that every call writes before it reads them (y(k + 1), u, w, the ones, g, dx): nothing
 #: carries them from one call to the next, so the one-lane loop keeps them in registers and does
 #: not write them back (tests/test_simulation.py poisons them between chunks). The rest of V, the
@@ -136,7 +140,8 @@ SCRATCH_ROWS = tuple(range(STATE_ROWS["y_next"], STATE_ROWS["dx"] + 6))
 RESYNC = 4096
 #: Status codes of a run: what diverged.
 STATUS = {0: "ok", 1: "plant state x", 2: "second-order observer state xhat_second",
-          3: "third-order observer state xhat_third", 4: "constraint solve of the nonlinear plant"}
+          3: "third-order observer state xhat_third", 4: "constraint solve of the nonlinear plant",
+          5: "extended high-gain observer state xhat_ehgo"}
 #: A state (plant or observer) beyond this magnitude counts as divergence.
 BLOWUP = 1e6
 #: All but the sign bit of a float64, and the bits of BLOWUP: |x| <= BLOWUP exactly when
@@ -157,8 +162,11 @@ BLOWUP_BITS = 0x412E848000000000
 #: unsigned too, so the loop does no index arithmetic and no negative-index handling for them.
 LinearMaps = namedtuple("LinearMaps", ["dst", "src", "scale", "vals", "bounds"])
 MAP_CONTROL, MAP_WIND, MAP_PLANT, MAP_KNOWN, MAP_OWN = 0, 1, 2, 3, 4
+#: ``ke`` (3,) are the extended high-gain observer's gains (alpha_i / eps^i) and ``Me`` (9,) its
+#: backward-Euler matrix; ``high_gain`` switches that observer on.
 LoopConfig = namedtuple("LoopConfig", [
     "dt", "nsteps", "every", "tau", "ks", "kt", "W2", "W3", "compensate", "feedback_third", "implicit",
+    "ke", "Me", "high_gain",
 ])
 #: Per-lane sinusoidal wind w_a = offset_a + sum_m amplitude_am sin(omega_am t + phase_am), a = x, y:
 #: ``offset`` (2, lanes) and ``modes`` (7, 2, M, lanes) holding, by WIND_* row, the amplitudes,
@@ -170,7 +178,7 @@ WIND_AMP, WIND_OMEGA, WIND_PHASE, WIND_SIN, WIND_COS, WIND_CD, WIND_SD = range(7
 #: per lane, or ``samples`` (n, 3) for one chunk of steps.
 NoiseSpec = namedtuple("NoiseSpec", ["eps", "seed", "samples", "k0"])
 #: Recorded samples, arrays (n_records, width, lanes); n_records = 0 records nothing.
-Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "zt"])
+Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "zt", "xe", "ze"])
 #: Metrics on the fly, in one array ``M`` (NMET rows x lanes, flat): for each quantity q, observer
 #: o (0 second, 1 third) and channel j, row q * NQ + o * CHANNELS + j holds MET_LAST_BAD the last step with
 #: |velocity error| > tol (-1: none), MET_VEL/MET_POS/MET_ID the max velocity, position and
@@ -179,9 +187,13 @@ Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
 MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ = range(5)
 
 # --- the counts, in one table: every other file takes them from here --------------------------------
-#: The loop's observers, in the order of their metric rows (o = 0, 1) and their status codes (2, 3).
-OBSERVERS = ("second", "third")
+#: The loop's observers, in the order of their rows xhat, z and F, their metric rows (o = 0, 1, 2)
+#: and their status codes (2, 3, 5): the paper's (7) and (14), which always run, and the extended
+#: high-gain observer, which runs when a run asks for it (``LoopConfig.high_gain``).
+OBSERVERS = ("second", "third", "ehgo")
 NOBS = len(OBSERVERS)
+#: The extended high-gain observer's index o.
+O_EHGO = OBSERVERS.index("ehgo")
 #: Channels: the legs, one measured position y_j = x_(2j) each.
 CHANNELS = 3
 #: Coordinates of the plant's state (position and velocity of each channel).
@@ -192,7 +204,8 @@ NQ = NOBS * CHANNELS
 NMET = len(MET_FIELDS) * NQ
 #: The recorded fields and their widths, in the order of :class:`Records`.
 RECORD_FIELDS = {"x": NX, "u": CHANNELS, "g": CHANNELS, "w": 2, "xhat_second": NX, "z_second": CHANNELS,
-                 "zeq_second": CHANNELS, "xhat_third": NX, "z_third": CHANNELS}
+                 "zeq_second": CHANNELS, "xhat_third": NX, "z_third": CHANNELS, "xhat_ehgo": NX,
+                 "z_ehgo": CHANNELS}
 
 
 #: The text of this file as this process imported it: the generated modules copy its kernels' sources.
@@ -744,6 +757,75 @@ def third_order_implicit_step(y_new, x1, x2, zeta, F, k, W, dt, pred, z, c, h):
 
 
 @numba.njit(inline="always", **_JIT)
+def high_gain_step(y, x1, x2, x3, F, l1, l2, l3, dt):
+    """One explicit Euler step of the extended high-gain observer of one channel (not in the paper).
+
+    x1' = x2 + l1 e, x2' = F + x3 + l2 e and x3' = l3 e, with e = y - x1 and l_i = alpha_i / eps^i,
+    every right-hand side at step k - 1, as (14) is stepped (:func:`third_order_step`); x3
+    estimates the perturbation g of (2) (:class:`stewart.observers.ExtendedHighGainObserver`).
+
+    Parameters
+    ----------
+    y : float
+        The measurement y_j(k - 1).
+    x1, x2, x3 : float
+        The estimates of position, velocity and perturbation at k - 1.
+    F : float
+        The known term F_j at k - 1.
+    l1, l2, l3 : float
+        The gains alpha_1 / eps, alpha_2 / eps^2, alpha_3 / eps^3.
+    dt : float
+        The step Delta.
+
+    Returns
+    -------
+    x1, x2, x3 : float
+        The estimates at k.
+
+    Examples
+    --------
+    >>> [float(v) for v in high_gain_step(1.0, 0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 1.0, 0.5)]
+    [1.5, 1.5, 0.5]
+    """
+    e = y - x1
+    return fma(dt, fma(l1, e, x2), x1), fma(dt, fma(l2, e, F) + x3, x2), fma(dt * l3, e, x3)
+
+
+@numba.njit(inline="always", **_JIT)
+def high_gain_implicit_step(y_new, x1, x2, x3, F, l1, l2, l3, M, dt):
+    """One backward Euler step of the extended high-gain observer of one channel, at y(k).
+
+    Its error dynamics are linear, so the implicit step is exact in closed form:
+    xhat(k) = M (xhat(k - 1) + dt (l y(k) + e_2 F_j)) with M = (I - dt A_e)^-1
+    (:meth:`stewart.observers.ExtendedHighGainObserver.implicit_matrix`), F_j at k - 1 as in
+    (7) and (14)'s implicit steps.
+
+    Parameters
+    ----------
+    y_new : float
+        The measurement y_j(k).
+    x1, x2, x3 : float
+        The estimates at k - 1.
+    F : float
+        The known term F_j at k - 1.
+    l1, l2, l3 : float
+        The gains alpha_i / eps^i.
+    M : ndarray (9,)
+        (I - dt A_e)^-1, row-major.
+    dt : float
+        The step Delta.
+
+    Returns
+    -------
+    x1, x2, x3 : float
+        The estimates at k.
+    """
+    r1, r2, r3 = fma(dt, l1 * y_new, x1), fma(dt, fma(l2, y_new, F), x2), fma(dt, l3 * y_new, x3)
+    return (fma(M[2], r3, fma(M[1], r2, M[0] * r1)), fma(M[5], r3, fma(M[4], r2, M[3] * r1)),
+            fma(M[8], r3, fma(M[7], r2, M[6] * r1)))
+
+
+@numba.njit(inline="always", **_JIT)
 def euler(x, dx, dt):
     """x + dt dx: the forward Euler step of the plant (2) (or the nonlinear plant) of one coordinate.
 
@@ -782,10 +864,11 @@ def rotate(sn, cs, cd, sd):
 
 
 # --- the closed loop -----------------------------------------------------------------------------------
-(ROW_X, ROW_XS, ROW_XT, ROW_ZS, ROW_ZT, ROW_ZEQ, ROW_DEP, ROW_Y, ROW_YNEW, ROW_U, ROW_W, ROW_ONE, ROW_G, ROW_DX,
- ROW_FS, ROW_FT) = (STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "z_second", "z_third", "zeq_second",
-                                             "dependent", "y", "y_next", "u", "w", "one", "g", "dx", "F_second",
-                                             "F_third"))
+(ROW_X, ROW_XS, ROW_XT, ROW_XE, ROW_ZS, ROW_ZT, ROW_ZE, ROW_ZEQ, ROW_DEP, ROW_Y, ROW_YNEW, ROW_U, ROW_W, ROW_ONE,
+ ROW_G, ROW_DX, ROW_FS, ROW_FT, ROW_FE) = (
+    STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "xhat_ehgo", "z_second", "z_third", "z_ehgo",
+                            "zeq_second", "dependent", "y", "y_next", "u", "w", "one", "g", "dx", "F_second",
+                            "F_third", "F_ehgo"))
 #: Scratch of a call: the implicit corrections' predictors and results (sizes 2, 2, 3, 3) and
 #: work (2, 3, 3, 4), the plant's failure flags (lanes,) and a row of lanes for the triplets.
 Work = namedtuple("Work", ["pred2", "z2", "pred3", "z3", "c2", "h3", "c3", "h4", "fail", "T"])
@@ -897,7 +980,7 @@ def record_times(n, every, dt):
 def diverged_lanes(V, status, k, lanes):
     """Flag and zero the lanes whose state left |x| <= BLOWUP at step k; returns how many.
 
-    The first offender in the order x, xhat_second, xhat_third of each coordinate is recorded:
+    The first offender in the order x, xhat_second, xhat_third, xhat_ehgo of each coordinate is recorded:
     ``status[:, l]`` = (code, k, index) with the codes of :data:`STATUS`. A lane already flagged
     is left alone.
 
@@ -916,7 +999,7 @@ def diverged_lanes(V, status, k, lanes):
         if status[0, l] != 0:
             continue
         for i in range(6):
-            for code, row in ((1, ROW_X), (2, ROW_XS), (3, ROW_XT)):
+            for code, row in ((1, ROW_X), (2, ROW_XS), (3, ROW_XT), (5, ROW_XE)):
                 if status[0, l] == 0 and not (abs(V[(row + i) * lanes + l]) <= BLOWUP):
                     status[0, l], status[1, l], status[2, l] = code, k, i
         if status[0, l] != 0:
@@ -1170,8 +1253,8 @@ def filter_injection(V, lanes, gain_f):
 
 
 @numba.njit(inline="always", **_JIT)
-def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2):
-    """Step k - 1 of the observers (7) and (14), explicit Euler, every channel.
+def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2, high_gain, ke0, ke1, ke2):
+    """Step k - 1 of the observers (7) and (14) (and the extended high-gain one), explicit Euler, every channel.
 
     Parameters
     ----------
@@ -1184,6 +1267,9 @@ def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2):
         The super-twisting observer's k1 (its k2 is in the injection, :func:`inject`).
     kt0, kt1, kt2 : float
         The third-order observer's gains.
+    high_gain : bool
+        Step the extended high-gain observer too, with gains ke0, ke1, ke2.
+    ke0, ke1, ke2 : float
     """
     for j in range(CHANNELS):
         pos = 2 * j
@@ -1195,11 +1281,18 @@ def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2):
             V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l], V[(ROW_ZT + j) * lanes + l] = \
                 third_order_step(y, V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l],
                                  V[(ROW_ZT + j) * lanes + l], V[(ROW_FT + j) * lanes + l], kt0, kt1, kt2, dt)
+        if high_gain:
+            for l in range(lanes):
+                V[(ROW_XE + pos) * lanes + l], V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l] = \
+                    high_gain_step(V[(ROW_Y + j) * lanes + l], V[(ROW_XE + pos) * lanes + l],
+                                   V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l],
+                                   V[(ROW_FE + j) * lanes + l], ke0, ke1, ke2, dt)
 
 
 @numba.njit(inline="always", **_JIT)
-def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4):
-    """Step k - 1 of the observers (7) and (14), implicit, at y(k), every channel.
+def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4, high_gain, ke0, ke1, ke2,
+                     Me):
+    """Step k - 1 of the observers (7) and (14) (and the extended high-gain one), implicit, at y(k), every channel.
 
     Parameters
     ----------
@@ -1214,6 +1307,10 @@ def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3,
         Their correction shapes.
     pred2, z2, c2, h3, pred3, z3, c3, h4 : ndarray
         Work arrays (:class:`Work`).
+    high_gain : bool
+        Step the extended high-gain observer too (backward Euler, gains ke0..ke2, matrix ``Me``).
+    ke0, ke1, ke2 : float
+    Me : ndarray (9,)
     """
     for j in range(CHANNELS):
         pos = 2 * j
@@ -1226,6 +1323,12 @@ def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3,
                 third_order_implicit_step(y, V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l],
                                           V[(ROW_ZT + j) * lanes + l], V[(ROW_FT + j) * lanes + l], kt, W3, dt,
                                           pred3, z3, c3, h4)
+        if high_gain:
+            for l in range(lanes):
+                V[(ROW_XE + pos) * lanes + l], V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l] = \
+                    high_gain_implicit_step(V[(ROW_YNEW + j) * lanes + l], V[(ROW_XE + pos) * lanes + l],
+                                            V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l],
+                                            V[(ROW_FE + j) * lanes + l], ke0, ke1, ke2, Me, dt)
 
 
 @numba.njit(inline="always", **_JIT)
@@ -1324,7 +1427,7 @@ def inject(V, lanes, ks1):
 
 
 @numba.njit(inline="always", **_JIT)
-def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt):
+def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt, high_gain, rxe, rze):
     """Step k's sample of every lane into the records (:class:`Records`), k a multiple of ``every``.
 
     Parameters
@@ -1334,6 +1437,9 @@ def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt):
     k, lanes, every : int
     rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt : ndarray
         The fields of :class:`Records`, flat.
+    high_gain : bool
+        Record the extended high-gain observer too, into ``rxe`` and ``rze`` (empty otherwise).
+    rxe, rze : ndarray
     """
     # unsigned record offsets: a signed index costs a negative-index test on each store
     r = numba.uint64(k) // numba.uint64(every)
@@ -1353,10 +1459,16 @@ def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt):
             rzt[ro] = V[(ROW_ZT + j) * lanes + l]
         rw[r2 + numba.uint64(l)] = V[ROW_W * lanes + l]
         rw[r2 + numba.uint64(lanes + l)] = V[(ROW_W + 1) * lanes + l]
+    if high_gain:
+        for l in range(lanes):
+            for i in range(NX):
+                rxe[r6 + numba.uint64(i * lanes + l)] = V[(ROW_XE + i) * lanes + l]
+            for j in range(CHANNELS):
+                rze[r3 + numba.uint64(j * lanes + l)] = V[(ROW_ZE + j) * lanes + l]
 
 
 @numba.njit(inline="always", **_JIT)
-def track(V, k, lanes, tol, klo, khi, met_M):
+def track(V, k, lanes, tol, klo, khi, met_M, high_gain):
     """The metrics of step k (:class:`Metrics`), branch-free per lane so that the lanes vectorize.
 
     For each observer and channel: the last step with |velocity error| > tol, and over the window
@@ -1372,36 +1484,39 @@ def track(V, k, lanes, tol, klo, khi, met_M):
     klo, khi : int
     met_M : ndarray
         :attr:`Metrics.M`, flat.
+    high_gain : bool
+        Track the extended high-gain observer too (its rows of ``met_M`` are left alone otherwise).
     """
     inwin = klo <= k <= khi
     for o in range(NOBS):
-        xh = ROW_XS if o == 0 else ROW_XT
-        zh = ROW_ZS if o == 0 else ROW_ZT
-        for j in range(CHANNELS):
-            q = o * CHANNELS + j
-            for l in range(lanes):
-                ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                i_last = (MET_LAST_BAD * NQ + q) * lanes + l
-                met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
-            if inwin:
+        if o != O_EHGO or high_gain:  # the added observer, only when the run added it
+            xh = ROW_XS if o == 0 else (ROW_XT if o == 1 else ROW_XE)
+            zh = ROW_ZS if o == 0 else (ROW_ZT if o == 1 else ROW_ZE)
+            for j in range(CHANNELS):
+                q = o * CHANNELS + j
                 for l in range(lanes):
                     ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                    ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
-                    ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
-                    i_vel = (MET_VEL * NQ + q) * lanes + l
-                    i_pos = (MET_POS * NQ + q) * lanes + l
-                    i_id = (MET_ID * NQ + q) * lanes + l
-                    met_M[i_vel] = max(met_M[i_vel], ev)
-                    met_M[i_pos] = max(met_M[i_pos], ep)
-                    met_M[i_id] = max(met_M[i_id], ez)
-                    met_M[(MET_ID_SQ * NQ + q) * lanes + l] += ez * ez
+                    i_last = (MET_LAST_BAD * NQ + q) * lanes + l
+                    met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
+                if inwin:
+                    for l in range(lanes):
+                        ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+                        ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
+                        ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
+                        i_vel = (MET_VEL * NQ + q) * lanes + l
+                        i_pos = (MET_POS * NQ + q) * lanes + l
+                        i_id = (MET_ID * NQ + q) * lanes + l
+                        met_M[i_vel] = max(met_M[i_vel], ev)
+                        met_M[i_pos] = max(met_M[i_pos], ep)
+                        met_M[i_id] = max(met_M[i_id], ez)
+                        met_M[(MET_ID_SQ * NQ + q) * lanes + l] += ez * ez
 
 
 @numba.njit(inline="always", **_JIT)
 def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
     """The plant's forward Euler step to k + 1, then the observers' known terms F_j of step k.
 
-    F_j (measured positions, estimated velocities, u) is the MAP_KNOWN triplets, common to both
+    F_j (measured positions, estimated velocities, u) is the MAP_KNOWN triplets, common to the
     observers, plus each observer's own velocity terms (MAP_OWN), used when step k completes.
 
     Parameters
@@ -1425,6 +1540,7 @@ def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
     for i in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
+            V[(ROW_FE + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
     apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
 
 
@@ -1432,8 +1548,8 @@ def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
 def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
     """Steps k_start .. k_stop - 1 of the closed loop of Section VI, for ``lanes`` runs at once.
 
-    Plant (2) (or the nonlinear one), observers (7) and (14), filter (12), control (6)/(30), one
-    phase each. Step k (t_k = k dt) measures y(k) (:func:`measure`); completes step k - 1 of the
+    Plant (2) (or the nonlinear one), observers (7) and (14) (and, when ``cfg.high_gain``, the
+    extended high-gain observer), filter (12), control (6)/(30), one phase each. Step k (t_k = k dt) measures y(k) (:func:`measure`); completes step k - 1 of the
     filter (:func:`filter_injection`) and the observers (:func:`observe_explicit`: explicit Euler with every right-hand side at
     k - 1; :func:`observe_implicit`: the Euler predictor of each observer's chain and one implicit
     correction at y(k)); checks for divergence; takes the wind (:func:`blow`), computes the control
@@ -1475,11 +1591,14 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     ks, kt, W2, W3, implicit = cfg.ks, cfg.kt, cfg.W2, cfg.W3, cfg.implicit
     ks0, ks1 = ks[0], ks[1]
     kt0, kt1, kt2 = kt[0], kt[1], kt[2]
+    high_gain, ke, Me = cfg.high_gain, cfg.ke, cfg.Me
+    ke0, ke1, ke2 = ke[0], ke[1], ke[2]
     gain_f = dt / tau
     dst, src, scl, val, bnd = maps.dst, maps.src, maps.scale, maps.vals, maps.bounds
     w_off, w_modes, w_samples, w_k0 = wind.offset, wind.modes, wind.samples, wind.k0
     n_eps, n_seed, n_samples, n_k0 = noise.eps, noise.seed, noise.samples, noise.k0
     rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt = rec.x, rec.u, rec.g, rec.w, rec.xs, rec.zs, rec.zeq, rec.xt, rec.zt
+    rxe, rze = rec.xe, rec.ze
     recording = rx.shape[0] > 0
     tracking, tol, klo, khi, met_M = met.on, met.tol, met.klo, met.khi, met.M
     pred2, z2, pred3, z3, c2, h3, c3, h4 = wk.pred2, wk.z2, wk.pred3, wk.z3, wk.c2, wk.h3, wk.c3, wk.h4
@@ -1498,15 +1617,16 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
         if k > 0:
             filter_injection(V, lanes, gain_f)
             if not implicit:
-                observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2)
+                observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2, high_gain, ke0, ke1, ke2)
             else:
-                observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4)
+                observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4, high_gain,
+                                 ke0, ke1, ke2, Me)
             # divergence: a non-finite state, or one beyond BLOWUP
             # |x| <= BLOWUP exactly when the bits of |x| are at most BLOWUP's (IEEE order), and a NaN's
             # are above: an integer max, which may be reassociated (a float max may not), so it
             # vectorizes over lanes and is a short tree for one lane
             worst = numba.uint64(0)
-            for i in range(ROW_X, ROW_XT + NX):
+            for i in range(ROW_X, ROW_XE + NX):
                 for l in range(lanes):
                     worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
             if worst > numba.uint64(BLOWUP_BITS):
@@ -1536,9 +1656,9 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                 for i in range(NSTATE):
                     V[i * lanes + l] = 0.0
         if recording and numba.uint64(k) % numba.uint64(every) == numba.uint64(0):
-            record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt)
+            record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt, high_gain, rxe, rze)
         if tracking:
-            track(V, k, lanes, tol, klo, khi, met_M)
+            track(V, k, lanes, tol, klo, khi, met_M, high_gain)
         if k == nsteps or alive == 0:
             break
         advance(V, lanes, dt, dst, src, scl, val, bnd, T)

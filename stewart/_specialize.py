@@ -449,7 +449,7 @@ def _loop_tree():
 
 
 #: The closed loop's run-time switches that a one-lane loop may have fixed (see :func:`one_lane_source`).
-SWITCHES = ("implicit", "recording", "tracking", "sampled_wind", "sampled_noise", "uniform")
+SWITCHES = ("implicit", "high_gain", "recording", "tracking", "sampled_wind", "sampled_noise", "uniform")
 
 
 #: Inline functions of _kernels.py the rewrite has its own rule for (the triplets of apply_maps).

@@ -23,7 +23,7 @@ from . import _kernels as kernels
 from .disturbances import SinusoidalWind, UniformNoise
 from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
-from .simulation import RECORD_WIDTHS, RunSpec, initial_state, linear_maps, memory_budget, noise_spec, wind_state
+from .simulation import RunSpec, initial_state, memory_budget, noise_spec, wind_state
 from ._specialize import generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
@@ -116,7 +116,9 @@ class EnsembleResult:
     x0 : ndarray (N, 6)
     records : dict or None
         With ``record_every``: ``t`` (n,) and arrays (N, n, width) named as in
-        :class:`~stewart.simulation.Trajectory`.
+        :class:`~stewart.simulation.Trajectory` (an added observer's as ``xhat_<kind>``, ``z_<kind>``).
+    observers : dict of str to ObserverMetrics
+        Every observer's metrics by name, the paper's two and the added ones (:attr:`metrics`).
     settings : dict
         The shared run settings (T, dt, L, scheme, window, tol, ...) and the wall time.
     """
@@ -137,6 +139,7 @@ class EnsembleResult:
     diverged_state: list
     x0: np.ndarray
     records: dict | None = None
+    observers: dict = field(default_factory=dict, repr=False)
     settings: dict = field(default_factory=dict)
 
     @property
@@ -151,14 +154,10 @@ class EnsembleResult:
     def metrics(self) -> dict:
         """Every observer's numbers keyed by its name, as one run gives them (:func:`stewart.metrics.observer_metrics`).
 
-        ``res.metrics["third"].identification`` is ``res.identification_third``: arrays (N, 3).
+        ``res.metrics["third"].identification`` is ``res.identification_third``: arrays (N, 3);
+        an observer added with ``observers=`` is under its name.
         """
-        return {name: ObserverMetrics(convergence_t=getattr(self, f"convergence_t_{name}"),
-                                      identification=getattr(self, f"identification_{name}"),
-                                      identification_rms=getattr(self, f"identification_rms_{name}"),
-                                      max_velocity_error=getattr(self, f"max_velocity_error_{name}"),
-                                      max_position_error=getattr(self, f"max_position_error_{name}"))
-                for name in kernels.OBSERVERS}
+        return dict(self.observers)
 
 
 _FIELDS = tuple(kernels.RECORD_FIELDS)
@@ -197,18 +196,17 @@ def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, run):
     M[kernels.MET_LAST_BAD * kernels.NQ * L:(kernels.MET_LAST_BAD + 1) * kernels.NQ * L] = -1.0
     met = kernels.Metrics(on=True, tol=float(tol), klo=int(klo), khi=int(khi), M=M)
     n_rec = (spec.nsteps // every + 1) if every else 0
-    rec = kernels.Records(*(np.empty(n_rec * w * L) for w in RECORD_WIDTHS))
+    widths = spec.record_widths()
+    rec = kernels.Records(*(np.empty(n_rec * w * L) for w in widths))
     cfg = spec.config()._replace(every=every or spec.nsteps + 1)
     status = np.zeros((3, L), dtype=np.int64)
-    run(Vv, 0, spec.nsteps + 1, cfg, linear_maps(spec.model, spec.K, feedback=spec.feedback,
-                                                 compensate=spec.compensate, lanes=L),
-        wind_state(winds, spec.dt), noise_spec(noises), rec, met, status, kernels.work(L), 0)
+    run(Vv, 0, spec.nsteps + 1, cfg, spec.maps(lanes=L), wind_state(winds, spec.dt), noise_spec(noises), rec, met,
+        status, kernels.work(L), 0)
     keep = slice(0, n)
     out = {"V": Vv.reshape(kernels.NV, L)[:, keep].copy(), "M": M.reshape(kernels.NMET, L)[:, keep].copy(),
            "status": status[:, keep].copy()}
     if n_rec:
-        out["records"] = [r.reshape(n_rec, w, L)[:, :, keep].transpose(2, 0, 1).copy()
-                          for r, w in zip(rec, RECORD_WIDTHS)]
+        out["records"] = [r.reshape(n_rec, w, L)[:, :, keep].transpose(2, 0, 1).copy() for r, w in zip(rec, widths)]
     return out
 
 
@@ -236,7 +234,7 @@ def _window_steps(window, dt, nsteps):
 def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compensate=True, scheme="euler", K=None,
                       wind=None, tol=1e-2, window=None, workers=None, record_every=None, feedback="third",
                       executor=None, chunk_runs=None, tau=None, gains_second=None, gains_third=None,
-                      noise=None) -> EnsembleResult:
+                      noise=None, observers=None) -> EnsembleResult:
     """N closed loops of :func:`~stewart.simulation.simulate` at once, with their metrics.
 
     Parameters
@@ -244,8 +242,9 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     model : LinearModel
     x0 : array_like, shape (N, 6)
         One initial state per run.
-    T, dt, L, compensate, scheme, K, feedback, tau, gains_second, gains_third
-        As in :func:`~stewart.simulation.simulate`, shared by every run.
+    T, dt, L, compensate, scheme, K, feedback, tau, gains_second, gains_third, observers
+        As in :func:`~stewart.simulation.simulate`, shared by every run; each added observer's
+        metrics are under its name in :attr:`EnsembleResult.metrics`.
     wind : None, SinusoidalWind, sequence of N SinusoidalWind, or WindInV
         None: Section VI's wind in every run; one wind for all; one per run; or per-run winds in
         the set V drawn from seeds (:class:`WindInV`). Every wind is evaluated in the loop.
@@ -292,7 +291,7 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     # the shared settings, checked as simulate() checks them (the ensemble's memory is checked below)
     spec = RunSpec.build(model, T=T, dt=dt, x0=x0[0], L=L, compensate=compensate, scheme=scheme, K=K,
                          feedback=feedback, tau=tau, gains_second=gains_second, gains_third=gains_third,
-                         memory_budget_bytes=1 << 62)
+                         observers=observers, memory_budget_bytes=1 << 62)
     noises = _noises(noise, N)
     tol = check.positive("tol", tol)
     window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window, within=(0.0, spec.T))
@@ -300,7 +299,7 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     every = None if record_every is None else check.integer("record_every", record_every, minimum=1)
     executor = check.executor("executor", executor)
     workers = (os.cpu_count() or 1) if workers is None else check.integer("workers", workers, minimum=1)
-    _check_memory(N, spec.nsteps, every)
+    _check_memory(N, spec.nsteps, every, sum(spec.record_widths()))
     winds = _winds(wind, N)
     LN = kernels.LANES
     if chunk_runs is None:  # an executor gets about 4 tasks, threads one block each at a time
@@ -329,10 +328,10 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
 RUN_BYTES = 3000
 
 
-def _check_memory(N: int, nsteps: int, every: int | None) -> None:
-    """Refuse, before any work, an ensemble whose memory (records or not) exceeds the budget."""
+def _check_memory(N: int, nsteps: int, every: int | None, width: int) -> None:
+    """Refuse, before any work, an ensemble whose memory (records of ``width`` values a step, or none) exceeds the budget."""
 
-    per_run = RUN_BYTES + ((nsteps // every + 1) * sum(RECORD_WIDTHS) * 8 if every else 0)
+    per_run = RUN_BYTES + ((nsteps // every + 1) * width * 8 if every else 0)
     need, budget = N * per_run, memory_budget()
     if need > budget:
         hint = "use a larger record_every or fewer runs" if every else "split x0 into smaller ensembles"
@@ -384,7 +383,7 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
     def q(row):  # (observers, channels, N) -> one array (N, channels) per observer
         a = M[row * nq:(row + 1) * nq].reshape(shape).transpose(0, 2, 1).copy()
         a[:, diverged] = np.nan
-        return a[0], a[1]
+        return a
 
     last = M[kernels.MET_LAST_BAD * nq:(kernels.MET_LAST_BAD + 1) * nq].reshape(shape).transpose(0, 2, 1)
     conv = np.where(last < 0, 0.0, (last + 1) * dt)
@@ -402,18 +401,24 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
         # the run, so from its divergence step each of its records is NaN (never zeros, never a restart)
         after = np.arange(0, nsteps + 1, every)[None, :] >= np.where(diverged, status[1], nsteps + 1)[:, None]
         for i, name in enumerate(_FIELDS):
-            records[name] = np.concatenate([p[i] for p in parts], axis=0)
-            records[name][after] = np.nan
+            if spec.record_widths()[i]:  # an observer the runs did not run records nothing
+                records[name] = np.concatenate([p[i] for p in parts], axis=0)
+                records[name][after] = np.nan
     settings = dict(spec.settings(), tol=tol, window=tuple(window), n_runs=N, lanes=kernels.LANES, workers=workers,
                     wall_seconds=wall)
     settings.pop("x0", None)
+    rms = np.sqrt(sq / n_in)
+    metrics = {name: ObserverMetrics(convergence_t=conv[o], identification=ide[o], identification_rms=rms[o],
+                                     max_velocity_error=vel[o], max_position_error=pos[o])
+               for name, o in ((name, kernels.OBSERVERS.index(kind)) for name, kind in spec.estimate_names().items())}
+    second, third = metrics["second"], metrics["third"]
     return EnsembleResult(
-        x_final=x_final, convergence_t_second=conv[0], convergence_t_third=conv[1],
-        identification_second=ide[0], identification_third=ide[1],
-        identification_rms_second=np.sqrt(sq[0] / n_in), identification_rms_third=np.sqrt(sq[1] / n_in),
-        max_velocity_error_second=vel[0], max_velocity_error_third=vel[1],
-        max_position_error_second=pos[0], max_position_error_third=pos[1],
+        x_final=x_final, convergence_t_second=second.convergence_t, convergence_t_third=third.convergence_t,
+        identification_second=second.identification, identification_third=third.identification,
+        identification_rms_second=second.identification_rms, identification_rms_third=third.identification_rms,
+        max_velocity_error_second=second.max_velocity_error, max_velocity_error_third=third.max_velocity_error,
+        max_position_error_second=second.max_position_error, max_position_error_third=third.max_position_error,
         diverged=diverged, t_diverged=t_div,
         diverged_state=[kernels.STATUS[int(c)] if c else "" for c in status[0]], x0=x0.copy(), records=records,
-        settings=settings)
+        observers=metrics, settings=settings)
 

@@ -93,7 +93,7 @@ def chattering_amplitude(t, signal, window):
 
 
 def observer_report(traj, tol: float, window) -> dict:
-    """Convergence times and steady errors of both observers on one trajectory.
+    """Convergence times and steady errors of every observer of one trajectory.
 
     Parameters
     ----------
@@ -106,13 +106,14 @@ def observer_report(traj, tol: float, window) -> dict:
     Returns
     -------
     dict
-        For ``second`` and ``third``: ``convergence_t`` (normalized) and ``convergence_t_seconds``
-        per channel, ``velocity`` / ``position`` / ``perturbation`` steady errors (max, rms).
+        For each observer of ``traj.estimates`` (``second``, ``third`` and any added one):
+        ``convergence_t`` (normalized) and ``convergence_t_seconds`` per channel,
+        ``velocity`` / ``position`` / ``perturbation`` steady errors (max, rms).
     """
 
     params = traj.settings.get("params")
     out = {}
-    for name, xh, z in (("second", traj.xhat_second, traj.z_second), ("third", traj.xhat_third, traj.z_third)):
+    for name, xh, z in ((name, e.xhat, e.z) for name, e in traj.estimates.items()):
         ct = convergence_time(traj.t, traj.x[:, 1::2] - xh[:, 1::2], tol)
         out[name] = {
             "convergence_t": ct,
@@ -166,7 +167,7 @@ def observer_metrics(traj, tol: float, window) -> dict:
     Returns
     -------
     dict
-        ``{"second": ObserverMetrics, "third": ObserverMetrics}``.
+        ``{"second": ObserverMetrics, "third": ObserverMetrics, ...}``, one per observer of the run.
     """
     return {name: ObserverMetrics(convergence_t=r["convergence_t"], identification=r["perturbation"]["max"],
                                   identification_rms=r["perturbation"]["rms"], max_velocity_error=r["velocity"]["max"],

@@ -4,7 +4,10 @@
   (11) z_eq = alpha_1 sign(e) and the low-pass filter (12);
 * ``third``: the third-order observer (14) in Levant's error-driven form: every correction is driven
   by the output error e_j = y_j - xhat_(2j-1), with powers 2/3, 1/3 and 0, and its last state is the
-  perturbation estimate of eq. (17).
+  perturbation estimate of eq. (17);
+* :class:`ExtendedHighGainObserver`: Khalil's extended high-gain observer, the linear counterpart of
+  the third (corrections alpha_i / eps^i e), not in the paper; the closed loop runs it beside the
+  paper's two when a run asks for it (``observers=``).
 
 This module does not know the plant: the observers' known term F_j is passed in by the engine.
 """
@@ -31,6 +34,7 @@ __all__ = [
     "deadbeat_weights",
     "theorem1_min_L",
     "DIFFERENTIATOR_SCHEMES",
+    "ExtendedHighGainObserver",
 ]
 
 
@@ -387,3 +391,93 @@ def theorem1_min_L(f_plus: float, p: float = 1e-9, a2: float = SECTION_VI["a2"],
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
     return hi
 
+
+
+@dataclass(frozen=True)
+class ExtendedHighGainObserver:
+    """Khalil's extended high-gain observer of one channel, the linear counterpart of (14).
+
+    With e = y_j - xhat_1 and F_j the known term the paper's observers use (measured positions,
+    this observer's own velocity estimates, the input):
+
+        xhat_1' = xhat_2 + (alpha_1 / eps) e,
+        xhat_2' = F_j + xhat_3 + (alpha_2 / eps^2) e,
+        xhat_3' = (alpha_3 / eps^3) e,
+
+    so that xhat_3 estimates the perturbation g_j as z of (17) does (Freidovich & Khalil, IEEE TAC
+    53 (2008) 1320). The error dynamics are linear with characteristic polynomial
+    s^3 + alpha_1 s^2 + alpha_2 s + alpha_3 in the time scale t / eps: convergence is exponential,
+    1/eps times faster as eps shrinks, at the price of a peaking of order 1/eps^2 in xhat_3 and a
+    gain of order 1/eps^3 from the measurement noise to it; the default alpha = (3, 3, 1) puts
+    the three poles at -1/eps. Not exact in finite time: a perturbation with g' != 0 leaves an
+    error of order eps in xhat_3, where (14) converges exactly. The loop discretizes it like (7)
+    and (14): explicit Euler with every right-hand side at step k - 1, or, with
+    ``scheme="implicit"``, backward Euler at y(k) (:meth:`implicit_matrix`).
+
+    Parameters
+    ----------
+    eps : float
+        The observer's time constant, > 0 (normalized time).
+    alpha : sequence of 3 floats
+        (alpha_1, alpha_2, alpha_3), positive with alpha_1 alpha_2 > alpha_3 (Routh-Hurwitz for
+        s^3 + alpha_1 s^2 + alpha_2 s + alpha_3).
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``eps`` not a positive number, ``alpha`` not three numbers or not Hurwitz.
+
+    Examples
+    --------
+    >>> obs = ExtendedHighGainObserver(eps=0.1)
+    >>> [round(g, 6) for g in obs.gains]
+    [30.0, 300.0, 1000.0]
+    >>> ExtendedHighGainObserver(eps=0.1, alpha=(1.0, 1.0, 2.0))
+    Traceback (most recent call last):
+    ...
+    ValueError: alpha must make s^3 + alpha_1 s^2 + alpha_2 s + alpha_3 Hurwitz (alpha_i > 0 and alpha_1 alpha_2 > alpha_3), got alpha=(1.0, 1.0, 2.0)
+    """
+
+    eps: float
+    alpha: tuple = (3.0, 3.0, 1.0)
+
+    #: The loop's name for this kind of observer (its rows of the loop's array and its records).
+    kind = "ehgo"
+
+    def __post_init__(self):
+        object.__setattr__(self, "eps", check.positive("eps", self.eps))
+        alpha = tuple(float(v) for v in check.array("alpha", self.alpha, (3,)))
+        if not (min(alpha) > 0 and alpha[0] * alpha[1] > alpha[2]):
+            raise ValueError("alpha must make s^3 + alpha_1 s^2 + alpha_2 s + alpha_3 Hurwitz (alpha_i > 0 and "
+                             f"alpha_1 alpha_2 > alpha_3), got alpha={alpha}")
+        object.__setattr__(self, "alpha", alpha)
+
+    @property
+    def gains(self) -> tuple:
+        """The corrections' gains (alpha_1 / eps, alpha_2 / eps^2, alpha_3 / eps^3)."""
+        a1, a2, a3 = self.alpha
+        return (a1 / self.eps, a2 / self.eps**2, a3 / self.eps**3)
+
+    def error_matrix(self) -> np.ndarray:
+        """A_e of one channel's error dynamics, (x - xhat)' = A_e (x - xhat) + (0, 0, g_j')."""
+        l1, l2, l3 = self.gains
+        return np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of :meth:`error_matrix`: the roots of eps^3 s^3 + alpha_1 eps^2 s^2 + alpha_2 eps s + alpha_3."""
+        return np.linalg.eigvals(self.error_matrix())
+
+    def implicit_matrix(self, dt: float) -> np.ndarray:
+        """(I - dt A_e)^-1 of backward Euler, flat (9,): xhat(k) = M (xhat(k-1) + dt (l y(k) + e_2 F_j)).
+
+        Parameters
+        ----------
+        dt : float
+            The step, > 0.
+        """
+        dt = check.positive("dt", dt)
+        return np.linalg.inv(np.eye(3) - dt * self.error_matrix()).ravel()
+
+    def settings(self) -> dict:
+        """The observer as plain values (what a run's ``settings`` holds)."""
+        return {"kind": self.kind, "eps": self.eps, "alpha": list(self.alpha)}

@@ -24,26 +24,32 @@ from . import _kernels as kernels
 from .control import paper_gains
 from .disturbances import SinusoidalWind, UniformNoise, paper_wind
 from .model import LinearModel, derived_model, to_seconds
-from .observers import deadbeat_weights, second_order_gains, third_order_gains
+from .observers import ExtendedHighGainObserver, deadbeat_weights, second_order_gains, third_order_gains
 from .parameters import PlatformParameters
 from ._specialize import generic, one_lane
 
-__all__ = ["simulate", "simulate_nonlinear", "Trajectory", "RunSpec", "SimulationDiverged", "paper_wind",
-           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "BLOWUP", "RECORD_BYTES", "memory_budget"]
+__all__ = ["simulate", "simulate_nonlinear", "Trajectory", "Estimate", "RunSpec", "SimulationDiverged", "paper_wind",
+           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "EXTRA_OBSERVERS", "BLOWUP", "RECORD_BYTES", "memory_budget"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
 #: Discretizations of the closed loop (:func:`simulate`'s ``scheme``).
 LOOP_SCHEMES = ("euler", "implicit")
-#: Which observer feeds the control.
+#: The paper's observers, which every run runs; the first feeds the control by default (Section VI).
 FEEDBACK = ("third", "second")
+#: The observers a run may add beside the paper's two (``observers=``), by their kind in the loop
+#: (:data:`stewart._kernels.OBSERVERS`): the one place a new observer registers.
+EXTRA_OBSERVERS = {"ehgo": ExtendedHighGainObserver}
 BLOWUP = kernels.BLOWUP
 #: Steps per call of the compiled loop when a wind or noise is a user's callable or array.
 CHUNK = 1 << 16
 #: Widths of the recorded arrays, in the order of :class:`stewart._kernels.Records`.
 RECORD_WIDTHS = tuple(kernels.RECORD_FIELDS.values())
-#: Bytes per recorded sample: t and the records.
-RECORD_BYTES = 8 * (1 + sum(RECORD_WIDTHS))
+#: The recorded fields of each added observer's kind: its estimates and its perturbation estimate.
+_KIND_FIELDS = {kind: (f"xhat_{kind}", f"z_{kind}") for kind in EXTRA_OBSERVERS}
+#: Bytes per recorded sample of a run of the paper's two observers: t and the records.
+RECORD_BYTES = 8 * (1 + sum(w for name, w in kernels.RECORD_FIELDS.items()
+                            if not any(name in f for f in _KIND_FIELDS.values())))
 
 
 class SimulationDiverged(RuntimeError):
@@ -111,6 +117,9 @@ class Trajectory:
         The unfiltered injection (11), alpha_1j sign(e_j).
     xhat_third, z_third : ndarray (n, 6), (n, 3)
         Observer (14) and its perturbation estimate (17).
+    estimates : dict of str to Estimate
+        Every observer of the run under one shape, by name: ``"second"`` (z the filtered
+        injection), ``"third"`` and the observers the run added (``observers=``).
     settings : dict
         The arguments of the run (dt, L, gains, tau, ...), plain values.
     spec : RunSpec
@@ -127,6 +136,7 @@ class Trajectory:
     zeq_second: np.ndarray
     xhat_third: np.ndarray
     z_third: np.ndarray
+    estimates: dict = field(default_factory=dict, repr=False)
     settings: dict = field(default_factory=dict)
     spec: "RunSpec | None" = field(default=None, repr=False, compare=False)
 
@@ -139,6 +149,22 @@ class Trajectory:
     def sample_dt(self) -> float:
         """Spacing of the recorded samples: the step dt times ``record_every`` (normalized time)."""
         return float(self.settings["dt"]) * int(self.settings["record_every"])
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One observer's records: the same shape for every observer of a run.
+
+    Attributes
+    ----------
+    xhat : ndarray (n, 6)
+        Estimates of the plant's state (positions xhat_(2j-1), velocities xhat_(2j)).
+    z : ndarray (n, 3)
+        Estimates of the perturbation (g1, g2, g3).
+    """
+
+    xhat: np.ndarray
+    z: np.ndarray
 
 
 def _interleave(triplets):
@@ -155,7 +181,7 @@ def _interleave(triplets):
 
 
 def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: bool = True,
-                plant: str = "linear", lanes: int = 1) -> kernels.LinearMaps:
+                plant: str = "linear", lanes: int = 1, kinds=("second", "third")) -> kernels.LinearMaps:
     """One step's linear algebra as triplets of the loop's array V (:class:`stewart._kernels.LinearMaps`).
 
     * control: u = K xhat - B^+ zhat (eqs. (6), (30)), the estimates of the ``feedback`` observer,
@@ -163,7 +189,8 @@ def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: b
     * plant, ``"linear"``: g = Gw w + w_x Gwx0 x + w_y Gwx1 x (eq. (4)) and dx = A x + B u + g
       (eq. (2)); ``"nonlinear"``: g -= A x + B u (the nonlinear plant sets dx and g = dx first);
     * known terms: F_j = (A xhat + B u)_(2j) with measured positions and each observer's
-      estimated velocities (the common part, then each observer's velocity terms).
+      estimated velocities (the common part, then the velocity terms of each observer of ``kinds``,
+      the loop's names of the run's observers; ``feedback`` is one of them).
 
     Only non-zero entries are kept; rows are stored as offsets row * lanes into the loop's flat V.
     The triplets of the last few (model, gains, settings) are kept, keyed on the matrices' values:
@@ -173,10 +200,13 @@ def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: b
     if plant not in ("linear", "nonlinear"):
         raise ValueError(f"plant must be 'linear' or 'nonlinear', got {plant!r}")
     mats = tuple(np.asarray(M, dtype=float) for M in (model.A, model.B, model.Gw, model.Gwx, K))
-    key = (feedback, bool(compensate), plant, int(lanes)) + tuple((M.shape, M.tobytes()) for M in mats)
+    kinds = tuple(kinds)
+    if feedback not in kinds or not set(kinds) <= set(kernels.OBSERVERS):
+        raise ValueError(f"feedback {feedback!r} must be one of kinds {kinds}, all of {kernels.OBSERVERS}")
+    key = (feedback, bool(compensate), plant, int(lanes), kinds) + tuple((M.shape, M.tobytes()) for M in mats)
     maps = _MAPS.get(key)
     if maps is None:
-        maps = _MAPS[key] = _build_maps(model, mats[-1], feedback, compensate, plant, lanes)
+        maps = _MAPS[key] = _build_maps(model, mats[-1], feedback, compensate, plant, lanes, kinds)
         while len(_MAPS) > _MAPS_KEPT:
             _MAPS.popitem(last=False)
     else:
@@ -188,10 +218,10 @@ _MAPS: "OrderedDict[tuple, kernels.LinearMaps]" = OrderedDict()
 _MAPS_KEPT = 32
 
 
-def _build_maps(model, K, feedback, compensate, plant, lanes) -> kernels.LinearMaps:
+def _build_maps(model, K, feedback, compensate, plant, lanes, kinds) -> kernels.LinearMaps:
     R = kernels.STATE_ROWS
     one = R["one"]
-    xh, zh = ((R["xhat_third"], R["z_third"]) if feedback == "third" else (R["xhat_second"], R["z_second"]))
+    xh, zh = R[f"xhat_{feedback}"], R[f"z_{feedback}"]
     A, B = np.asarray(model.A, float), np.asarray(model.B, float)
 
     def block(M, dst0, src0, scale=one, dst_step=1, src_step=1, sign=1.0):
@@ -211,8 +241,7 @@ def _build_maps(model, K, feedback, compensate, plant, lanes) -> kernels.LinearM
         wind = []
         rest = block(A, R["g"], R["x"], sign=-1.0) + block(B, R["g"], R["u"], sign=-1.0)
     known = block(A[1::2, 0::2], R["F_second"], R["y"]) + block(B[1::2], R["F_second"], R["u"])
-    own = (block(A[1::2, 1::2], R["F_second"], R["xhat_second"] + 1, src_step=2)
-           + block(A[1::2, 1::2], R["F_third"], R["xhat_third"] + 1, src_step=2))
+    own = [t for kind in kinds for t in block(A[1::2, 1::2], R[f"F_{kind}"], R[f"xhat_{kind}"] + 1, src_step=2)]
     ranges = tuple(_interleave(r) for r in (control, wind, rest, known, own))  # the order of kernels.MAP_*
     triplets = [t for r in ranges for t in r]
     bounds = np.cumsum([0] + [len(r) for r in ranges])
@@ -246,6 +275,10 @@ class RunSpec:
     K : ndarray (3, 6)
     tau : float
     feedback : str
+        The name of the observer that feeds the control.
+    observers : tuple of (str, observer)
+        The observers added beside the paper's two, by name (at most one of each kind of
+        :data:`EXTRA_OBSERVERS`).
     gains_second : ndarray (2,)
         (alpha_2, alpha_1) of (7).
     gains_third : ndarray (3,)
@@ -269,11 +302,13 @@ class RunSpec:
     gains_second: np.ndarray
     gains_third: np.ndarray
     noise: object
+    observers: tuple = ()
 
     @classmethod
     def build(cls, model, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compensate=True, scheme="euler",
               record_every=1, wind=None, K=None, tau=None, feedback="third", gains_second=None,
-              gains_third=None, noise=None, memory_budget_bytes=None, require_K=False) -> "RunSpec":
+              gains_third=None, noise=None, observers=None, memory_budget_bytes=None,
+              require_K=False) -> "RunSpec":
         """Check every argument of a run (``TypeError``/``ValueError`` naming it), before any work.
 
         Parameters are those of :func:`simulate`; ``memory_budget_bytes`` overrides
@@ -295,7 +330,8 @@ class RunSpec:
         x0 = check.array("x0", x0, (6,))
         compensate = check.boolean("compensate", compensate)
         scheme = check.choice("scheme", scheme, LOOP_SCHEMES)
-        feedback = check.choice("feedback", feedback, FEEDBACK)
+        observers = cls._check_observers(observers)
+        feedback = check.choice("feedback", feedback, FEEDBACK + tuple(name for name, _ in observers))
         every = check.integer("record_every", record_every, minimum=1)
         if K is None and require_K:
             raise ValueError("K must be given for the nonlinear plant (3x6 gains on the leg inputs of the model)")
@@ -312,16 +348,42 @@ class RunSpec:
         n_rec = nsteps // every + 1
         budget = memory_budget() if memory_budget_bytes is None else check.integer(
             "memory_budget_bytes", memory_budget_bytes, minimum=1)
-        if n_rec * RECORD_BYTES > budget:
-            need = math.ceil(nsteps * RECORD_BYTES / budget)
-            raise ValueError(f"record_every={every} would record {n_rec} samples ({n_rec * RECORD_BYTES / 1e9:.3g} GB), "
+        per_sample = 8 * (1 + sum(_record_widths(tuple(o.kind for _, o in observers))))
+        if n_rec * per_sample > budget:
+            need = math.ceil(nsteps * per_sample / budget)
+            raise ValueError(f"record_every={every} would record {n_rec} samples ({n_rec * per_sample / 1e9:.3g} GB), "
                              f"more than the memory budget of {budget / 1e9:.3g} GB (half the available memory; "
                              f"STEWART_MEMORY_BUDGET overrides it): use record_every >= {need}")
         for arr in (x0, K, ks, kt):
             arr.setflags(write=False)
         return cls(model=model, T=T, dt=dt, nsteps=nsteps, x0=x0, L=L, compensate=compensate, scheme=scheme,
                    record_every=every, wind=wind, K=K, tau=tau, feedback=feedback, gains_second=ks,
-                   gains_third=kt, noise=noise)
+                   gains_third=kt, noise=noise, observers=observers)
+
+    @staticmethod
+    def _check_observers(observers) -> tuple:
+        """``observers=`` as (name, observer) pairs: a mapping of new names to registered observers."""
+        if observers is None:
+            return ()
+        if not isinstance(observers, dict):
+            raise TypeError(f"observers must be a dict of names to observers (e.g. {{'ehgo': "
+                            f"ExtendedHighGainObserver(eps=0.05)}}), got {type(observers).__name__}")
+        kinds = tuple(EXTRA_OBSERVERS.values())
+        seen = {}
+        for name, obs in observers.items():
+            if not isinstance(name, str) or not name.isidentifier():
+                raise TypeError(f"observers: each name must be an identifier string, got {name!r}")
+            if name in FEEDBACK:
+                raise ValueError(f"observers: {name!r} is one of the paper's observers {FEEDBACK}, which every run "
+                                 "runs: give the added observer another name")
+            if not isinstance(obs, kinds):
+                raise TypeError(f"observers[{name!r}] must be one of {[k.__name__ for k in kinds]}, got "
+                                f"{type(obs).__name__}")
+            if obs.kind in seen:
+                raise ValueError(f"observers: {seen[obs.kind]!r} and {name!r} are both {type(obs).__name__}s; the loop "
+                                 "runs one observer of each kind (run one at a time, or an ensemble per setting)")
+            seen[obs.kind] = name
+        return tuple(observers.items())
 
     @staticmethod
     def _check_signal(name, value, nsteps, width):
@@ -343,7 +405,25 @@ class RunSpec:
     @property
     def record_bytes(self) -> int:
         """Memory of the run's records [bytes]."""
-        return self.n_records * RECORD_BYTES
+        return self.n_records * 8 * (1 + sum(self.record_widths()))
+
+    @property
+    def kinds(self) -> tuple:
+        """The loop's names (:data:`stewart._kernels.OBSERVERS`) of the run's observers, the paper's first."""
+        return ("second", "third") + tuple(obs.kind for _, obs in self.observers)
+
+    @property
+    def feedback_kind(self) -> str:
+        """The loop's name of the observer that feeds the control."""
+        return dict(self.observers)[self.feedback].kind if self.feedback not in FEEDBACK else self.feedback
+
+    def record_widths(self) -> tuple:
+        """Widths of the records this run keeps, in the order of :class:`stewart._kernels.Records` (0: not run)."""
+        return _record_widths(self.kinds[2:])
+
+    def estimate_names(self) -> dict:
+        """Each observer's name in :attr:`Trajectory.estimates` and its loop kind."""
+        return {"second": "second", "third": "third", **{name: obs.kind for name, obs in self.observers}}
 
     def t_record(self) -> np.ndarray:
         """Normalized times of the records (k dt for the recorded steps k)."""
@@ -351,28 +431,35 @@ class RunSpec:
 
     def settings(self) -> dict:
         """The run's arguments as plain values (what :attr:`Trajectory.settings` holds)."""
-        return dict(model=self.model.name, params=self.model.params, T=self.T, dt=self.dt, x0=self.x0.tolist(),
-                    L=self.L, noise=self.noise is not None, compensate=self.compensate, scheme=self.scheme,
-                    record_every=self.record_every, tau=self.tau, feedback=self.feedback, K=self.K.tolist(),
-                    gains_second=self.gains_second.tolist(), gains_third=self.gains_third.tolist())
+        out = dict(model=self.model.name, params=self.model.params, T=self.T, dt=self.dt, x0=self.x0.tolist(),
+                   L=self.L, noise=self.noise is not None, compensate=self.compensate, scheme=self.scheme,
+                   record_every=self.record_every, tau=self.tau, feedback=self.feedback, K=self.K.tolist(),
+                   gains_second=self.gains_second.tolist(), gains_third=self.gains_third.tolist())
+        if self.observers:
+            out["observers"] = {name: obs.settings() for name, obs in self.observers}
+        return out
 
     def config(self) -> kernels.LoopConfig:
         """The loop's scalar settings and gains (:class:`stewart._kernels.LoopConfig`)."""
 
+        ehgo = next((obs for _, obs in self.observers if obs.kind == "ehgo"), None)
         return kernels.LoopConfig(
             dt=self.dt, nsteps=self.nsteps, every=self.record_every, tau=self.tau,
             ks=np.array(self.gains_second), kt=np.array(self.gains_third),
             W2=deadbeat_weights(1, "euler"), W3=deadbeat_weights(2, "euler"), compensate=self.compensate,
-            feedback_third=self.feedback == "third", implicit=self.scheme == "implicit")
+            feedback_third=self.feedback == "third", implicit=self.scheme == "implicit",
+            ke=np.array(ehgo.gains if ehgo else (0.0, 0.0, 0.0)),
+            Me=ehgo.implicit_matrix(self.dt) if ehgo else np.zeros(9), high_gain=ehgo is not None)
 
-    def maps(self, plant: str = "linear") -> kernels.LinearMaps:
+    def maps(self, plant: str = "linear", lanes: int = 1) -> kernels.LinearMaps:
         """The model's matrices and the gains as sparse triplets (:func:`linear_maps`)."""
-        return linear_maps(self.model, self.K, feedback=self.feedback, compensate=self.compensate, plant=plant)
+        return linear_maps(self.model, self.K, feedback=self.feedback_kind, compensate=self.compensate, plant=plant,
+                           lanes=lanes, kinds=self.kinds)
 
     def kernel_inputs(self, *, record: bool = True, plant: str = "linear") -> "KernelInputs":
         """Everything the compiled loop takes for this run, allocated once (records included)."""
         n = self.n_records if record else 0
-        rec = kernels.Records(*(np.empty(n * width) for width in RECORD_WIDTHS))
+        rec = kernels.Records(*(np.empty(n * width) for width in self.record_widths()))
         return KernelInputs(V=initial_state([self.x0]), config=self.config(), maps=self.maps(plant),
                             wind=wind_state([self.wind], self.dt), noise=noise_spec([self.noise]), records=rec,
                             metrics=no_metrics(1), status=np.zeros((3, 1), dtype=np.int64), work=kernels.work(1))
@@ -398,6 +485,12 @@ class RunSpec:
 #: the generic loop, since a structure met for the first time compiles for about 7 s (once per
 #: machine: the compiled module is cached), which a run of under 100,000 steps (~10 ms) never repays.
 _SPECIALIZE_MIN_STEPS = 100_000
+
+
+def _record_widths(extra_kinds) -> tuple:
+    """Widths of the records, in the order of :class:`stewart._kernels.Records`; 0 for an observer not run."""
+    off = {f for kind, fields in _KIND_FIELDS.items() if kind not in extra_kinds for f in fields}
+    return tuple(0 if name in off else w for name, w in kernels.RECORD_FIELDS.items())
 
 
 def _one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
@@ -441,6 +534,7 @@ def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
     """
 
     return one_lane(inputs.maps, inputs.wind.modes_per_axis, implicit=bool(inputs.config.implicit),
+                    high_gain=bool(inputs.config.high_gain),
                     recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
                     sampled_wind=spec.wind_sampled, sampled_noise=spec.noise_sampled,
                     uniform=inputs.noise.eps.size > 0)
@@ -453,7 +547,7 @@ def initial_state(x0s) -> np.ndarray:
     V = np.zeros((kernels.NV, len(x0s)))
     for l, x0 in enumerate(x0s):
         V[R["x"]:R["x"] + 6, l] = x0
-        for row in (R["xhat_second"], R["xhat_third"]):
+        for row in (R[f"xhat_{kind}"] for kind in kernels.OBSERVERS):
             V[row:row + 6:2, l] = x0[0::2]
     return V.ravel()  # the loop indexes V[row * lanes + lane]
 
@@ -548,15 +642,18 @@ def _trajectory(spec: RunSpec, inp: KernelInputs, label: str, params) -> Traject
         raise SimulationDiverged(f"simulation diverged at t = {t:.6g} (normalized; {ts:.4g} s): {where} is "
                                  f"non-finite, exceeds {BLOWUP:g} or failed", t=t, t_seconds=ts, state=what,
                                  index=idx)
-    flat = [a.reshape(-1, width) for a, width in zip(inp.records, RECORD_WIDTHS)]
+    rec = {name: a.reshape(spec.n_records, -1) for name, a in zip(kernels.RECORD_FIELDS, inp.records) if a.size}
+    estimates = {name: Estimate(xhat=rec[f"xhat_{kind}"], z=rec[f"z_{kind}"])
+                 for name, kind in spec.estimate_names().items()}
     settings = spec.settings()
     settings.update(model=label, params=params)
-    return Trajectory(t=spec.t_record(), **dict(zip(kernels.RECORD_FIELDS, flat)), settings=settings, spec=spec)
+    paper = {name: a for name, a in rec.items() if name in Trajectory.__dataclass_fields__}
+    return Trajectory(t=spec.t_record(), **paper, estimates=estimates, settings=settings, spec=spec)
 
 
 def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compensate=True,
              scheme="euler", record_every=1, wind=None, K=None, tau=None, feedback="third",
-             gains_second=None, gains_third=None, noise=None, memory_budget_bytes=None) -> Trajectory:
+             gains_second=None, gains_third=None, noise=None, observers=None, memory_budget_bytes=None) -> Trajectory:
     """Simulate the closed loop of Section VI: plant (2), observers (7) and (14), filter (12), control.
 
     Parameters
@@ -593,10 +690,17 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
         Nominal gain of u0 = K xhat (eq. (30)); the printed gains of Section VI by default.
     tau : float, optional
         Filter constant of (12); sqrt(dt) by default (Section VI).
-    feedback : {"third", "second"}
-        Which observer feeds the control: eq. (30) uses the third-order one.
+    feedback : str
+        The name of the observer that feeds the control: "third" (eq. (30)), "second" or one of
+        ``observers``.
     gains_second, gains_third : array_like, optional
         Override (alpha_2, alpha_1) of (7) and (k1, k2, k3) of (14).
+    observers : dict of str to observer, optional
+        Observers to run beside the paper's two, by a name of the user's (not "second" or
+        "third"), at most one of each kind of :data:`EXTRA_OBSERVERS`, e.g.
+        ``{"ehgo": ExtendedHighGainObserver(eps=0.05)}``; each watches the same plant with the
+        same known term F_j (its own velocity estimates), and its records are
+        ``Trajectory.estimates[name]``.
     noise : UniformNoise, callable or array_like, optional
         Measurement noise added to y: a :class:`~stewart.disturbances.UniformNoise` (drawn in the
         loop), n(t) -> (n, 3) on the step grid, or an array of shape (round(T/dt) + 1, 3).
@@ -633,7 +737,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
     """
     spec = RunSpec.build(model, T=T, dt=dt, x0=x0, L=L, compensate=compensate, scheme=scheme,
                          record_every=record_every, wind=wind, K=K, tau=tau, feedback=feedback,
-                         gains_second=gains_second, gains_third=gains_third, noise=noise,
+                         gains_second=gains_second, gains_third=gains_third, noise=noise, observers=observers,
                          memory_budget_bytes=memory_budget_bytes)
     inp = spec.kernel_inputs()
     inp.run(_one_run_kernel(spec, inp), spec)
@@ -642,7 +746,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
 
 def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0,
                        compensate=True, scheme="euler", record_every=1, wind=None, K=None, tau=None,
-                       feedback="third", gains_second=None, gains_third=None, noise=None,
+                       feedback="third", gains_second=None, gains_third=None, noise=None, observers=None,
                        memory_budget_bytes=None) -> Trajectory:
     """The closed loop of :func:`simulate` with the nonlinear plant of Section II-A.
 
@@ -660,7 +764,7 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
     K : array_like (3, 6)
         Gains on the leg inputs of ``model``. There is no default: the printed gains are gains on
         eq. (31)'s virtual inputs and destabilize the derived model (see notebook 03).
-    T, dt, x0, L, compensate, scheme, record_every, wind, tau, feedback, gains_second, gains_third, noise, memory_budget_bytes
+    T, dt, x0, L, compensate, scheme, record_every, wind, tau, feedback, gains_second, gains_third, noise, observers, memory_budget_bytes
         As in :func:`simulate`.
 
     Returns
@@ -677,7 +781,7 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
     model = model or derived_model(params)
     spec = RunSpec.build(model, T=T, dt=dt, x0=x0, L=L, compensate=compensate, scheme=scheme,
                          record_every=record_every, wind=wind, K=K, tau=tau, feedback=feedback,
-                         gains_second=gains_second, gains_third=gains_third, noise=noise,
+                         gains_second=gains_second, gains_third=gains_third, noise=noise, observers=observers,
                          memory_budget_bytes=memory_budget_bytes, require_K=True)
     plant = compiled_nonlinear(params)
     inp = spec.kernel_inputs(plant="nonlinear")

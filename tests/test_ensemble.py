@@ -5,6 +5,7 @@ import pytest
 from stewart import _kernels as kernels
 from stewart import ensemble, metrics, model, simulation
 from stewart.disturbances import SinusoidalWind
+from stewart.observers import ExtendedHighGainObserver
 
 PAPER = model.paper_model()
 DERIVED = model.derived_model()
@@ -161,7 +162,8 @@ def test_a_small_block_one_lane_at_a_time_equals_the_lanes_block_to_the_bit(monk
     x0 = ensemble.sample_ball(0.5, 5, seed=4)
     x0[1, 1] = 9e5  # diverges (at tau = 2.6)
     kw = dict(T=3.0, dt=1e-3, record_every=7, wind=ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(5)),
-              noise=[simulation.UniformNoise(1e-3, seed=i) for i in range(5)])
+              noise=[simulation.UniformNoise(1e-3, seed=i) for i in range(5)],
+              observers={"hg": ExtendedHighGainObserver(eps=0.1)})
     monkeypatch.setattr(ensemble, "SMALL_BLOCK", 16)
     one = ensemble.simulate_ensemble(PAPER, x0, **kw)
     monkeypatch.setattr(ensemble, "SMALL_BLOCK", 0)
@@ -171,18 +173,24 @@ def test_a_small_block_one_lane_at_a_time_equals_the_lanes_block_to_the_bit(monk
               "identification_third", "identification_rms_third", "max_velocity_error_second",
               "max_position_error_third"):
         np.testing.assert_array_equal(getattr(one, f), getattr(lanes, f), err_msg=f)
+    for f in ("convergence_t", "identification", "max_velocity_error"):
+        np.testing.assert_array_equal(getattr(one.metrics["hg"], f), getattr(lanes.metrics["hg"], f), err_msg=f)
+    assert {"xhat_ehgo", "z_ehgo"} <= set(lanes.records)
     for name in lanes.records:
         np.testing.assert_array_equal(one.records[name], lanes.records[name], err_msg=name)
 
 
-def test_one_metrics_shape_for_one_run_and_for_many():
+@pytest.mark.parametrize("observers", [None, {"hg": ExtendedHighGainObserver(eps=0.1)}], ids=["paper", "ehgo"])
+def test_one_metrics_shape_for_one_run_and_for_many(observers):
     # res.metrics[name].field[i] is observer_metrics(simulate(run i))[name].field, for every observer and field
     T, dt, window = 4.0, 1e-3, (2.0, 4.0)
     x0 = ensemble.sample_ball(0.5, 3, seed=5)
-    res = ensemble.simulate_ensemble(PAPER, x0, T=T, dt=dt, window=window)
-    assert set(res.metrics) == set(kernels.OBSERVERS) == {"second", "third"}
+    res = ensemble.simulate_ensemble(PAPER, x0, T=T, dt=dt, window=window, observers=observers)
+    assert set(res.metrics) == {"second", "third"} | set(observers or ())
+    assert "ehgo" in kernels.OBSERVERS  # the loop's kind; the run's own name keys the metrics
     for i in range(3):
-        one = metrics.observer_metrics(simulation.simulate(PAPER, T=T, dt=dt, x0=x0[i]), 1e-2, window)
+        one = metrics.observer_metrics(simulation.simulate(PAPER, T=T, dt=dt, x0=x0[i], observers=observers), 1e-2,
+                                       window)
         assert set(one) == set(res.metrics)
         for name, m in one.items():
             for f in ("identification", "identification_rms", "max_velocity_error", "max_position_error"):

@@ -6,14 +6,18 @@ import pytest
 
 from stewart import model, simulation as sim
 from stewart.control import paper_gains
-from stewart.observers import second_order_gains, third_order_gains
+from stewart.observers import ExtendedHighGainObserver, second_order_gains, third_order_gains
 
 PAPER = model.paper_model()
 DERIVED = model.derived_model()
 
 
-def _reference(mdl, T, dt, x0, L, compensate, feedback="third", K=None):
-    """The same equations as stewart.simulation, one plain Python statement at a time."""
+def _reference(mdl, T, dt, x0, L, compensate, feedback="third", K=None, eps=0.1, alpha=(3.0, 3.0, 1.0)):
+    """The same equations as stewart.simulation, one plain Python statement at a time.
+
+    With them an extended high-gain observer (eps, alpha), which feeds the control when
+    ``feedback == "ehgo"``.
+    """
     A, B, C = mdl.A, mdl.B, mdl.C
     K = paper_gains() if K is None else K
     a2, a1 = 1.5 * L**0.5, 1.1 * L
@@ -23,23 +27,27 @@ def _reference(mdl, T, dt, x0, L, compensate, feedback="third", K=None):
     n = int(round(T / dt))
     x = np.array(x0, float)
     xs = np.zeros(6); xt = np.zeros(6)
-    xs[::2] = x[::2]; xt[::2] = x[::2]
+    xe = np.zeros(6); ze = np.zeros(3)
+    xs[::2] = x[::2]; xt[::2] = x[::2]; xe[::2] = x[::2]
+    l1, l2, l3 = alpha[0] / eps, alpha[1] / eps**2, alpha[2] / eps**3
     zf = np.zeros(3); zt = np.zeros(3)
-    out = {k: [] for k in ("x", "xs", "xt", "zf", "zt", "u", "g")}
+    out = {k: [] for k in ("x", "xs", "xt", "zf", "zt", "xe", "ze", "u", "g")}
     sgn = lambda e: float(np.sign(e))  # noqa: E731
     for k in range(n + 1):
         tk = k * dt
         w = np.array([0.1 + 0.5 * math.sin(tk)] * 2)
         y = C @ x
-        xh, zh = (xt, zt) if feedback == "third" else (xs, zf)
+        xh, zh = {"third": (xt, zt), "second": (xs, zf), "ehgo": (xe, ze)}[feedback]
         u = K @ xh - (Bp @ zh if compensate else 0.0)
         g = mdl.perturbation(w, x)
-        for key, val in (("x", x), ("xs", xs), ("xt", xt), ("zf", zf), ("zt", zt), ("u", u), ("g", g[1::2])):
+        for key, val in (("x", x), ("xs", xs), ("xt", xt), ("zf", zf), ("zt", zt), ("xe", xe), ("ze", ze), ("u", u),
+                         ("g", g[1::2])):
             out[key].append(np.array(val, float))
         if k == n:
             break
         dx = A @ x + B @ u + g
         dxs = np.zeros(6); dxt = np.zeros(6); dzt = np.zeros(3); zeq = np.zeros(3)
+        dxe = np.zeros(6); dze = np.zeros(3)
         for j in range(3):
             p, v = 2 * j, 2 * j + 1
             ys = np.zeros(6); ys[::2] = y
@@ -52,21 +60,29 @@ def _reference(mdl, T, dt, x0, L, compensate, feedback="third", K=None):
             dxt[p] = xt[v] + k1 * abs(et) ** (2 / 3) * sgn(et)
             dxt[v] = Ft + k2 * abs(et) ** (1 / 3) * sgn(et) + zt[j]
             dzt[j] = k3 * sgn(et)
-        x = x + dt * dx; xs = xs + dt * dxs; xt = xt + dt * dxt
-        zf = zf + dt / tau * (zeq - zf); zt = zt + dt * dzt
+            Fe = A[v] @ np.where(np.arange(6) % 2 == 0, ys, xe) + B[v] @ u
+            ee = y[j] - xe[p]
+            dxe[p] = xe[v] + l1 * ee
+            dxe[v] = Fe + ze[j] + l2 * ee
+            dze[j] = l3 * ee
+        x = x + dt * dx; xs = xs + dt * dxs; xt = xt + dt * dxt; xe = xe + dt * dxe
+        zf = zf + dt / tau * (zeq - zf); zt = zt + dt * dzt; ze = ze + dt * dze
     return {k: np.array(v) for k, v in out.items()}
 
 
 @pytest.mark.parametrize("mdl", [PAPER, DERIVED], ids=["paper", "derived"])
-@pytest.mark.parametrize("compensate, feedback", [(True, "third"), (False, "third"), (True, "second")])
+@pytest.mark.parametrize("compensate, feedback", [(True, "third"), (False, "third"), (True, "second"),
+                                                 (True, "ehgo")])
 def test_engine_equals_pure_python_reference(mdl, compensate, feedback):
     T, dt, L = 0.3, 1e-3, 2.0
     x0 = (0.05, -0.1, 0.02, 0.1, 0.03, -0.05)  # small: the derived model with the printed K is unstable
-    tr = sim.simulate(mdl, T=T, dt=dt, x0=x0, L=L, compensate=compensate, feedback=feedback)
-    ref = _reference(mdl, T, dt, x0, L, compensate, feedback)
+    tr = sim.simulate(mdl, T=T, dt=dt, x0=x0, L=L, compensate=compensate, feedback=feedback,
+                      observers={"ehgo": ExtendedHighGainObserver(eps=0.1)})
+    ref = _reference(mdl, T, dt, x0, L, compensate, feedback, eps=0.1)
+    hg = tr.estimates["ehgo"]
     for ours, theirs in ((tr.x, "x"), (tr.xhat_second, "xs"), (tr.xhat_third, "xt"), (tr.z_second, "zf"),
-                         (tr.z_third, "zt"), (tr.u, "u"), (tr.g, "g")):
-        np.testing.assert_allclose(ours, ref[theirs], rtol=0, atol=1e-12, err_msg=theirs)
+                         (tr.z_third, "zt"), (hg.xhat, "xe"), (hg.z, "ze"), (tr.u, "u"), (tr.g, "g")):
+        np.testing.assert_allclose(ours, ref[theirs], rtol=0, atol=1e-10 if theirs == "ze" else 1e-12, err_msg=theirs)
     np.testing.assert_allclose(tr.t, np.arange(301) * dt, atol=1e-15)
 
 
@@ -254,14 +270,16 @@ def test_linear_maps_are_keyed_on_values_and_owned_by_the_caller():
     m3 = sim.linear_maps(PAPER, 2.0 * K)  # other values, same pattern: other triplet values
     np.testing.assert_array_equal(m3.dst, m2.dst)
     assert not np.array_equal(m3.vals, m2.vals)
-    fresh = sim._build_maps(PAPER, K, "third", True, "linear", 1)
+    fresh = sim._build_maps(PAPER, K, "third", True, "linear", 1, ("second", "third"))
     for a, b in zip(m2, fresh):
         np.testing.assert_array_equal(a, b)
     assert len(sim._MAPS) <= sim._MAPS_KEPT
 
 
 @pytest.mark.parametrize("kw", [dict(), dict(scheme="implicit"), dict(noise=sim.UniformNoise(1e-3, seed=1)),
-                                dict(feedback="second", compensate=False)], ids=["euler", "implicit", "noise", "second"])
+                                dict(feedback="second", compensate=False),
+                                dict(observers={"hg": ExtendedHighGainObserver(0.1)}, feedback="hg", scheme="implicit")],
+                         ids=["euler", "implicit", "noise", "second", "ehgo"])
 def test_no_call_reads_the_scratch_rows_a_previous_call_left(kw):
     # kernels.SCRATCH_ROWS may be left stale by a call (the one-lane loop does): poisoning them
     # with NaN before every call of a chunked run must change nothing

@@ -16,6 +16,7 @@ from stewart import _specialize as specialize
 from stewart import control, simulation
 from stewart.disturbances import SinusoidalWind, UniformNoise
 from stewart.model import derived_model, paper_model
+from stewart.observers import ExtendedHighGainObserver
 
 PAPER = paper_model()
 
@@ -55,7 +56,9 @@ def _assert_identical(a, b, samples=None):
     assert np.array_equal(a.V[carried], b.V[carried], equal_nan=True)
     assert np.array_equal(a.status, b.status)
     assert np.array_equal(a.metrics.M, b.metrics.M)
-    for ra, rb, width in zip(a.records, b.records, simulation.RECORD_WIDTHS):
+    for name, ra, rb, width in zip(kernels.RECORD_FIELDS, a.records, b.records, simulation.RECORD_WIDTHS):
+        if ra.size == rb.size == 0 and name.endswith("_ehgo"):
+            continue  # an observer the run did not add records nothing
         n = ra.size if samples is None else samples * width
         assert n > 0 and np.array_equal(ra[:n], rb[:n], equal_nan=True)
 
@@ -69,8 +72,10 @@ def _assert_identical(a, b, samples=None):
     dict(wind=lambda t: np.stack([np.sin(t), np.cos(2 * t)], axis=1)),  # sampled per chunk
     dict(feedback="second", compensate=False, record_every=7),
     dict(L=3.0, tau=0.05),
+    dict(observers={"hg": ExtendedHighGainObserver(eps=0.05)}, noise=UniformNoise(1e-3, seed=3)),
+    dict(observers={"hg": ExtendedHighGainObserver(eps=0.05)}, feedback="hg", scheme="implicit"),
 ], ids=["paper", "implicit", "uniform-noise", "noise-callable", "wind-in-V", "wind-callable",
-        "second-uncompensated", "L-tau"])
+        "second-uncompensated", "L-tau", "ehgo-noise", "ehgo-feedback-implicit"])
 def test_specialized_loop_is_bit_identical_to_the_generic_one(kw):
     spec = simulation.RunSpec.build(PAPER, T=8.0, dt=1e-4, **kw)
     _assert_identical(*_both(spec))
@@ -88,7 +93,7 @@ def test_specialized_loop_with_on_the_fly_metrics_on_the_dense_derived_model():
     K = control.optimize_gains(D, "Q_tilde", seed=0, n_starts=1).K  # dense: every triplet present
     spec = simulation.RunSpec.build(D, T=6.0, dt=1e-4, K=K)
     a, b = _both(spec, metrics=True)
-    assert np.isfinite(a.metrics.M).all() and (a.metrics.M[kernels.MET_VEL * 6:(kernels.MET_VEL + 1) * 6] > 0).all()
+    assert np.isfinite(a.metrics.M).all() and (a.metrics.M[kernels.MET_VEL * kernels.NQ:kernels.MET_VEL * kernels.NQ + 6] > 0).all()
     _assert_identical(a, b)
 
 
@@ -137,8 +142,8 @@ def test_simulate_takes_the_specialized_loop_only_for_long_runs(monkeypatch):
     assert simulation._one_run_kernel(short, short.kernel_inputs()) is specialize.generic().run_linear
     inp = long.kernel_inputs()
     assert simulation._one_run_kernel(long, inp) is simulation._one_lane_kernel(long, inp) is specialize.one_lane(
-        long.maps(), 1, implicit=False, recording=True, tracking=False, sampled_wind=False, sampled_noise=False,
-        uniform=False)
+        long.maps(), 1, implicit=False, high_gain=False, recording=True, tracking=False, sampled_wind=False,
+        sampled_noise=False, uniform=False)
 
 
 def test_a_loop_written_for_one_wind_refuses_another():
@@ -243,7 +248,8 @@ def test_a_phase_is_substituted_with_its_parameters_renamed_and_its_locals_its_o
     doubled = _PHASE.replace("ks1)\n", "ks1 + ks1)\n")
     assert doubled != _PHASE
     text = specialize.one_lane_source(maps, 1, phase_sources={"inject": doubled})
-    assert "injection(V30, V6, ks1 + ks1)" in text and "injection(V30, V6, ks1)" not in text
+    y, xs = kernels.STATE_ROWS["y"], kernels.STATE_ROWS["xhat_second"]
+    assert f"injection(V{y}, V{xs}, ks1 + ks1)" in text and f"injection(V{y}, V{xs}, ks1)" not in text
     assert "inject(" not in text.replace("injection(", "")  # no call of the phase is left
     tree = specialize._inline_phases(ast.parse("def f(V, lanes, ks1):\n    inject(V, lanes, ks1)\n").body[0])
     assert {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)} == \
@@ -301,7 +307,7 @@ def test_the_generic_loop_with_its_phases_substituted_equals_numba_inlining_them
     # what runs (specialize.generic: the phases substituted in the source) against closed_loop compiled as
     # written (Numba inlines the phases): two independent inlinings, the same numbers to the last bit
     x0s = [np.asarray(simulation.X0_PAPER) * (1 + 0.1 * i) for i in range(lanes)]
-    spec = simulation.RunSpec.build(PAPER, T=3.0, dt=1e-3)
+    spec = simulation.RunSpec.build(PAPER, T=3.0, dt=1e-3, observers={"hg": ExtendedHighGainObserver(eps=0.1)})
     out = []
     for run in (specialize.generic().run_linear if lanes == 1 else specialize.generic().run_linear_lanes,
                 kernels.run_linear if lanes == 1 else kernels.run_linear_lanes):
@@ -309,11 +315,11 @@ def test_the_generic_loop_with_its_phases_substituted_equals_numba_inlining_them
         M = np.zeros(kernels.NMET * lanes)
         met = kernels.Metrics(on=True, tol=1e-2, klo=1000, khi=3000, M=M)
         n_rec = spec.nsteps // 10 + 1
-        rec = kernels.Records(*(np.empty(n_rec * w * lanes) for w in simulation.RECORD_WIDTHS))
+        rec = kernels.Records(*(np.empty(n_rec * w * lanes) for w in spec.record_widths()))
         status = np.zeros((3, lanes), dtype=np.int64)
         winds = [simulation.SinusoidalWind.paper()] * lanes
-        run(V, 0, spec.nsteps + 1, spec.config()._replace(every=10),
-            simulation.linear_maps(PAPER, control.paper_gains(), lanes=lanes), simulation.wind_state(winds, spec.dt),
+        run(V, 0, spec.nsteps + 1, spec.config()._replace(every=10), spec.maps(lanes=lanes),
+            simulation.wind_state(winds, spec.dt),
             simulation.noise_spec([simulation.UniformNoise(1e-3, seed=1)] * lanes), rec, met, status,
             kernels.work(lanes), 0)
         out.append((V, M, rec, status))
