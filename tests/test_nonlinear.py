@@ -61,3 +61,23 @@ def test_nonlinear_needs_gains_and_reports_divergence(K):
 def test_parameters_as_the_first_argument_are_refused_by_name(K):
     with pytest.raises(TypeError, match=r"model must be a LinearModel \(the plant's parameters go in params=\)"):
         sim.simulate_nonlinear(P, T=0.5, dt=1e-3, K=K)
+
+
+def test_the_nonlinear_module_finds_every_name_its_loop_uses():
+    # the generated module takes the loop's constants and equations by `from stewart._kernels import *`:
+    # a name of closed_loop missing from _kernels.__all__ is a NameError only when Numba compiles it
+    from stewart import _kernels as kernels
+    from stewart import _specialize as specialize
+
+    fn = specialize._inlined_loop()
+    missing = specialize._free_names(fn) - set(specialize.ARGS) - {"lanes", "plant"} - set(kernels.__all__)
+    assert not missing, f"add to stewart._kernels.__all__: {sorted(missing)}"
+
+
+def test_the_nonlinear_plant_runs_the_added_observer(K):
+    from stewart.observers import ExtendedHighGainObserver
+
+    tr = sim.simulate_nonlinear(T=2.0, dt=1e-3, K=K, x0=np.array(sim.X0_PAPER) * 0.2,
+                                       observers={"hg": ExtendedHighGainObserver(eps=0.1)}, feedback="hg")
+    hg = tr.estimates["hg"]
+    assert np.abs(hg.xhat[-1, 0::2] - tr.x[-1, 0::2]).max() < 1e-3  # it tracks the measured positions
