@@ -18,8 +18,9 @@ from .studies import LABELS
 
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
            "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
-           "explore_figure", "nonlinear_validity", "margin_slices", "wind_rate_bound", "detached_figure", "png_bytes", "legibility_problems",
-           "IllegibleFigure"]
+           "explore_figure", "nonlinear_validity", "margin_slices", "wind_rate_bound", "high_gain_matching",
+           "high_gain_transient", "high_gain_noise", "high_gain_closed_loop", "detached_figure", "png_bytes",
+           "legibility_problems", "IllegibleFigure"]
 
 #: Fixed style: figures do not depend on a user's matplotlibrc.
 STYLE = {
@@ -616,5 +617,127 @@ def wind_rate_bound(omegas, margins_by_omega, w0, assumption=None):
         ax.axvline(assumption, color="C2", ls=":", label=f"|dg2/dtau| <= L needs |dw_y/dtau| <= {assumption:.2f}")
     ax.set_xlabel("bound on |dw/dtau| of the searched winds (w0 x omega_max)")
     ax.set_ylabel("identification margin log10(1e-2 / error)")
+    ax.legend(fontsize=7)
+    return fig
+
+
+@_styled
+def high_gain_matching(matching, t_max=None):
+    """The high-gain observer's convergence time against eps, where Brent's method evaluated it.
+
+    Parameters
+    ----------
+    matching : stewart.comparison.Matching
+    t_max : float, optional
+        Where a run that never converged is drawn (default: twice the largest finite time).
+    """
+    eps, t = (np.array(v, dtype=float) for v in zip(*sorted(matching.tried)))
+    finite = np.isfinite(t) & (t < 1e3)
+    t_max = t_max or 2.0 * float(t[finite].max())
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), constrained_layout=True)
+    ax.semilogx(eps[finite], t[finite], "o-", label="extended high-gain: slowest channel")
+    if not finite.all():
+        ax.semilogx(eps[~finite], np.full((~finite).sum(), t_max), "x", color="C0", label="never within tol")
+    ax.axhline(matching.t_third, color="C1", ls="--", label=f"third-order (14), L3 = {matching.L3:g}")
+    ax.axvline(matching.eps, color="k", ls=":", lw=0.8, label=f"root: eps = {matching.eps:.4f}")
+    ax.set_xlabel("eps of the high-gain observer (normalized time)")
+    ax.set_ylabel("convergence time tau")
+    ax.legend(fontsize=7)
+    return fig
+
+
+@_styled
+def high_gain_transient(traj, name="hg", channel=1, t_max=2.0):
+    """One channel's perturbation estimates and velocity errors of (14) and the high-gain observer.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run with both observers (``traj.estimates``).
+    name : str
+        The high-gain observer's name in ``traj.estimates``.
+    channel : int
+        0, 1 or 2.
+    t_max : float
+        Horizon shown.
+    """
+    m = traj.t <= t_max
+    t, j = traj.t[m], channel
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.6), constrained_layout=True)
+    axes[0].plot(t, traj.g[m, j], "k--", lw=0.9, label=f"true g{j + 1}")
+    for key, color, label in (("third", "C1", "third-order (14)"), (name, "C0", "extended high-gain")):
+        est = traj.estimates[key]
+        axes[0].plot(t, est.z[m, j], color=color, label=label)
+        axes[1].semilogy(t, np.abs(traj.x[m, 2 * j + 1] - est.xhat[m, 2 * j + 1]) + 1e-16, color=color, label=label)
+    axes[0].set_ylabel(f"perturbation estimate z{j + 1}")
+    axes[1].set_ylabel(f"|velocity error| x{2 * j + 2}")
+    for ax in axes:
+        ax.set_xlabel("normalized time tau")
+        ax.legend(fontsize=7)
+    return fig
+
+
+@_styled
+def high_gain_noise(points_eps, points_noise, slopes):
+    """Steady error floors under noise: against eps at one amplitude, and against the amplitude at one eps.
+
+    Parameters
+    ----------
+    points_eps : list of stewart.comparison.PairPoint
+        One noise amplitude, the high-gain observer's eps varied.
+    points_noise : list of stewart.comparison.PairPoint
+        One eps, the amplitude varied.
+    slopes : dict
+        Fitted slopes for the legend, keys ``"<quantity>_<observer>_<eps|noise>"``, quantity
+        identification or velocity, observer third or hg (missing keys: not fitted).
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.9), constrained_layout=True)
+    eps = np.array([p.eps for p in points_eps])
+    noise = np.array([p.noise for p in points_noise])
+    for k, q in enumerate(("identification", "velocity")):
+        s = slopes.get(f"{q}_hg_eps")
+        e = np.array([getattr(p, f"{q}_hg") for p in points_eps])
+        axes[0].loglog(eps, e, "o-", color=f"C{2 * k}",
+                       label=f"high-gain {q}" + (f", slope {s:.2f}" if s is not None else ""))
+        axes[0].axhline(getattr(points_eps[0], f"{q}_third"), color=f"C{2 * k}", ls="--", lw=0.8,
+                        label=f"third-order (14) {q}")
+        for obs, marker, ls in (("third", "s", "--"), ("hg", "o", "-")):
+            s = slopes.get(f"{q}_{obs}_noise")
+            e = np.array([getattr(p, f"{q}_{obs}") for p in points_noise])
+            axes[1].loglog(noise, e, marker=marker, ls=ls, color=f"C{2 * k}",
+                           label=f"{'third-order' if obs == 'third' else 'high-gain'} {q}"
+                                 + (f", slope {s:.2f}" if s is not None else ""))
+    axes[0].set_xlabel("eps of the high-gain observer")
+    axes[0].set_title(f"noise amplitude {points_eps[0].noise:g}")
+    axes[1].set_xlabel("noise amplitude on y")
+    axes[1].set_title(f"eps = {points_noise[0].eps:.4f}, L3 = {points_noise[0].L3:g}")
+    for ax in axes:
+        ax.set_ylabel("steady error (max over window)")
+        ax.legend(fontsize=6.5)
+    return fig
+
+
+@_styled
+def high_gain_closed_loop(rows, labels=None):
+    """The platform's largest position |x_(2j-1)| over time, compensated by each observer.
+
+    Parameters
+    ----------
+    rows : list of stewart.comparison.ClosedLoopRow
+    labels : list of str, optional
+        One per row (default: the feedback's name and the noise).
+    """
+    fig, ax = plt.subplots(figsize=(6.5, 3.6), constrained_layout=True)
+    feedbacks = list(dict.fromkeys(row.feedback for row in rows))
+    noises = sorted({row.noise for row in rows})
+    for k, row in enumerate(rows):
+        tr = row.trajectory
+        s = _every(tr, 5000)
+        label = labels[k] if labels else f"feedback {row.feedback}, noise {row.noise:g}"
+        # colour by observer, line style by noise: equal curves (the linear loop barely sees a small noise) stay visible
+        ax.semilogy(tr.t[::s], np.abs(tr.x[::s, 0::2]).max(axis=1) + 1e-16, color=f"C{feedbacks.index(row.feedback)}",
+                    ls=("-", "--", ":", "-.")[noises.index(row.noise) % 4], lw=1.0, label=label)
+    ax.set_xlabel("normalized time tau")
+    ax.set_ylabel("max_j |x_(2j-1)|")
     ax.legend(fontsize=7)
     return fig

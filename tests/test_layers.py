@@ -21,7 +21,7 @@ LAYERS = [
     {"control", "metrics"},
     {"simulation"},
     {"ensemble"},
-    {"studies", "falsify", "errata"},
+    {"studies", "falsify", "errata", "comparison"},
     {"plotting"},
     {"results", "knobs"},
     {"explorer", "pipeline", "lab"},
