@@ -21,6 +21,7 @@ mean anything on a noisy machine.
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import os
 import subprocess
@@ -35,10 +36,12 @@ from stewart import _kernels as kernels
 from stewart import _specialize as specialize
 from stewart import control, ensemble, paths
 from stewart.model import derived_model, paper_model
-from stewart.observers import differentiate, nonrecursive_gains, second_order_gains, third_order_gains
-from stewart.simulation import RECORD_WIDTHS, X0_PAPER, RunSpec, simulate
+from stewart.observers import ExtendedHighGainObserver, differentiate, nonrecursive_gains, second_order_gains, third_order_gains
+from stewart.simulation import X0_PAPER, RunSpec, simulate
 
 HERE = Path(__file__).resolve().parent
+#: The third observer of the "three observers" rows (its eps: notebook 08's at equal convergence time, rounded).
+HG = {"ehgo": ExtendedHighGainObserver(eps=0.075)}
 P = ctypes.POINTER(ctypes.c_double)
 
 
@@ -57,8 +60,14 @@ def _ptr(a):
     return a.ctypes.data_as(P)
 
 
+@functools.lru_cache(maxsize=1)
+def _paper_widths() -> tuple:
+    """Widths of the records of a run of the paper's two observers (what the C loops write)."""
+    return tuple(w for w in RunSpec.build(paper_model(), T=1.0, dt=0.5).record_widths() if w)
+
+
 def _records(n_rec):
-    return [np.empty((n_rec, w)) for w in RECORD_WIDTHS]
+    return [np.empty((n_rec, w)) for w in _paper_widths()]
 
 
 def _fast_params(m, K, dt):
@@ -315,6 +324,7 @@ def main():
         "C fast -O3, -ffp-contract=off": _fast_call(unfused, prm, dt, n, 1),
         "C literal translation (-O2, pow)": _literal_call(literal, m, dt, n),
         "simulate() end to end": lambda: simulate(m, T=T, dt=dt),
+        "simulate(), three observers": lambda: simulate(m, T=T, dt=dt, observers=HG),
         "compiled loop, no records": lambda: simulate(m, T=T, dt=dt, record_every=n),
         "generic loop end to end": _generic_call(m, T, dt),
         "generic loop, no records": _generic_call(m, T, dt, record_every=n),
@@ -330,7 +340,8 @@ def main():
         print(f"  {k:36s} {ns(v):7.1f} ns/step{extra}")
     ratio_paper = t["simulate() end to end"] / c_best
     print(f"  -> simulate() / fastest C: {ratio_paper:.2f} (target <= 1.1); compute only (no records): "
-          f"{t['compiled loop, no records'] / t['C fast, no records (-O3)']:.2f}")
+          f"{t['compiled loop, no records'] / t['C fast, no records (-O3)']:.2f}; three observers / two "
+          f"(the extended high-gain one added, its records too): {t['simulate(), three observers'] / t['simulate() end to end']:.2f}")
     xc = _fast_call(fast["O3"], prm, dt, n, 0)()
     xs = simulate(m, T=T, dt=dt, record_every=n).x[-1]
     print(f"  max |x(T) C - x(T) simulate()|: {np.abs(xc - xs).max():.1e} (gcc may contract to FMA; chattering "
@@ -355,13 +366,15 @@ def main():
     wind = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(N))
     c_compute = _race({"c": _fast_call(fast["O3"], prm, dt, n, 0)}, 3)["c"]
     t_ens = _race({"e": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind)}, 1)["e"]
+    t_ens3 = _race({"e": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind, observers=HG)}, 1)["e"]
     c_all = c_compute * N / cores
     print(f"ensemble: {N} runs of T = {T} at dt = {dt}, winds in V, metrics on the fly, {kernels.LANES} lanes, "
           f"{cores} threads")
     print(f"  simulate_ensemble                    {t_ens:7.2f} s   {N / t_ens:7.1f} runs/s   "
           f"{t_ens / (N * steps) * 1e9 * cores:.1f} ns per run-step per core")
     print(f"  fastest C loop (no records) x {N} / {cores} cores {c_all:5.2f} s   {N / c_all:7.1f} runs/s")
-    print(f"  -> ensemble / fastest C on all cores: {t_ens / c_all:.2f} (target <= 1.0)")
+    print(f"  simulate_ensemble, three observers   {t_ens3:7.2f} s   {t_ens3 / t_ens:.2f}x two")
+    print(f"  -> ensemble / fastest C on all cores: {t_ens / c_all:.2f} (target <= 0.7, aim 0.5)")
 
     print("\n".join(_search_lines(T, dt)))
 

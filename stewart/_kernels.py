@@ -1513,7 +1513,7 @@ def track(V, k, lanes, tol, klo, khi, met_M, high_gain):
 
 
 @numba.njit(inline="always", **_JIT)
-def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
+def advance(V, lanes, dt, dst, src, scl, val, bnd, T, high_gain):
     """The plant's forward Euler step to k + 1, then the observers' known terms F_j of step k.
 
     F_j (measured positions, estimated velocities, u) is the MAP_KNOWN triplets, common to the
@@ -1529,6 +1529,8 @@ def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
         The fields of :class:`LinearMaps`.
     T : ndarray (lanes,)
         Scratch of :func:`apply_maps`.
+    high_gain : bool
+        The extended high-gain observer runs: its F_j too.
     """
     for i in range(NX):
         for l in range(lanes):
@@ -1540,7 +1542,10 @@ def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
     for i in range(CHANNELS):
         for l in range(lanes):
             V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
-            V[(ROW_FE + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
+    if high_gain:
+        for i in range(CHANNELS):
+            for l in range(lanes):
+                V[(ROW_FE + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
     apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
 
 
@@ -1626,9 +1631,13 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             # are above: an integer max, which may be reassociated (a float max may not), so it
             # vectorizes over lanes and is a short tree for one lane
             worst = numba.uint64(0)
-            for i in range(ROW_X, ROW_XE + NX):
+            for i in range(ROW_X, ROW_XT + NX):
                 for l in range(lanes):
                     worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
+            if high_gain:  # the rows of an observer not run are not read: a block's working set stays in L1
+                for i in range(ROW_XE, ROW_XE + NX):
+                    for l in range(lanes):
+                        worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
             if worst > numba.uint64(BLOWUP_BITS):
                 # sorted out by a call, so the step's code stays small; one lane that gets here has
                 # diverged (the test is exact, a dead lane's state is zero): sorted out after the loop
@@ -1661,7 +1670,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             track(V, k, lanes, tol, klo, khi, met_M, high_gain)
         if k == nsteps or alive == 0:
             break
-        advance(V, lanes, dt, dst, src, scl, val, bnd, T)
+        advance(V, lanes, dt, dst, src, scl, val, bnd, T, high_gain)
     if lanes == 1 and k_bad >= 0:
         alive -= diverged_lanes(V, status, k_bad, lanes)
     return alive

@@ -182,12 +182,13 @@ def run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
             worst = max(worst, float_bits(V15) & numba.uint64(9223372036854775807))
             worst = max(worst, float_bits(V16) & numba.uint64(9223372036854775807))
             worst = max(worst, float_bits(V17) & numba.uint64(9223372036854775807))
-            worst = max(worst, float_bits(V18) & numba.uint64(9223372036854775807))
-            worst = max(worst, float_bits(V19) & numba.uint64(9223372036854775807))
-            worst = max(worst, float_bits(V20) & numba.uint64(9223372036854775807))
-            worst = max(worst, float_bits(V21) & numba.uint64(9223372036854775807))
-            worst = max(worst, float_bits(V22) & numba.uint64(9223372036854775807))
-            worst = max(worst, float_bits(V23) & numba.uint64(9223372036854775807))
+            if high_gain:
+                worst = max(worst, float_bits(V18) & numba.uint64(9223372036854775807))
+                worst = max(worst, float_bits(V19) & numba.uint64(9223372036854775807))
+                worst = max(worst, float_bits(V20) & numba.uint64(9223372036854775807))
+                worst = max(worst, float_bits(V21) & numba.uint64(9223372036854775807))
+                worst = max(worst, float_bits(V22) & numba.uint64(9223372036854775807))
+                worst = max(worst, float_bits(V23) & numba.uint64(9223372036854775807))
             if worst > numba.uint64(4696837146684686336):
                 k_bad = k
                 break
@@ -333,11 +334,12 @@ def run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
         V64 = fma(val29, V46, V64)
         V65 = fma(val30, V47, V65)
         V66 = V63
-        V69 = V63
         V67 = V64
-        V70 = V64
         V68 = V65
-        V71 = V65
+        if high_gain:
+            V69 = V63
+            V70 = V64
+            V71 = V65
     V[0] = V0
     V[1] = V1
     V[2] = V2
