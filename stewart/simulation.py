@@ -47,9 +47,16 @@ CHUNK = 1 << 16
 RECORD_WIDTHS = tuple(kernels.RECORD_FIELDS.values())
 #: The recorded fields of each added observer's kind: its estimates and its perturbation estimate.
 _KIND_FIELDS = {kind: (f"xhat_{kind}", f"z_{kind}") for kind in EXTRA_OBSERVERS}
+
+
+def _record_widths(extra_kinds) -> tuple:
+    """Widths of the records, in the order of :class:`stewart._kernels.Records`; 0 for an observer not run."""
+    off = {f for kind, fields in _KIND_FIELDS.items() if kind not in extra_kinds for f in fields}
+    return tuple(0 if name in off else w for name, w in kernels.RECORD_FIELDS.items())
+
+
 #: Bytes per recorded sample of a run of the paper's two observers: t and the records.
-RECORD_BYTES = 8 * (1 + sum(w for name, w in kernels.RECORD_FIELDS.items()
-                            if not any(name in f for f in _KIND_FIELDS.values())))
+RECORD_BYTES = 8 * (1 + sum(_record_widths(())))
 
 
 class SimulationDiverged(RuntimeError):
@@ -485,12 +492,6 @@ class RunSpec:
 #: the generic loop, since a structure met for the first time compiles for about 7 s (once per
 #: machine: the compiled module is cached), which a run of under 100,000 steps (~10 ms) never repays.
 _SPECIALIZE_MIN_STEPS = 100_000
-
-
-def _record_widths(extra_kinds) -> tuple:
-    """Widths of the records, in the order of :class:`stewart._kernels.Records`; 0 for an observer not run."""
-    off = {f for kind, fields in _KIND_FIELDS.items() if kind not in extra_kinds for f in fields}
-    return tuple(0 if name in off else w for name, w in kernels.RECORD_FIELDS.items())
 
 
 def _one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
