@@ -135,6 +135,30 @@ def _generic_call(model, T, dt, K=None, record_every=1):
     return call
 
 
+def _c_on_all_cores(lib, prm, dt, n, cores, per_thread=24, repeat=3) -> float:
+    """Seconds per run of the fastest C loop (no records) with ``cores`` threads running it at once.
+
+    ctypes releases the GIL, so the threads run in parallel: the machine's real throughput on all
+    its cores at this moment (a shared core counts as what it gives), the ensemble's fair baseline.
+    """
+    import concurrent.futures as cf
+
+    calls = [_fast_call(lib, prm, dt, n, 0) for _ in range(cores)]
+
+    def work(call):
+        for _ in range(per_thread):
+            call()
+
+    best = math.inf
+    with cf.ThreadPoolExecutor(max_workers=cores) as pool:
+        list(pool.map(work, calls))  # warm-up
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            list(pool.map(work, calls))
+            best = min(best, time.perf_counter() - t0)
+    return best / (per_thread * cores)
+
+
 def _race(cands: dict, repeat: int) -> dict:
     """Minimum wall time of each candidate over ``repeat`` interleaved rounds (after one warm-up)."""
     for f in cands.values():
@@ -364,15 +388,15 @@ def main():
     cores = os.cpu_count() or 1
     x0 = ensemble.sample_ball(1.0, N, seed=0)
     wind = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(N))
-    c_compute = _race({"c": _fast_call(fast["O3"], prm, dt, n, 0)}, 3)["c"]
-    t_ens = _race({"e": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind)}, 1)["e"]
-    t_ens3 = _race({"e": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind, observers=HG)}, 1)["e"]
-    c_all = c_compute * N / cores
+    c_all = _c_on_all_cores(fast["O3"], prm, dt, n, cores) * N
+    t = _race({"two": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind),
+               "three": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind, observers=HG)}, 1)
+    t_ens, t_ens3 = t["two"], t["three"]
     print(f"ensemble: {N} runs of T = {T} at dt = {dt}, winds in V, metrics on the fly, {kernels.LANES} lanes, "
           f"{cores} threads")
     print(f"  simulate_ensemble                    {t_ens:7.2f} s   {N / t_ens:7.1f} runs/s   "
           f"{t_ens / (N * steps) * 1e9 * cores:.1f} ns per run-step per core")
-    print(f"  fastest C loop (no records) x {N} / {cores} cores {c_all:5.2f} s   {N / c_all:7.1f} runs/s")
+    print(f"  fastest C loop (no records), {cores} threads at once, per {N} {c_all:5.2f} s   {N / c_all:7.1f} runs/s")
     print(f"  simulate_ensemble, three observers   {t_ens3:7.2f} s   {t_ens3 / t_ens:.2f}x two")
     print(f"  -> ensemble / fastest C on all cores: {t_ens / c_all:.2f} (target <= 0.7, aim 0.5)")
 
