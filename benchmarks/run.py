@@ -387,18 +387,20 @@ def main():
     N = 1000
     cores = os.cpu_count() or 1
     x0 = ensemble.sample_ball(1.0, N, seed=0)
-    wind = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(N))
+    wind_V = ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(N))
     c_all = _c_on_all_cores(fast["O3"], prm, dt, n, cores) * N
-    t = _race({"two": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind),
-               "three": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind, observers=HG)}, 1)
-    t_ens, t_ens3 = t["two"], t["three"]
-    print(f"ensemble: {N} runs of T = {T} at dt = {dt}, winds in V, metrics on the fly, {kernels.LANES} lanes, "
-          f"{cores} threads")
-    print(f"  simulate_ensemble                    {t_ens:7.2f} s   {N / t_ens:7.1f} runs/s   "
-          f"{t_ens / (N * steps) * 1e9 * cores:.1f} ns per run-step per core")
+    # the C loop's work is Section VI's wind (one sinusoid per axis); winds in V carry four, 1.3x the step's work
+    t = _race({"paper wind": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt),
+               "three observers": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, observers=HG),
+               "winds in V": lambda: ensemble.simulate_ensemble(m, x0, T=T, dt=dt, wind=wind_V)}, 1)
+    print(f"ensemble: {N} runs of T = {T} at dt = {dt}, metrics on the fly, {kernels.LANES} lanes, {cores} threads")
     print(f"  fastest C loop (no records), {cores} threads at once, per {N} {c_all:5.2f} s   {N / c_all:7.1f} runs/s")
-    print(f"  simulate_ensemble, three observers   {t_ens3:7.2f} s   {t_ens3 / t_ens:.2f}x two")
-    print(f"  -> ensemble / fastest C on all cores: {t_ens / c_all:.2f} (target <= 0.7, aim 0.5)")
+    for k, v in t.items():
+        print(f"  simulate_ensemble, {k:16s}   {v:7.2f} s   {N / v:7.1f} runs/s   "
+              f"{v / (N * steps) * 1e9 * cores:.1f} ns per run-step per core   {v / c_all:.2f}x fastest C")
+    print(f"  -> ensemble / fastest C on all cores, the same loop (Section VI's wind): {t['paper wind'] / c_all:.2f} "
+          f"(target <= 0.7, aim 0.5); winds in V (4 modes per axis): {t['winds in V'] / c_all:.2f}; "
+          f"three observers / two: {t['three observers'] / t['paper wind']:.2f}")
 
     print("\n".join(_search_lines(T, dt)))
 
