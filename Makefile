@@ -9,7 +9,7 @@ export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
 
 .DEFAULT_GOAL := reproduce
-.PHONY: reproduce test suite unit nbval params bench lab lock strip record clean kernel test-browser test-lab test-report report
+.PHONY: reproduce test suite unit unit-generic nbval params bench lab lock strip record clean kernel test-browser test-lab test-report report
 
 # The environment is a stamp: rebuilt only when the lock (or the package metadata) changes. uv (pinned
 # with its hash in requirements-bootstrap.txt) installs the hashed lock; a lock file serializes
@@ -40,6 +40,10 @@ suite: $(VENV)/.stamp
 unit: $(VENV)/.stamp
 	$(PY) -m pytest tests -q --ignore=tests/browser -n $(or $(TEST_JOBS),auto) --dist worksteal -p no:cacheprovider
 	$(PY) -m pytest --doctest-modules stewart -q -p no:cacheprovider
+
+# the same unit tests with the specializer out of the way (STEWART_SPECIALIZE=0: every run takes the generic loop)
+unit-generic: $(VENV)/.stamp
+	STEWART_SPECIALIZE=0 $(PY) -m pytest tests -q --ignore=tests/browser -n $(or $(TEST_JOBS),auto) --dist worksteal -p no:cacheprovider
 
 # nbval runs the clean source notebooks; their outputs go to build/nbval, never to figures/ or results/,
 # and the executed copies too (tests/nbval_executed.py), so that the report need not run them again
