@@ -234,26 +234,27 @@ def match_eps(L3: float = 10.0, *, bracket=(0.01, 0.085), T: float = 10.0, dt: f
     lo, hi = check.interval("bracket", bracket, within=(0.0, math.inf))
     if lo <= 0:
         raise ValueError(f"bracket must lie in (0, inf), got {tuple(bracket)}")
-    tried = []
+    runs: dict[float, tuple] = {}  # eps -> (t_third, t_hg): each eps is run once
 
     def times(eps):
-        m = metrics.observer_metrics(_run(mdl, eps, L3, T=T, dt=dt), tol, window)
-        return _slowest(m["third"].convergence_t), _slowest(m[NAME].convergence_t)
+        if eps not in runs:
+            m = metrics.observer_metrics(_run(mdl, eps, L3, T=T, dt=dt), tol, window)
+            runs[eps] = (_slowest(m["third"].convergence_t), _slowest(m[NAME].convergence_t))
+        return runs[eps]
 
-    t_third, _ = times(lo)
+    log_lo, log_hi = math.log10(lo), math.log10(hi)
+    t_third = times(10.0**log_lo)[0]  # (14) is the same in every run: the plant does not see eps
 
     def gap(log_eps):
-        t_hg = times(10.0**log_eps)[1]
-        tried.append((10.0**log_eps, t_hg))
-        return min(t_hg, 10 * T) - t_third  # inf (never converged) as a finite "too slow"
+        return min(times(10.0**log_eps)[1], 10 * T) - t_third  # inf (never converged) as a finite "too slow"
 
-    g_lo, g_hi = gap(math.log10(lo)), gap(math.log10(hi))
+    g_lo, g_hi = gap(log_lo), gap(log_hi)  # brentq starts at these two: they are run once
     if not (g_lo < 0 < g_hi):
         raise ValueError(f"bracket {tuple(bracket)} does not enclose t_hg = t_third = {t_third:.4g}: t_hg is "
                          f"{t_third + g_lo:.4g} at eps = {lo:g} and {t_third + g_hi:.4g} at eps = {hi:g}")
-    eps = 10.0 ** brentq(gap, math.log10(lo), math.log10(hi), xtol=xtol)
-    return Matching(eps=float(eps), L3=float(L3), t_third=float(t_third), t_hg=float(t_third + gap(math.log10(eps))),
-                    tried=[(float(e), float(t)) for e, t in tried])
+    eps = 10.0 ** brentq(gap, log_lo, log_hi, xtol=xtol)
+    return Matching(eps=float(eps), L3=float(L3), t_third=float(t_third), t_hg=float(times(eps)[1]),
+                    tried=[(float(e), float(t[1])) for e, t in runs.items()])
 
 
 @dataclass(frozen=True)
