@@ -380,7 +380,7 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
 
     nq, shape = kernels.NQ, (kernels.NOBS, kernels.CHANNELS, N)
 
-    def q(row):  # (observers, channels, N) -> one array (N, channels) per observer
+    def q(row):  # (observers, channels, N) -> (observers, N, channels), NaN for the diverged runs
         a = M[row * nq:(row + 1) * nq].reshape(shape).transpose(0, 2, 1).copy()
         a[:, diverged] = np.nan
         return a
@@ -400,8 +400,8 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
         # a diverged lane is zeroed and goes on with the others: what it records from then on is not
         # the run, so from its divergence step each of its records is NaN (never zeros, never a restart)
         after = np.arange(0, nsteps + 1, every)[None, :] >= np.where(diverged, status[1], nsteps + 1)[:, None]
-        for i, name in enumerate(_FIELDS):
-            if spec.record_widths()[i]:  # an observer the runs did not run records nothing
+        for i, (name, width) in enumerate(zip(_FIELDS, spec.record_widths())):
+            if width:  # an observer the runs did not run records nothing
                 records[name] = np.concatenate([p[i] for p in parts], axis=0)
                 records[name][after] = np.nan
     settings = dict(spec.settings(), tol=tol, window=tuple(window), n_runs=N, lanes=kernels.LANES, workers=workers,
