@@ -36,7 +36,7 @@ from .simulation import simulate
 
 __all__ = ["NAME", "WHITE_NOISE_ORDERS", "WORST_CASE_ORDERS", "LEVANT_ORDERS", "PairPoint", "pair_point",
            "Matching", "match_eps", "ClosedLoopRow", "closed_loop_rows",
-           "BallConvergence", "ball_convergence", "perturbation_bias"]
+           "BallConvergence", "ball_convergence", "perturbation_bias", "ratio_text"]
 
 #: The added observer's name in this module's runs (``Trajectory.estimates[NAME]``).
 NAME = "hg"
@@ -96,6 +96,20 @@ def perturbation_bias(t, g, eps: float, alpha=(3.0, 3.0, 1.0)) -> np.ndarray:
     a1, a2, a3 = ExtendedHighGainObserver(eps=eps, alpha=alpha).alpha
     gdot = np.gradient(g, t, axis=0)
     return (a2 / a3) * eps * gdot + (a1 / a3 - (a2 / a3) ** 2) * eps**2 * np.gradient(gdot, t, axis=0)
+
+
+def ratio_text(r: float) -> str:
+    """A ratio as a checked output prints it: by its integer part from 2 up, else to one decimal.
+
+    Sliding-mode trajectories differ in their last bits across CPUs; the integer part of a large
+    ratio does not move with them, where its first decimal might.
+
+    Examples
+    --------
+    >>> ratio_text(27.63), ratio_text(4.54), ratio_text(0.81)
+    ('27x or more', '4x or more', '0.8x')
+    """
+    return f"{int(r)}x or more" if r >= 2 else f"{r:.1f}x"
 
 
 @dataclass(frozen=True)
