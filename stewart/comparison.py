@@ -104,6 +104,11 @@ def ratio_text(r: float) -> str:
     Sliding-mode trajectories differ in their last bits across CPUs; the integer part of a large
     ratio does not move with them, where its first decimal might.
 
+    Parameters
+    ----------
+    r : float
+        A positive ratio.
+
     Examples
     --------
     >>> ratio_text(27.63), ratio_text(4.54), ratio_text(0.81)
