@@ -23,7 +23,7 @@ from . import _kernels as kernels
 from .disturbances import SinusoidalWind, UniformNoise
 from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
-from .simulation import RunSpec, initial_state, memory_budget, noise_spec, wind_state
+from .simulation import RunSpec, initial_state, memory_budget, noise_spec, run_settings, wind_state
 from ._specialize import generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
@@ -231,20 +231,21 @@ def _window_steps(window, dt, nsteps):
     return klo, khi
 
 
-def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compensate=True, scheme="euler", K=None,
-                      wind=None, tol=1e-2, window=None, workers=None, record_every=None, feedback="third",
-                      executor=None, chunk_runs=None, tau=None, gains_second=None, gains_third=None,
-                      noise=None, observers=None) -> EnsembleResult:
+@run_settings
+def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_every=None, tol=1e-2, window=None,
+                      workers=None, executor=None, chunk_runs=None, **settings) -> EnsembleResult:
     """N closed loops of :func:`~stewart.simulation.simulate` at once, with their metrics.
+
+    Takes the run settings of :func:`~stewart.simulation.simulate`, shared by every run, except the
+    four that are per run here (``x0``, ``wind``, ``noise``, ``record_every``).
 
     Parameters
     ----------
     model : LinearModel
+        The plant, observers' and controller's model of every run.
     x0 : array_like, shape (N, 6)
         One initial state per run.
-    T, dt, L, compensate, scheme, K, feedback, tau, gains_second, gains_third, observers
-        As in :func:`~stewart.simulation.simulate`, shared by every run; each added observer's
-        metrics are under its name in :attr:`EnsembleResult.metrics`.
+    %(run_settings)s
     wind : None, SinusoidalWind, sequence of N SinusoidalWind, or WindInV
         None: Section VI's wind in every run; one wind for all; one per run; or per-run winds in
         the set V drawn from seeds (:class:`WindInV`). Every wind is evaluated in the loop.
@@ -289,9 +290,8 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     if N == 0:
         raise ValueError("x0 must hold at least one run, got shape (0, 6)")
     # the shared settings, checked as simulate() checks them (the ensemble's memory is checked below)
-    spec = RunSpec.build(model, T=T, dt=dt, x0=x0[0], L=L, compensate=compensate, scheme=scheme, K=K,
-                         feedback=feedback, tau=tau, gains_second=gains_second, gains_third=gains_third,
-                         observers=observers, memory_budget_bytes=1 << 62)
+    budget = settings.pop("memory_budget_bytes", None)
+    spec = RunSpec.build(model, x0=x0[0], memory_budget_bytes=1 << 62, **settings)
     noises = _noises(noise, N)
     tol = check.positive("tol", tol)
     window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window, within=(0.0, spec.T))
@@ -299,7 +299,8 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
     every = None if record_every is None else check.integer("record_every", record_every, minimum=1)
     executor = check.executor("executor", executor)
     workers = (os.cpu_count() or 1) if workers is None else check.integer("workers", workers, minimum=1)
-    _check_memory(N, spec.nsteps, every, sum(spec.record_widths()))
+    _check_memory(N, spec.nsteps, every, sum(spec.record_widths()),
+                  memory_budget() if budget is None else check.integer("memory_budget_bytes", budget, minimum=1))
     winds = _winds(wind, N)
     LN = kernels.LANES
     if chunk_runs is None:  # an executor gets about 4 tasks, threads one block each at a time
@@ -328,11 +329,11 @@ def simulate_ensemble(model: LinearModel, x0, *, T=35.0, dt=1e-4, L=1.0, compens
 RUN_BYTES = 3000
 
 
-def _check_memory(N: int, nsteps: int, every: int | None, width: int) -> None:
-    """Refuse, before any work, an ensemble whose memory (records of ``width`` values a step, or none) exceeds the budget."""
+def _check_memory(N: int, nsteps: int, every: int | None, width: int, budget: int) -> None:
+    """Refuse, before any work, an ensemble whose memory (records of ``width`` values a step, or none) exceeds ``budget``."""
 
     per_run = RUN_BYTES + ((nsteps // every + 1) * width * 8 if every else 0)
-    need, budget = N * per_run, memory_budget()
+    need = N * per_run
     if need > budget:
         hint = "use a larger record_every or fewer runs" if every else "split x0 into smaller ensembles"
         raise ValueError(f"x0 holds N = {N} runs, which would take {need / 1e9:.3g} GB ({per_run} bytes a run), "

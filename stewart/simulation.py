@@ -1,8 +1,10 @@
 """The closed loop of Sections III-VI: plant, both observers, the filter (12) and the control (6), (30).
 
 :func:`simulate` (the linear plant (2)) and :func:`simulate_nonlinear` (the constrained Lagrangian
-plant) take the same keywords and return a :class:`Trajectory`. Both validate their arguments once
-into a frozen :class:`RunSpec`, hand the compiled loop (:func:`stewart._kernels.closed_loop`) its
+plant) return a :class:`Trajectory`. A run's settings and their defaults are defined once, as the
+keywords of :meth:`RunSpec.build`, and described once (:data:`SETTING_DOCS`); :func:`run_settings`
+gives them to both and to :func:`stewart.ensemble.simulate_ensemble`. Each validates its arguments
+once into a frozen :class:`RunSpec`, hand the compiled loop (:func:`stewart._kernels.closed_loop`) its
 arguments through :meth:`RunSpec.kernel_inputs`, and end in the same tail.
 
 Memory is that of the records: the wind and the noise are evaluated inside the loop (or, for a
@@ -11,6 +13,8 @@ would exceed the memory budget is refused before it starts.
 """
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 import os
 from collections import OrderedDict
@@ -29,7 +33,7 @@ from .parameters import PlatformParameters
 from ._specialize import generic, one_lane
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "Estimate", "RunSpec", "SimulationDiverged", "paper_wind",
-           "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "EXTRA_OBSERVERS", "BLOWUP", "RECORD_BYTES", "memory_budget"]
+           "run_settings", "SETTING_DOCS", "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "EXTRA_OBSERVERS", "BLOWUP", "RECORD_BYTES", "memory_budget"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
@@ -258,6 +262,64 @@ def _build_maps(model, K, feedback, compensate, plant, lanes, kinds) -> kernels.
                               bounds=bounds.astype(np.uint64))
 
 
+#: What each run setting means, written once: the numpydoc entry of each keyword of
+#: :meth:`RunSpec.build` (where the settings and their defaults are defined), which :func:`run_settings`
+#: fills into every entry point's docstring.
+SETTING_DOCS = {
+    "T": """T : float
+    Horizon in normalized time (> dt); a whole number of steps (within 1e-9).""",
+    "dt": """dt : float
+    Euler step in normalized time (> 0); also the sampling step Delta of the filter.""",
+    "x0": """x0 : sequence of 6 floats
+    Initial plant state; Section VI's by default.""",
+    "L": """L : float
+    Gain scale of both observers (Section VI: L = 1).""",
+    "compensate": """compensate : bool
+    Apply u1 = -B^+ zhat (True) or the nominal control only (False).""",
+    "scheme": """scheme : {"euler", "implicit"}
+    "euler": forward Euler of every equation. "implicit": the plant steps by Euler; each observer
+    takes the Euler predictor of its own chain (the one the plant follows over the step, with
+    the input held) and one implicit correction at the new measurement, its sign term
+    set-valued (Acary & Brogliato 2010; Brogliato, Polyakov & Efimov, IEEE TAC 2020 for the
+    super-twisting case), with deadbeat correction shapes (:func:`stewart.observers.deadbeat_weights`,
+    chain "euler"). The scalar implicit equation per channel and step is solved by
+    :func:`stewart._kernels.implicit_solve`. The injection (11) is then the Sgn selection
+    alpha_1 sigma, already smooth; filter (12) still runs on it.""",
+    "record_every": """record_every : int
+    Keep every ``record_every``-th step (>= 1).""",
+    "wind": """wind : SinusoidalWind, callable or array_like, optional
+    Evaluated in the loop when a :class:`~stewart.disturbances.SinusoidalWind`; otherwise
+    w(t) -> (n, 2) on the step grid (called one chunk of steps at a time), or an array of shape
+    (round(T/dt) + 1, 2). Default: Section VI's wind, ``SinusoidalWind.paper()``.""",
+    "K": """K : array_like (3, 6), optional
+    Nominal gain of u0 = K xhat (eq. (30)); the printed gains of Section VI by default.""",
+    "tau": """tau : float, optional
+    Filter constant of (12); sqrt(dt) by default (Section VI).""",
+    "feedback": """feedback : str
+    The name of the observer that feeds the control: "third" (eq. (30)), "second" or one of
+    ``observers``.""",
+    "gains_second": """gains_second : array_like (2,), optional
+    Override (alpha_2, alpha_1) of (7).""",
+    "gains_third": """gains_third : array_like (3,), optional
+    Override (k1, k2, k3) of (14).""",
+    "noise": """noise : UniformNoise, callable or array_like, optional
+    Measurement noise added to y: a :class:`~stewart.disturbances.UniformNoise` (drawn in the
+    loop), n(t) -> (n, 3) on the step grid, or an array of shape (round(T/dt) + 1, 3).
+    None: exact measurements.""",
+    "observers": """observers : dict of str to observer, optional
+    Observers to run beside the paper's two, by a name of the user's (not "second" or
+    "third"), at most one of each kind of :data:`EXTRA_OBSERVERS`, e.g.
+    ``{"ehgo": ExtendedHighGainObserver(eps=0.05)}``; each watches the same plant with the
+    same known term F_j (its own velocity estimates), and its records (in an ensemble, its
+    metrics) are under that name.""",
+    "memory_budget_bytes": """memory_budget_bytes : int, optional
+    Refuse, before any work, what would need more memory (the records; in an ensemble also
+    each run's state); :func:`memory_budget` by default.""",
+}
+#: Keywords of :meth:`RunSpec.build` that are the entry points' business, not a user's setting.
+_BUILD_ONLY = ("require_K",)
+
+
 @dataclass(frozen=True, eq=False)
 class RunSpec:
     """One closed-loop run, validated: the engine's settings, matrices and inputs.
@@ -316,10 +378,18 @@ class RunSpec:
               record_every=1, wind=None, K=None, tau=None, feedback="third", gains_second=None,
               gains_third=None, noise=None, observers=None, memory_budget_bytes=None,
               require_K=False) -> "RunSpec":
-        """Check every argument of a run (``TypeError``/``ValueError`` naming it), before any work.
+        """Check every setting of a run (``TypeError``/``ValueError`` naming it), before any work.
 
-        Parameters are those of :func:`simulate`; ``memory_budget_bytes`` overrides
-        :func:`memory_budget`, and ``require_K`` refuses the default gains.
+        The run settings and their defaults are defined here, once; every entry point takes them
+        as its keywords (:func:`run_settings`).
+
+        Parameters
+        ----------
+        model : LinearModel
+            The observers' and the controller's model.
+        %(run_settings)s
+        require_K : bool
+            Refuse the default gains (the nonlinear plant's entry point: it has none).
         """
 
         if not isinstance(model, LinearModel):
@@ -652,9 +722,73 @@ def _trajectory(spec: RunSpec, inp: KernelInputs, label: str, params) -> Traject
     return Trajectory(t=spec.t_record(), **paper, estimates=estimates, settings=settings, spec=spec)
 
 
-def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compensate=True,
-             scheme="euler", record_every=1, wind=None, K=None, tau=None, feedback="third",
-             gains_second=None, gains_third=None, noise=None, observers=None, memory_budget_bytes=None) -> Trajectory:
+def _fill_settings(doc: str, names) -> str:
+    """``doc`` with its ``%(run_settings)s`` line replaced by the :data:`SETTING_DOCS` entries of ``names``.
+
+    A setting the docstring already describes itself (a line ``name : ...``) keeps that description.
+    """
+    lines = doc.splitlines()
+    at = [i for i, line in enumerate(lines) if line.strip() == "%(run_settings)s"]
+    if len(at) != 1:
+        raise ValueError(f"a run-settings docstring needs exactly one '%(run_settings)s' line, found {len(at)}")
+    indent = lines[at[0]][:len(lines[at[0]]) - len(lines[at[0]].lstrip())]
+    own = {n.strip() for line in lines for n in line.split(" : ")[0].split(",") if " : " in line}
+    entries = [indent + row for name in names if name not in own for row in SETTING_DOCS[name].splitlines()]
+    return "\n".join(lines[:at[0]] + entries + lines[at[0] + 1:])
+
+
+def run_settings(fn: Callable) -> Callable:
+    """Give an entry point the run settings of :meth:`RunSpec.build` as its keywords, defined there once.
+
+    ``fn`` declares its own parameters and ``**settings``; each keyword of :meth:`RunSpec.build`
+    it does not declare itself (as :func:`stewart.ensemble.simulate_ensemble` declares its per-run
+    ``x0``, ``wind``, ``noise`` and ``record_every``) joins its signature as a keyword-only
+    parameter with :meth:`RunSpec.build`'s default (what ``help()`` and :func:`inspect.signature`
+    show), and the ``%(run_settings)s`` line of its docstring becomes their :data:`SETTING_DOCS`
+    entries. A keyword that is neither is a ``TypeError`` naming ``fn`` and the keyword, before
+    any work.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(..., **settings)``, which passes ``settings`` on to :meth:`RunSpec.build`.
+
+    Returns
+    -------
+    callable
+        ``fn`` with the full signature and docstring.
+    """
+    own = inspect.signature(fn)
+    if not any(p.kind is p.VAR_KEYWORD for p in own.parameters.values()):
+        raise TypeError(f"run_settings: {fn.__name__} must take **settings to pass on to RunSpec.build")
+    mine = [p for p in own.parameters.values() if p.kind is not p.VAR_KEYWORD]
+    declared = {p.name for p in mine}
+    shared = [p for name, p in inspect.signature(RunSpec.build).parameters.items()
+              if p.kind is p.KEYWORD_ONLY and name not in declared and name not in _BUILD_ONLY]
+    sig = own.replace(parameters=[p for p in mine if p.kind is not p.KEYWORD_ONLY] + shared
+                      + [p for p in mine if p.kind is p.KEYWORD_ONLY])
+    accepted = frozenset(sig.parameters)
+
+    @functools.wraps(fn)
+    def entry(*args, **kwargs):
+        unknown = [k for k in kwargs if k not in accepted]
+        if unknown:
+            raise TypeError(f"{fn.__name__}() got an unexpected keyword argument {unknown[0]!r} (its keywords: "
+                            f"{', '.join(p.name for p in sig.parameters.values() if p.kind is p.KEYWORD_ONLY)})")
+        return fn(*args, **kwargs)
+
+    entry.__signature__ = sig
+    entry.__doc__ = _fill_settings(fn.__doc__, [p.name for p in shared])
+    return entry
+
+
+RunSpec.build.__func__.__doc__ = _fill_settings(RunSpec.build.__doc__, [
+    name for name, p in inspect.signature(RunSpec.build).parameters.items()
+    if p.kind is p.KEYWORD_ONLY and name not in _BUILD_ONLY])
+
+
+@run_settings
+def simulate(model: LinearModel, **settings) -> Trajectory:
     """Simulate the closed loop of Section VI: plant (2), observers (7) and (14), filter (12), control.
 
     Parameters
@@ -662,52 +796,7 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
     model : LinearModel
         Plant and observer model (A, B, g); the observers' known term is F_j = (A xhat + B u)_(2j),
         with measured positions and estimated velocities.
-    T : float
-        Horizon in normalized time (> dt); a whole number of steps (within 1e-9).
-    dt : float
-        Euler step in normalized time (> 0); also the sampling step Delta of the filter.
-    x0 : sequence of 6 floats
-        Initial plant state; Section VI's by default.
-    L : float
-        Gain scale of both observers (Section VI: L = 1).
-    compensate : bool
-        Apply u1 = -B^+ zhat (True) or the nominal control only (False).
-    scheme : {"euler", "implicit"}
-        "euler": forward Euler of every equation. "implicit": the plant steps by Euler; each observer
-        takes the Euler predictor of its own chain (the one the plant follows over the step, with
-        the input held) and one implicit correction at the new measurement, its sign term
-        set-valued (Acary & Brogliato 2010; Brogliato, Polyakov & Efimov, IEEE TAC 2020 for the
-        super-twisting case), with deadbeat correction shapes (:func:`stewart.observers.deadbeat_weights`,
-        chain "euler"). The scalar implicit equation per channel and step is solved by
-        :func:`stewart._kernels.implicit_solve`. The injection (11) is then the Sgn selection
-        alpha_1 sigma, already smooth; filter (12) still runs on it.
-    record_every : int
-        Keep every ``record_every``-th step (>= 1).
-    wind : SinusoidalWind, callable or array_like, optional
-        Evaluated in the loop when a :class:`~stewart.disturbances.SinusoidalWind`; otherwise
-        w(t) -> (n, 2) on the step grid (called one chunk of steps at a time), or an array of shape
-        (round(T/dt) + 1, 2). Default: Section VI's wind, ``SinusoidalWind.paper()``.
-    K : array_like (3, 6), optional
-        Nominal gain of u0 = K xhat (eq. (30)); the printed gains of Section VI by default.
-    tau : float, optional
-        Filter constant of (12); sqrt(dt) by default (Section VI).
-    feedback : str
-        The name of the observer that feeds the control: "third" (eq. (30)), "second" or one of
-        ``observers``.
-    gains_second, gains_third : array_like, optional
-        Override (alpha_2, alpha_1) of (7) and (k1, k2, k3) of (14).
-    observers : dict of str to observer, optional
-        Observers to run beside the paper's two, by a name of the user's (not "second" or
-        "third"), at most one of each kind of :data:`EXTRA_OBSERVERS`, e.g.
-        ``{"ehgo": ExtendedHighGainObserver(eps=0.05)}``; each watches the same plant with the
-        same known term F_j (its own velocity estimates), and its records are
-        ``Trajectory.estimates[name]``.
-    noise : UniformNoise, callable or array_like, optional
-        Measurement noise added to y: a :class:`~stewart.disturbances.UniformNoise` (drawn in the
-        loop), n(t) -> (n, 3) on the step grid, or an array of shape (round(T/dt) + 1, 3).
-        None: exact measurements.
-    memory_budget_bytes : int, optional
-        Refuse runs whose records need more; :func:`memory_budget` by default.
+    %(run_settings)s
 
     Returns
     -------
@@ -736,19 +825,14 @@ def simulate(model: LinearModel, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compens
     >>> tr.x.shape
     (1001, 6)
     """
-    spec = RunSpec.build(model, T=T, dt=dt, x0=x0, L=L, compensate=compensate, scheme=scheme,
-                         record_every=record_every, wind=wind, K=K, tau=tau, feedback=feedback,
-                         gains_second=gains_second, gains_third=gains_third, noise=noise, observers=observers,
-                         memory_budget_bytes=memory_budget_bytes)
+    spec = RunSpec.build(model, **settings)
     inp = spec.kernel_inputs()
     inp.run(_one_run_kernel(spec, inp), spec)
     return _trajectory(spec, inp, model.name, model.params)
 
 
-def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0,
-                       compensate=True, scheme="euler", record_every=1, wind=None, K=None, tau=None,
-                       feedback="third", gains_second=None, gains_third=None, noise=None, observers=None,
-                       memory_budget_bytes=None) -> Trajectory:
+@run_settings
+def simulate_nonlinear(model: LinearModel | None = None, *, params=None, **settings) -> Trajectory:
     """The closed loop of :func:`simulate` with the nonlinear plant of Section II-A.
 
     The plant is the 6-coordinate constrained Lagrangian (:func:`stewart.symbolic.compiled_nonlinear`),
@@ -765,8 +849,7 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
     K : array_like (3, 6)
         Gains on the leg inputs of ``model``. There is no default: the printed gains are gains on
         eq. (31)'s virtual inputs and destabilize the derived model (see notebook 03).
-    T, dt, x0, L, compensate, scheme, record_every, wind, tau, feedback, gains_second, gains_third, noise, observers, memory_budget_bytes
-        As in :func:`simulate`.
+    %(run_settings)s
 
     Returns
     -------
@@ -780,10 +863,7 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, T=35.0,
         raise TypeError(f"params must be a PlatformParameters, got {type(params).__name__}")
     params = params or (model.params if model is not None and model.params is not None else PlatformParameters.paper())
     model = model or derived_model(params)
-    spec = RunSpec.build(model, T=T, dt=dt, x0=x0, L=L, compensate=compensate, scheme=scheme,
-                         record_every=record_every, wind=wind, K=K, tau=tau, feedback=feedback,
-                         gains_second=gains_second, gains_third=gains_third, noise=noise, observers=observers,
-                         memory_budget_bytes=memory_budget_bytes, require_K=True)
+    spec = RunSpec.build(model, require_K=True, **settings)
     plant = compiled_nonlinear(params)
     inp = spec.kernel_inputs(plant="nonlinear")
     inp.run(plant.run, spec, plant.p)
