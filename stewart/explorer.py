@@ -13,24 +13,26 @@ picture comes back with the next good setting.
 from __future__ import annotations
 
 import html
+import math
 import time
 
 from . import _validate as check
 from . import studies
-from .knobs import DT_OPTIONS, NOISE_OFF, explore
+from .knobs import DT_OPTIONS, EHGO_EPS_MAX, EHGO_OFF, NOISE_OFF, explore
 from .simulation import SimulationDiverged
 
 __all__ = ["Explorer"]
 
 
 class Explorer:
-    """Six controls, a status line and the figure of :func:`stewart.plotting.explore_figure`.
+    """Seven controls, a status line and the figure of :func:`stewart.plotting.explore_figure`.
 
     Parameters
     ----------
-    L, dt, scheme, wind_scale, noise_eps, compensate, T
+    L, dt, scheme, wind_scale, noise_eps, compensate, T, ehgo_eps
         The starting values, as in :func:`stewart.studies.explore_run` (``dt`` one of
-        :data:`DT_OPTIONS`; ``noise_eps`` 0 or in [1e-9, 1e-2]).
+        :data:`DT_OPTIONS`; ``noise_eps`` 0 or in [1e-9, 1e-2]; ``ehgo_eps`` 0, the extended
+        high-gain observer not run, or in [EHGO_OFF, EHGO_EPS_MAX] of :mod:`stewart.knobs`).
     dpi : int
         Resolution of the picture (dots per inch of the 10 x 7 inch figure).
 
@@ -54,13 +56,13 @@ class Explorer:
     (9, True)
     """
 
-    def __init__(self, *, L, dt, scheme, wind_scale, noise_eps, compensate, T, dpi=100):
+    def __init__(self, *, L, dt, scheme, wind_scale, noise_eps, compensate, T, ehgo_eps=0.0, dpi=100):
         import ipywidgets as w
 
         from . import plotting  # Matplotlib: imported when a figure is drawn
 
         knob = explore(L=L, dt=dt, scheme=scheme, wind_scale=wind_scale, noise_eps=noise_eps,
-                       compensate=compensate, T=T)
+                       compensate=compensate, T=T, ehgo_eps=ehgo_eps)
         self.T, noise_eps = knob["T"], knob["noise_eps"]
         self.dpi = check.integer("dpi", dpi, minimum=20)
         slider = dict(continuous_update=False, style={"description_width": "initial"})
@@ -74,6 +76,11 @@ class Explorer:
             noise_eps=w.FloatLogSlider(value=max(noise_eps, NOISE_OFF), base=10, min=-9, max=-2, step=0.5,
                                        description="noise (leftmost: none)", readout_format=".0e", **slider),
             compensate=w.Checkbox(value=knob["compensate"], description="compensate (u1)"),
+            # after the other sliders: the browser test finds L's and the wind's handles by position
+            ehgo_eps=w.FloatLogSlider(value=max(knob["ehgo_eps"], EHGO_OFF), base=10, min=-2.5,
+                                      max=math.log10(EHGO_EPS_MAX), step=0.1,
+                                      description="extended high-gain eps (leftmost: none)", readout_format=".3f",
+                                      layout=w.Layout(width="480px"), **slider),
         )
         self.figure = plotting.detached_figure((10, 7))
         self.image = w.Image(format="png", layout=w.Layout(width="100%", max_width="1000px"))
@@ -81,7 +88,8 @@ class Explorer:
         self.status = w.HTML()
         self.last_seconds = float("nan")
         row = list(self.controls.values())
-        self.widget = w.VBox([w.HBox(row[:3]), w.HBox(row[3:]), self.status, self.message, self.image])
+        self.widget = w.VBox([w.HBox(row[:3]), w.HBox(row[3:6]), w.HBox(row[6:]), self.status, self.message,
+                              self.image])
         self.widget.add_class("stewart-explorer")
         for c in self.controls.values():
             c.observe(self._changed, names="value")
@@ -91,6 +99,7 @@ class Explorer:
         """The knobs as :func:`stewart.studies.explore_run` takes them."""
         v = {k: c.value for k, c in self.controls.items()}
         v["noise_eps"] = 0.0 if v["noise_eps"] <= NOISE_OFF * 1.000001 else float(v["noise_eps"])
+        v["ehgo_eps"] = 0.0 if v["ehgo_eps"] <= EHGO_OFF * 1.000001 else float(v["ehgo_eps"])
         return v
 
     def _changed(self, change):

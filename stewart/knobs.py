@@ -25,12 +25,15 @@ from .parameters import PlatformParameters
 from .simulation import LOOP_SCHEMES, X0_PAPER, RunSpec
 
 __all__ = ["model", "observation", "identification", "minmax_control", "discretization", "robustness",
-           "nonlinear", "explore", "DT_OPTIONS", "NOISE_OFF"]
+           "nonlinear", "explore", "DT_OPTIONS", "NOISE_OFF", "EHGO_OFF", "EHGO_EPS_MAX"]
 
 #: Options of the explorer's step slider (normalized time); the notebook's dt must be one of them.
 DT_OPTIONS = (4e-4, 2e-4, 1e-4, 5e-5)
 #: The explorer's noise slider's leftmost position, shown as "none": noise 0.
 NOISE_OFF = 1e-9
+#: The explorer's high-gain slider's leftmost position, shown as "none": the observer not run; and
+#: its rightmost (eps = 0.3: slower than (14) at L = 1 by an order, notebook 08).
+EHGO_OFF, EHGO_EPS_MAX = 10**-2.5, 10**-0.5
 
 
 def _window(window, T, name="window"):
@@ -185,20 +188,24 @@ def nonlinear(*, scales, T, dt, window, scheme, seed) -> dict:
     return out
 
 
-def explore(*, L, dt, scheme, wind_scale, noise_eps, compensate, T) -> dict:
+def explore(*, L, dt, scheme, wind_scale, noise_eps, compensate, T, ehgo_eps=0.0) -> dict:
     """Knobs of explore.
 
     Parameters
     ----------
-    L, dt, scheme, wind_scale, noise_eps, compensate, T
+    L, dt, scheme, wind_scale, noise_eps, compensate, T, ehgo_eps
         The knobs of the notebook's parameters cell, as its comments describe them.
     """
 
     out = dict(L=check.positive("L", L), dt=check.positive("dt", dt), scheme=check.choice("scheme", scheme, LOOP_SCHEMES),
                wind_scale=check.nonnegative("wind_scale", wind_scale), noise_eps=check.nonnegative("noise_eps", noise_eps),
-               compensate=check.boolean("compensate", compensate), T=check.positive("T", T))
+               compensate=check.boolean("compensate", compensate), T=check.positive("T", T),
+               ehgo_eps=check.nonnegative("ehgo_eps", ehgo_eps))
     check.choice("dt", out["dt"], DT_OPTIONS)  # the step slider's positions
     if out["noise_eps"] and not NOISE_OFF <= out["noise_eps"] <= 1e-2:
         raise ValueError(f"noise_eps must be 0 or in [{NOISE_OFF:g}, 0.01], got {noise_eps!r}")
+    if out["ehgo_eps"] and not EHGO_OFF <= out["ehgo_eps"] <= EHGO_EPS_MAX:
+        raise ValueError(f"ehgo_eps must be 0 or in [{EHGO_OFF:.3g}, {EHGO_EPS_MAX:.3g}] (the explorer's slider), "
+                         f"got {ehgo_eps!r}")
     _run(out["T"], out["dt"], L=out["L"], scheme=out["scheme"], compensate=out["compensate"])
     return out

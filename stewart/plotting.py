@@ -456,17 +456,34 @@ def monte_carlo(*summaries, labels=None):
     return fig
 
 
+#: The explorer's legend entries of the paper's observers: (velocity error, perturbation estimate).
+#: Any other observer of the run is drawn too, under its own name.
+_EXPLORE_LABELS = {"second": ("2nd (7)", "filtered (12)"), "third": ("3rd (14)", "z_hat (17)")}
+
+
 def _explore_series(traj):
+    """Per panel, column by column: velocity errors, identification and velocities of channel j.
+
+    One velocity error and one perturbation estimate per observer of the run (``traj.estimates``).
+    """
     s = _every(traj, 1500)  # ~2 points per pixel of a panel: a redraw stays interactive
     t = traj.t[::s]
+    est = traj.estimates.values()
     out = []
     for j in range(3):
         v = 2 * j + 1
-        out.append([(t, np.abs(traj.x[::s, v] - traj.xhat_second[::s, v]) + 1e-16),
-                    (t, np.abs(traj.x[::s, v] - traj.xhat_third[::s, v]) + 1e-16)])
-        out.append([(t, traj.g[::s, j]), (t, traj.z_second[::s, j]), (t, traj.z_third[::s, j])])
-        out.append([(t, traj.x[::s, v]), (t, traj.xhat_third[::s, v])])
-    return out  # per panel, column by column: errors, identification, velocities of channel j
+        out.append([(t, np.abs(traj.x[::s, v] - e.xhat[::s, v]) + 1e-16) for e in est])
+        out.append([(t, traj.g[::s, j])] + [(t, e.z[::s, j]) for e in est])
+        out.append([(t, traj.x[::s, v]), (t, traj.estimates["third"].xhat[::s, v])])
+    return out
+
+
+def _explore_styles(names):
+    """(label, format, scale) of each series of a panel row, for the observers ``names``."""
+    labels = [_EXPLORE_LABELS.get(n, (n, f"z_hat {n}")) for n in names]
+    return ([(lab[0], "-", "log") for lab in labels],
+            [("g", "k--", "lin")] + [(lab[1], "-", "lin") for lab in labels],
+            [("x", "-", "lin"), ("xhat (14)", "--", "lin")])
 
 
 @_styled
@@ -474,7 +491,9 @@ def explore_figure(traj, fig=None):
     """Figs. 3-5 of one run in one figure (velocity errors, identification, velocities), for widgets.
 
     The first call on ``fig`` builds the nine panels; later calls only replace the lines' data and
-    rescale, so a slider change redraws in a fraction of a second. Never writes a file.
+    rescale, so a slider change redraws in a fraction of a second (a run with other observers than
+    the last builds them anew). Every observer of the run is drawn: the paper's two and each one
+    added (``traj.estimates``). Never writes a file.
 
     Parameters
     ----------
@@ -486,13 +505,12 @@ def explore_figure(traj, fig=None):
         fig = plt.figure(figsize=(10, 7))
     series = _explore_series(traj)
     lines = getattr(fig, "_stewart_lines", None)
-    if lines is None:
+    names = tuple(traj.estimates)
+    if lines is None or getattr(fig, "_stewart_observers", None) != names:
         fig.clf()
         axes = fig.subplots(3, 3, sharex=True)
         lines = []
-        styles = [(("2nd (7)", "-", "log"), ("3rd (14)", "-", "log")),
-                  (("g", "k--", "lin"), ("filtered (12)", "-", "lin"), ("z_hat (17)", "-", "lin")),
-                  (("x", "-", "lin"), ("xhat (14)", "--", "lin"))]
+        styles = _explore_styles(names)
         for j in range(3):
             for row in range(3):
                 ax = axes[row, j]
@@ -511,7 +529,7 @@ def explore_figure(traj, fig=None):
             # plain "1e-05" labels: mathtext would be parsed anew for every new decade, at every redraw
             ax.yaxis.set_major_formatter(matplotlib.ticker.LogFormatter(labelOnlyBase=True))
         fig.set_layout_engine("constrained")
-        fig._stewart_lines = lines
+        fig._stewart_lines, fig._stewart_observers = lines, names
         return fig
     for (ax, panel), data in zip(lines, series):
         for ln, (t, y) in zip(panel, data):

@@ -17,7 +17,7 @@ from .records import Record
 from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potential
 from .ensemble import sample_ball, simulate_ensemble
 from .model import by_name, derived_model
-from .observers import second_order_gains, theorem1
+from .observers import ExtendedHighGainObserver, second_order_gains, theorem1
 from .simulation import X0_PAPER, SimulationDiverged, simulate, simulate_nonlinear
 
 __all__ = ["ERRORS", "LABELS", "THEORY", "Errors", "Chattering", "ErrorPoint", "error_point", "fit_slopes",
@@ -373,10 +373,12 @@ def monte_carlo_point(i: int, *, mu: float, v0: float, w0: float, seed: int = 0,
 
 
 def explore_run(*, L: float = 1.0, dt: float = 1e-4, scheme: str = "euler", wind_scale: float = 1.0,
-                noise_eps: float = 0.0, compensate: bool = True, T: float = 10.0, seed: int = 0):
+                noise_eps: float = 0.0, compensate: bool = True, T: float = 10.0, seed: int = 0,
+                ehgo_eps: float = 0.0):
     """The closed loop behind ``notebooks/explore.ipynb``: Section VI's run with its knobs exposed.
 
-    ``wind_scale`` multiplies Section VI's wind 0.1 + 0.5 sin(t); ``noise_eps`` adds uniform noise to y.
+    ``wind_scale`` multiplies Section VI's wind 0.1 + 0.5 sin(t); ``noise_eps`` adds uniform noise to y;
+    ``ehgo_eps`` > 0 runs the extended high-gain observer beside the paper's two (``"ehgo"``).
 
     Parameters
     ----------
@@ -391,16 +393,22 @@ def explore_run(*, L: float = 1.0, dt: float = 1e-4, scheme: str = "euler", wind
     T : float
     seed : int
         Seed of the noise.
+    ehgo_eps : float
+        eps of an :class:`~stewart.observers.ExtendedHighGainObserver` run beside the paper's two
+        (it feeds nothing); 0: not run.
     """
     T, dt, _ = _horizon(T, dt)
     check.positive("L", L), check.choice("scheme", scheme, SCHEMES), check.boolean("compensate", compensate)
     wind_scale = check.nonnegative("wind_scale", wind_scale)
     noise_eps = check.nonnegative("noise_eps", noise_eps)
     seed = check.integer("seed", seed, minimum=0)
+    ehgo_eps = check.nonnegative("ehgo_eps", ehgo_eps)
     n = int(round(T / dt)) + 1
     noise = UniformNoise(noise_eps, seed) if noise_eps > 0 else None
+    added = {"ehgo": ExtendedHighGainObserver(eps=ehgo_eps)} if ehgo_eps > 0 else None
     return simulate(by_name("paper"), T=T, dt=dt, L=L, scheme=scheme, compensate=compensate,
-                    wind=SinusoidalWind.paper().scaled(wind_scale), noise=noise, record_every=max(1, n // 20000))
+                    wind=SinusoidalWind.paper().scaled(wind_scale), noise=noise, observers=added,
+                    record_every=max(1, n // 20000))
 
 
 @dataclass(frozen=True)

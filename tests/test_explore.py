@@ -75,3 +75,33 @@ def test_the_leftmost_noise_is_none_and_bad_starts_are_refused():
         _explorer(dt=3e-4)
     with pytest.raises(ValueError, match=r"noise_eps must be 0 or in \[1e-09, 0.01\]"):
         _explorer(noise_eps=0.5)
+
+
+def test_an_added_observer_is_drawn_beside_the_paper_two():
+    """The explorer draws every observer of the run: with ehgo_eps > 0 a third velocity error and z."""
+    tr = studies.explore_run(T=3.0, dt=2e-4, ehgo_eps=0.075)
+    assert list(tr.estimates) == ["second", "third", "ehgo"]
+    fig = plotting.explore_figure(tr)
+    s = max(1, tr.t.size // 1500)
+    for j in range(3):
+        err, ident = fig.axes[j].get_lines(), fig.axes[3 + j].get_lines()
+        assert [ln.get_label() for ln in err] == ["2nd (7)", "3rd (14)", "ehgo"]
+        assert [ln.get_label() for ln in ident] == ["g", "filtered (12)", "z_hat (17)", "z_hat ehgo"]
+        v = 2 * j + 1
+        np.testing.assert_array_equal(err[2].get_ydata(), np.abs(tr.x[::s, v] - tr.estimates["ehgo"].xhat[::s, v]) + 1e-16)
+        np.testing.assert_array_equal(ident[3].get_ydata(), tr.estimates["ehgo"].z[::s, j])
+    # the same figure back to the paper's two: built anew, nine panels, no stale third line
+    plotting.explore_figure(studies.explore_run(T=3.0, dt=2e-4), fig)
+    assert len(fig.axes) == 9 and len(fig.axes[0].get_lines()) == 2
+
+
+def test_the_high_gain_slider_reaches_the_run_and_none_is_off():
+    import pytest
+
+    ex = _explorer(T=4.0)
+    assert ex.values()["ehgo_eps"] == 0.0 and len(ex.figure.axes[0].get_lines()) == 2
+    ex.controls["ehgo_eps"].value = 0.1
+    assert ex.values()["ehgo_eps"] == pytest.approx(0.1)
+    assert len(ex.figure.axes[0].get_lines()) == 3 and "ehgo_eps=0.1" in ex.status.value
+    with pytest.raises(ValueError, match=r"ehgo_eps must be 0 or in \[0.00316, 0.316\]"):
+        _explorer(ehgo_eps=1.0)

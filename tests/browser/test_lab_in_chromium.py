@@ -196,7 +196,7 @@ def _changed_fraction(a, b):
     return sum(diff.histogram()[255:]) / (a.size[0] * a.size[1])
 
 
-def _settle(driver):
+def _settle(driver, timeout=30):
     """Wait for the explorer to finish: the picture decoded after the last release, controls enabled."""
     from selenium.webdriver.common.by import By
 
@@ -204,7 +204,7 @@ def _settle(driver):
         ex = driver.execute_script("return window.__ex")
         busy = driver.find_elements(By.CSS_SELECTOR, ".stewart-explorer .stewart-busy")
         return ex["released"] is not None and ex["changed"] is not None and ex["changed"] > ex["released"] and not busy
-    _wait(driver, ready, 30, "the explorer's new picture")
+    _wait(driver, ready, timeout, "the explorer's new picture")
     ex = driver.execute_script("return window.__ex")
     return (ex["changed"] - ex["released"]) / 1000.0
 
@@ -222,7 +222,7 @@ def test_the_explorer_redraws_in_place(lab_server, driver, screenshots):
     driver.execute_script(INSTRUMENT)
     before = _picture(img)
     handles = root.find_elements(By.CSS_SELECTOR, ".noUi-handle")
-    L_handle, wind_handle = handles[0], handles[2]  # sliders: L, dt | wind, noise
+    L_handle, wind_handle, ehgo_handle = handles[0], handles[2], handles[4]  # sliders: L, dt | wind, noise | eps
     latencies = []
     for k in range(6):
         ActionChains(driver).click_and_hold(L_handle).move_by_offset(35 if k % 2 == 0 else -20, 0).release().perform()
@@ -233,6 +233,13 @@ def test_the_explorer_redraws_in_place(lab_server, driver, screenshots):
     latencies.append(_settle(driver))
     after_scheme = _picture(img)
     img.screenshot(str(screenshots / "explore-moved.png"))
+    # the added observer: the high-gain slider off "none" draws a third observer into the same picture
+    # (not a latency: a new loop structure compiles once per machine, seconds on a busy one)
+    ActionChains(driver).click_and_hold(ehgo_handle).move_by_offset(90, 0).release().perform()
+    first_ehgo = _settle(driver, timeout=300)
+    after_ehgo = _picture(img)
+    ehgo_status = driver.execute_script("return window.__ex.statuses")[-1]
+    img.screenshot(str(screenshots / "explore-high-gain.png"))
     statuses = driver.execute_script("return window.__ex.statuses")
     # a wind ten times Section VI's diverges: a short message in place of the picture
     ActionChains(driver).click_and_hold(wind_handle).move_by_offset(600, 0).release().perform()
@@ -246,9 +253,12 @@ def test_the_explorer_redraws_in_place(lab_server, driver, screenshots):
                                         "goal_median_s": GOAL_MEDIAN_S, "goal": met}, indent=1))
     print(f"explorer: slider/toggle release -> new picture: median {median:.3f} s (goal {GOAL_MEDIAN_S} s: {met}), "
           f"all {[round(x, 3) for x in latencies]}; L moves changed {_changed_fraction(before, after_L):.1%} "
-          f"of the pixels, the scheme {_changed_fraction(after_L, after_scheme):.1%}")
+          f"of the pixels, the scheme {_changed_fraction(after_L, after_scheme):.1%}; the high-gain observer added "
+          f"in {first_ehgo:.2f} s (its loop compiled, if new to this machine)")
     shut_down(lab_server, "explore.ipynb")
     assert _changed_fraction(before, after_L) > 0.005 and _changed_fraction(after_L, after_scheme) > 0.002
+    assert _changed_fraction(after_scheme, after_ehgo) > 0.002
+    assert re.search(r"ehgo_eps=0\.\d", ehgo_status), ehgo_status  # the run took a nonzero eps
     assert any("computing" in s for s in statuses), statuses
     assert "simulation diverged" in err[0].text and not img.is_displayed()
     assert len(root.find_elements(By.CSS_SELECTOR, "img")) == 1  # replaced in place, never stacked
