@@ -481,3 +481,18 @@ class ExtendedHighGainObserver:
     def settings(self) -> dict:
         """The observer as plain values (what a run's ``settings`` holds)."""
         return {"kind": self.kind, "eps": self.eps, "alpha": list(self.alpha)}
+
+    @classmethod
+    def loop_off(cls) -> dict:
+        """Its fields of the loop's settings (:class:`stewart._kernels.LoopConfig`) in a run without it."""
+        return {"ke": np.zeros(3), "Me": np.zeros(9), "high_gain": False}
+
+    def loop_config(self, dt: float) -> dict:
+        """Its fields of the loop's settings (:class:`stewart._kernels.LoopConfig`) in a run of step ``dt``.
+
+        Parameters
+        ----------
+        dt : float
+            The run's step, > 0.
+        """
+        return {"ke": np.array(self.gains), "Me": self.implicit_matrix(dt), "high_gain": True}

@@ -517,16 +517,20 @@ class RunSpec:
         return out
 
     def config(self) -> kernels.LoopConfig:
-        """The loop's scalar settings and gains (:class:`stewart._kernels.LoopConfig`)."""
+        """The loop's scalar settings and gains (:class:`stewart._kernels.LoopConfig`).
 
-        ehgo = next((obs for _, obs in self.observers if obs.kind == "ehgo"), None)
+        Each added observer gives its own fields (its ``loop_config``); a kind the run does not add,
+        its class's ``loop_off``.
+        """
+        own = {}
+        for kind, cls in EXTRA_OBSERVERS.items():
+            obs = next((o for _, o in self.observers if o.kind == kind), None)
+            own.update(obs.loop_config(self.dt) if obs is not None else cls.loop_off())
         return kernels.LoopConfig(
             dt=self.dt, nsteps=self.nsteps, every=self.record_every, tau=self.tau,
             ks=np.array(self.gains_second), kt=np.array(self.gains_third),
             W2=deadbeat_weights(1, "euler"), W3=deadbeat_weights(2, "euler"), compensate=self.compensate,
-            feedback_third=self.feedback == "third", implicit=self.scheme == "implicit",
-            ke=np.array(ehgo.gains if ehgo else (0.0, 0.0, 0.0)),
-            Me=ehgo.implicit_matrix(self.dt) if ehgo else np.zeros(9), high_gain=ehgo is not None)
+            feedback_third=self.feedback == "third", implicit=self.scheme == "implicit", **own)
 
     def maps(self, plant: str = "linear", lanes: int = 1) -> kernels.LinearMaps:
         """The model's matrices and the gains as sparse triplets (:func:`linear_maps`)."""
