@@ -4,8 +4,8 @@
 plant) return a :class:`Trajectory`. A run's settings and their defaults are defined once, as the
 keywords of :meth:`RunSpec.build`, and described once (:data:`SETTING_DOCS`); :func:`run_settings`
 gives them to both and to :func:`stewart.ensemble.simulate_ensemble`. Each validates its arguments
-once into a frozen :class:`RunSpec`, hand the compiled loop (:func:`stewart._kernels.closed_loop`) its
-arguments through :meth:`RunSpec.kernel_inputs`, and end in the same tail.
+once into a frozen :class:`RunSpec`, hands the compiled loop (:func:`stewart._kernels.closed_loop`)
+its arguments through :meth:`RunSpec.kernel_inputs`, and ends in the same tail.
 
 Memory is that of the records: the wind and the noise are evaluated inside the loop (or, for a
 user's callable or array, one chunk of :data:`CHUNK` steps at a time), and a run whose records
@@ -33,7 +33,8 @@ from .parameters import PlatformParameters
 from ._specialize import generic, one_lane
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "Estimate", "RunSpec", "SimulationDiverged", "paper_wind",
-           "run_settings", "SETTING_DOCS", "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "EXTRA_OBSERVERS", "BLOWUP", "RECORD_BYTES", "memory_budget"]
+           "run_settings", "SETTING_DOCS", "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "EXTRA_OBSERVERS", "BLOWUP",
+           "RECORD_BYTES", "memory_budget"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
