@@ -23,15 +23,20 @@ kernel: $(VENV)/.stamp
 reproduce: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline reproduce $(NOTEBOOKS)
 
-## make test: unit tests, notebooks under nbval, one non-default papermill run of each, the browser tests
-## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run)
+## make test: unit tests, notebooks under nbval, one non-default run of each, the browser tests
+## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run).
+## The non-default runs: where a browser is here, the Lab stage runs each notebook with its test set and
+## checks what a papermill parameter run checks, so the suite does not run them twice (LAB_RUNS_TEST_SETS)
+HAVE_BROWSER := $(and $(wildcard /usr/bin/chromium),$(wildcard /usr/bin/chromedriver))
 test:
-	@$(PYTHON_BOOT) tools/stages.py kernel suite test-lab "test-report REPORT_FROM=build/nbval"
+	@$(PYTHON_BOOT) tools/stages.py kernel "suite $(if $(HAVE_BROWSER),LAB_RUNS_TEST_SETS=1)" test-lab \
+	    "test-report REPORT_FROM=build/nbval"
 
 # unit tests, doctests, nbval and the parameter runs (tests/test_parameter_runs.py: make params) in one
 # pool of workers, without a wait between them; a notebook's cells stay on one worker (tests/nbval_executed.py)
 suite: $(VENV)/.stamp
 	rm -rf build/nbval
+	STEWART_LAB_RUNS_TEST_SETS=$(LAB_RUNS_TEST_SETS) \
 	$(PY) -m pytest -q -p no:cacheprovider -p tests.nbval_executed -n $(or $(TEST_JOBS),auto) --dist loadgroup \
 	    --durations=20 --doctest-modules stewart tests --ignore=tests/browser --nbval-lax --nbval-current-env \
 	    --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)

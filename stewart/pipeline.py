@@ -30,6 +30,9 @@ CHECK = "NBVAL_CHECK_OUTPUT"
 #: A non-default parameter set per notebook for ``make test``: proves the parameters cell works.
 #: A notebook may instead carry its own set in its metadata, under ``stewart.test_parameters``.
 TEST_PARAMETERS_FILE = paths.NOTEBOOKS / "test_parameters.json"
+#: Notebooks that ``make test``'s Lab stage runs at their defaults (the explorer: its slider test moves
+#: from them); it runs every other one with its test set and checks what :func:`param_run` checks.
+LAB_AT_DEFAULTS = frozenset({"explore.ipynb"})
 
 
 def test_parameters(src: Path, table: dict) -> dict:

@@ -3,6 +3,13 @@
 A papermill run with the set must succeed, record exactly those parameters in its results, write
 under ``build/runs/<notebook>-<hash>/`` and leave the reproduction (``figures/``, ``results/``) byte
 for byte as it was.
+
+``make test`` runs these notebooks once more in its Lab stage, with the same sets, and that test
+checks the same of its run (``tests/browser/test_lab_in_chromium.py``). Where the Lab stage will run
+(a browser is present: the Makefile sets ``STEWART_LAB_RUNS_TEST_SETS=1``), the suite leaves those runs
+to it instead of doing each twice; the notebooks Lab keeps at their defaults
+(:data:`stewart.pipeline.LAB_AT_DEFAULTS`) are run here either way. Where the destination logic of a
+non-default papermill run is tested on its own: ``tests/test_outputs.py``.
 """
 import os
 
@@ -17,6 +24,8 @@ def _reproduction() -> dict:
 
 @pytest.mark.parametrize("notebook", sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb")))
 def test_a_non_default_run_honours_its_parameters_and_leaves_the_reproduction(notebook, monkeypatch):
+    if os.environ.get("STEWART_LAB_RUNS_TEST_SETS") == "1" and notebook not in pipeline.LAB_AT_DEFAULTS:
+        pytest.skip("make test's Lab stage runs this test set and checks the same (tests/browser)")
     monkeypatch.delenv("STEWART_OUTPUT_DIR", raising=False)
     monkeypatch.delenv("STEWART_STAGE_DIR", raising=False)
     before = _reproduction()

@@ -23,14 +23,14 @@ from pathlib import Path
 
 import pytest
 
-from stewart import lab, paths
+from stewart import lab, paths, pipeline
 
 CHROMIUM = Path(os.environ.get("STEWART_CHROMIUM", "/usr/bin/chromium"))
 CHROMEDRIVER = Path(os.environ.get("STEWART_CHROMEDRIVER", "/usr/bin/chromedriver"))
 SCREENSHOTS = paths.BUILD / "screenshots"
 WORK = paths.BUILD / "browser" / (os.environ.get("PYTEST_XDIST_WORKER") or "main")
 #: Notebooks Lab runs at their defaults: the explorer's slider test moves from them.
-AT_DEFAULTS = {"explore.ipynb"}
+AT_DEFAULTS = pipeline.LAB_AT_DEFAULTS
 
 
 def _with_test_parameters(notebook: Path) -> None:
@@ -40,8 +40,6 @@ def _with_test_parameters(notebook: Path) -> None:
     import nbformat
     from papermill.iorw import load_notebook_node
     from papermill.parameterize import parameterize_notebook
-
-    from stewart import pipeline
 
     table = json.loads(pipeline.TEST_PARAMETERS_FILE.read_text())
     nb = load_notebook_node(str(notebook))  # as papermill reads it (every cell given its tags list)
@@ -57,6 +55,11 @@ def pytest_collection_modifyitems(config, items):
     skip = pytest.mark.skip(reason=f"no {CHROMIUM} / {CHROMEDRIVER}")
     for item in items:
         item.add_marker(skip)
+
+
+def reproduction() -> dict:
+    """``figures/`` and ``results/`` byte for byte: a Lab run must leave them as they were."""
+    return {str(f): f.read_bytes() for d in (paths.FIGURES, paths.RESULTS) for f in sorted(d.glob("*")) if f.is_file()}
 
 
 def _free_port() -> int:
@@ -96,7 +99,8 @@ def lab_server():
                 if proc.poll() is not None or time.monotonic() > deadline:
                     raise RuntimeError(f"JupyterLab did not start: see {WORK / 'lab.log'}")
                 time.sleep(0.3)
-        yield dict(base=base, token=token, root=root, proc=proc)
+        yield dict(base=base, token=token, root=root, proc=proc, out=WORK / "out", before=reproduction(),
+                   reproduction=reproduction)
     finally:
         try:
             os.killpg(proc.pid, signal.SIGTERM)

@@ -19,7 +19,7 @@ import urllib.request
 import nbformat
 import pytest
 
-from stewart import paths
+from stewart import paths, pipeline, results
 
 NOTEBOOKS = sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb"))
 LATENCY_FILE = paths.BUILD / "browser" / "latency.json"
@@ -151,10 +151,19 @@ def scroll_through(driver, shot):
     return errors, images
 
 
+def _parameters_not_honoured(name, out) -> list:
+    """What :func:`stewart.pipeline.param_run` checks of a run with the test set, for Lab's run into ``out``."""
+    wanted = pipeline.test_parameters(paths.NOTEBOOKS / name, json.loads(pipeline.TEST_PARAMETERS_FILE.read_text()))
+    got = results.read_results(name.removesuffix(".ipynb"), out)["results"].get("parameters", {})
+    return [f"{k}={v!r} (results say {got.get(k)!r})" for k, v in wanted.items() if got.get(k) != v]
+
+
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_restart_and_run_all_shows_every_figure_and_no_error(name, lab_server, driver, screenshots):
-    from selenium.webdriver.common.by import By
+    """Also the non-default run of each notebook Lab runs with its test set (make test's suite leaves it here).
 
+    Its results record exactly the test set, and ``figures/``, ``results/`` stay as they were.
+    """
     open_notebook(driver, lab_server, name)
     prompts, seconds = restart_and_run_all(driver, lab_server, name)
     errors, images = scroll_through(driver, screenshots / f"lab-{name.removesuffix('.ipynb')}")
@@ -163,6 +172,9 @@ def test_restart_and_run_all_shows_every_figure_and_no_error(name, lab_server, d
     shut_down(lab_server, name)
     assert not errors, errors
     assert len(loaded) == len(images) == _expected_figures(name), images
+    if name not in pipeline.LAB_AT_DEFAULTS:
+        assert not _parameters_not_honoured(name, lab_server["out"]), _parameters_not_honoured(name, lab_server["out"])
+    assert lab_server["reproduction"]() == lab_server["before"], "a Lab run changed figures/ or results/"
 
 
 INSTRUMENT = """
