@@ -320,6 +320,22 @@ def full_parameters(notebook: str, overrides: dict) -> dict:
     return p
 
 
+def parameters_not_honoured(notebook: str, where: Path, wanted: dict) -> list[str]:
+    """Each of ``wanted`` that the run's results under ``where`` do not record as given (empty: all are).
+
+    Parameters
+    ----------
+    notebook : str
+        Stem of the notebook.
+    where : Path
+        The run's root (its ``results/<notebook>.json``).
+    wanted : dict
+        The parameters the run was given.
+    """
+    got = read_results(notebook, where)["results"].get("parameters", {})
+    return [f"{k}={v!r} (results say {got.get(k)!r})" for k, v in wanted.items() if got.get(k) != v]
+
+
 def param_run(notebook) -> tuple[float, Path]:
     """Run one notebook with its non-default test set; check the set reached its results.
 
@@ -345,8 +361,7 @@ def param_run(notebook) -> tuple[float, Path]:
     p = test_parameters(src, json.loads(TEST_PARAMETERS_FILE.read_text()))
     where = paths.run_dir(src.stem, full_parameters(src.stem, p))
     seconds = execute(src, paths.BUILD / "params-run" / src.name, p)
-    got = read_results(src.stem, where)["results"].get("parameters", {})
-    wrong = [f"{k}={v!r} (results say {got.get(k)!r})" for k, v in p.items() if got.get(k) != v]
+    wrong = parameters_not_honoured(src.stem, where, p)
     if wrong:
         raise NotebookFailed(f"{src.name}: parameters not honoured: {', '.join(wrong)}")
     return seconds, where

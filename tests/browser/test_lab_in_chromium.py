@@ -19,7 +19,7 @@ import urllib.request
 import nbformat
 import pytest
 
-from stewart import paths, pipeline, results
+from stewart import paths, pipeline
 
 NOTEBOOKS = sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb"))
 LATENCY_FILE = paths.BUILD / "browser" / "latency.json"
@@ -154,8 +154,7 @@ def scroll_through(driver, shot):
 def _parameters_not_honoured(name, out) -> list:
     """What :func:`stewart.pipeline.param_run` checks of a run with the test set, for Lab's run into ``out``."""
     wanted = pipeline.test_parameters(paths.NOTEBOOKS / name, json.loads(pipeline.TEST_PARAMETERS_FILE.read_text()))
-    got = results.read_results(name.removesuffix(".ipynb"), out)["results"].get("parameters", {})
-    return [f"{k}={v!r} (results say {got.get(k)!r})" for k, v in wanted.items() if got.get(k) != v]
+    return pipeline.parameters_not_honoured(name.removesuffix(".ipynb"), out, wanted)
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
