@@ -27,7 +27,9 @@ reproduce: $(VENV)/.stamp
 ## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run).
 ## The non-default runs: where a browser is here, the Lab stage runs each notebook with its test set and
 ## checks what a papermill parameter run checks, so the suite does not run them twice (LAB_RUNS_TEST_SETS)
-HAVE_BROWSER := $(and $(wildcard /usr/bin/chromium),$(wildcard /usr/bin/chromedriver))
+CHROMIUM     := /usr/bin/chromium
+CHROMEDRIVER := /usr/bin/chromedriver
+HAVE_BROWSER := $(and $(wildcard $(CHROMIUM)),$(wildcard $(CHROMEDRIVER)))
 test:
 	@$(PYTHON_BOOT) tools/stages.py kernel "suite $(if $(HAVE_BROWSER),LAB_RUNS_TEST_SETS=1)" test-lab \
 	    "test-report REPORT_FROM=build/nbval"
@@ -105,9 +107,9 @@ record: $(VENV)/.stamp
 ## and opens every page.
 test-browser: test-lab test-report
 
-BROWSER_CHECK = if [ ! -x /usr/bin/chromium ] || [ ! -x /usr/bin/chromedriver ]; then \
+BROWSER_CHECK = if [ ! -x $(CHROMIUM) ] || [ ! -x $(CHROMEDRIVER) ]; then \
 	    if [ "$$STEWART_REQUIRE_BROWSER" = 1 ]; then \
-	        echo "browser tests required, but /usr/bin/chromium or /usr/bin/chromedriver is missing"; exit 1; fi; \
+	        echo "browser tests required, but $(CHROMIUM) or $(CHROMEDRIVER) is missing"; exit 1; fi; \
 	    echo "browser tests skipped: no chromium here (apt-get install chromium chromium-driver, then make test-browser)"; \
 	    exit 0; fi
 

@@ -98,8 +98,8 @@ class Explorer:
     def values(self) -> dict:
         """The knobs as :func:`stewart.studies.explore_run` takes them."""
         v = {k: c.value for k, c in self.controls.items()}
-        v["noise_eps"] = 0.0 if v["noise_eps"] <= NOISE_OFF * 1.000001 else float(v["noise_eps"])
-        v["ehgo_eps"] = 0.0 if v["ehgo_eps"] <= EHGO_OFF * 1.000001 else float(v["ehgo_eps"])
+        for name, off in (("noise_eps", NOISE_OFF), ("ehgo_eps", EHGO_OFF)):
+            v[name] = 0.0 if v[name] <= off * 1.000001 else float(v[name])  # leftmost: "none" (a log slider has no 0)
         return v
 
     def _changed(self, change):

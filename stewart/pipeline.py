@@ -376,7 +376,7 @@ def params(notebooks: list[str], jobs: int | None = None) -> int:
     import concurrent.futures as cf
 
     jobs = jobs or int(os.environ.get("STEWART_JOBS", 0)) or os.cpu_count() or 1
-    before = _snapshot()
+    before = reproduction_snapshot()
     srcs = [Path(nb).resolve() for nb in notebooks]  # here, not in the threads: papermill changes directory
     saved = os.environ.pop("STEWART_OUTPUT_DIR", None)  # once for every kernel: a run's own env is per process
     failed = 0
@@ -395,18 +395,14 @@ def params(notebooks: list[str], jobs: int | None = None) -> int:
     finally:
         if saved is not None:
             os.environ["STEWART_OUTPUT_DIR"] = saved
-    if _snapshot() != before:
+    if reproduction_snapshot() != before:
         raise SystemExit("a non-default run changed figures/ or results/")
     return 1 if failed else 0
 
 
-def _snapshot() -> dict:
-    out = {}
-    for d in (paths.FIGURES, paths.RESULTS):
-        for f in sorted(d.glob("*")):
-            if f.is_file():
-                out[str(f)] = f.read_bytes()
-    return out
+def reproduction_snapshot() -> dict:
+    """``figures/`` and ``results/`` byte for byte (path -> bytes): what a non-default run must leave as it was."""
+    return {str(f): f.read_bytes() for d in (paths.FIGURES, paths.RESULTS) for f in sorted(d.glob("*")) if f.is_file()}
 
 
 #: The notebook metadata a committed notebook keeps: the kernel every notebook opens with, no versions.

@@ -18,18 +18,14 @@ import pytest
 from stewart import paths, pipeline
 
 
-def _reproduction() -> dict:
-    return {str(f): f.read_bytes() for d in (paths.FIGURES, paths.RESULTS) for f in sorted(d.glob("*")) if f.is_file()}
-
-
 @pytest.mark.parametrize("notebook", sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb")))
 def test_a_non_default_run_honours_its_parameters_and_leaves_the_reproduction(notebook, monkeypatch):
     if os.environ.get("STEWART_LAB_RUNS_TEST_SETS") == "1" and notebook not in pipeline.LAB_AT_DEFAULTS:
         pytest.skip("make test's Lab stage runs this test set and checks the same (tests/browser)")
     monkeypatch.delenv("STEWART_OUTPUT_DIR", raising=False)
     monkeypatch.delenv("STEWART_STAGE_DIR", raising=False)
-    before = _reproduction()
+    before = pipeline.reproduction_snapshot()
     seconds, where = pipeline.param_run(paths.NOTEBOOKS / notebook)
     assert where.parent == paths.RUNS and (where / "results" / f"{notebook.removesuffix('.ipynb')}.json").exists()
-    assert _reproduction() == before
+    assert pipeline.reproduction_snapshot() == before
     print(f"{notebook}: {seconds:.1f} s")

@@ -57,11 +57,6 @@ def pytest_collection_modifyitems(config, items):
         item.add_marker(skip)
 
 
-def reproduction() -> dict:
-    """``figures/`` and ``results/`` byte for byte: a Lab run must leave them as they were."""
-    return {str(f): f.read_bytes() for d in (paths.FIGURES, paths.RESULTS) for f in sorted(d.glob("*")) if f.is_file()}
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -99,8 +94,8 @@ def lab_server():
                 if proc.poll() is not None or time.monotonic() > deadline:
                     raise RuntimeError(f"JupyterLab did not start: see {WORK / 'lab.log'}")
                 time.sleep(0.3)
-        yield dict(base=base, token=token, root=root, proc=proc, out=WORK / "out", before=reproduction(),
-                   reproduction=reproduction)
+        yield dict(base=base, token=token, root=root, proc=proc, out=WORK / "out",
+                   before=pipeline.reproduction_snapshot())
     finally:
         try:
             os.killpg(proc.pid, signal.SIGTERM)

@@ -173,7 +173,7 @@ def test_restart_and_run_all_shows_every_figure_and_no_error(name, lab_server, d
     assert len(loaded) == len(images) == _expected_figures(name), images
     if name not in pipeline.LAB_AT_DEFAULTS:
         assert not _parameters_not_honoured(name, lab_server["out"]), _parameters_not_honoured(name, lab_server["out"])
-    assert lab_server["reproduction"]() == lab_server["before"], "a Lab run changed figures/ or results/"
+    assert pipeline.reproduction_snapshot() == lab_server["before"], "a Lab run changed figures/ or results/"
 
 
 INSTRUMENT = """
