@@ -23,7 +23,7 @@ from . import _kernels as kernels
 from .disturbances import SinusoidalWind, UniformNoise
 from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
-from .simulation import RunSpec, initial_state, memory_budget, noise_spec, run_settings, wind_state
+from .simulation import Estimate, RunSpec, initial_state, memory_budget, noise_spec, run_settings, wind_state
 from ._specialize import generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
@@ -117,6 +117,10 @@ class EnsembleResult:
     records : dict or None
         With ``record_every``: ``t`` (n,) and arrays (N, n, width) named as in
         :class:`~stewart.simulation.Trajectory` (an added observer's as ``xhat_<kind>``, ``z_<kind>``).
+    estimates : dict of str to Estimate
+        With ``record_every``: every observer's records by the name the run gives it, as
+        :attr:`Trajectory.estimates <stewart.simulation.Trajectory.estimates>` has them, ``xhat``
+        (N, n, 6) and ``z`` (N, n, 3) (views of :attr:`records`); empty without records.
     observers : dict of str to ObserverMetrics
         Every observer's metrics by name, the paper's two and the added ones (:attr:`metrics`).
     settings : dict
@@ -140,6 +144,7 @@ class EnsembleResult:
     x0: np.ndarray
     records: dict | None = None
     observers: dict = field(default_factory=dict, repr=False)
+    estimates: dict = field(default_factory=dict, repr=False)
     settings: dict = field(default_factory=dict)
 
     @property
@@ -259,7 +264,9 @@ def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_e
     workers : int, optional
         Threads (one block of runs each at a time); the machine's cores by default.
     record_every : int, optional
-        Also record every ``record_every``-th step of every run (memory N x T/(dt record_every)).
+        Also record every ``record_every``-th step of every run (memory N x T/(dt record_every)):
+        :attr:`EnsembleResult.records`, and each observer's under its name in
+        :attr:`EnsembleResult.estimates`.
     executor : concurrent.futures.Executor, optional
         Run chunks of the ensemble as tasks of this executor instead (for example
         ``distributed.Client(...).get_executor()``); ``workers`` is then ignored.
@@ -412,6 +419,9 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
     metrics = {name: ObserverMetrics(convergence_t=conv[o], identification=ide[o], identification_rms=rms[o],
                                      max_velocity_error=vel[o], max_position_error=pos[o])
                for name, o in ((name, kernels.OBSERVERS.index(kind)) for name, kind in spec.estimate_names().items())}
+    # the run's names for its observers, as one run's Trajectory.estimates: records are kept by kind
+    estimates = {} if records is None else {
+        name: Estimate(xhat=records[f"xhat_{kind}"], z=records[f"z_{kind}"]) for name, kind in spec.estimate_names().items()}
     second, third = metrics["second"], metrics["third"]
     return EnsembleResult(
         x_final=x_final, convergence_t_second=second.convergence_t, convergence_t_third=third.convergence_t,
@@ -421,5 +431,5 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
         max_position_error_second=second.max_position_error, max_position_error_third=third.max_position_error,
         diverged=diverged, t_diverged=t_div,
         diverged_state=[kernels.STATUS[int(c)] if c else "" for c in status[0]], x0=x0.copy(), records=records,
-        observers=metrics, settings=settings)
+        observers=metrics, estimates=estimates, settings=settings)
 

@@ -96,6 +96,22 @@ def test_records_when_asked_equal_the_trajectory():
     assert ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3).records is None
 
 
+def test_estimates_by_the_runs_names_equal_each_trajectorys():
+    # res.estimates[name].xhat[i] is simulate(run i).estimates[name].xhat, an added observer under the
+    # name the run gave it (its records are kept by kind, xhat_ehgo)
+    x0 = ensemble.sample_ball(0.5, 3, seed=6)
+    kw = dict(T=1.0, dt=1e-3, record_every=10, observers={"hg": ExtendedHighGainObserver(eps=0.1)}, feedback="hg")
+    res = ensemble.simulate_ensemble(PAPER, x0, **kw)
+    assert set(res.estimates) == {"second", "third", "hg"}
+    for i in range(3):
+        tr = simulation.simulate(PAPER, x0=x0[i], **kw)
+        for name, est in tr.estimates.items():
+            assert res.estimates[name].xhat.shape == (3, *est.xhat.shape) and est.xhat.shape[1:] == (6,)
+            np.testing.assert_array_equal(res.estimates[name].xhat[i], est.xhat, err_msg=name)
+            np.testing.assert_array_equal(res.estimates[name].z[i], est.z, err_msg=name)
+    assert ensemble.simulate_ensemble(PAPER, x0, T=1.0, dt=1e-3).estimates == {}
+
+
 def test_one_wind_for_all_and_sequences_of_winds():
     x0 = np.tile(simulation.X0_PAPER, (2, 1))
     w = SinusoidalWind.paper().scaled(0.5)
