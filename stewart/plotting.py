@@ -61,11 +61,16 @@ class IllegibleFigure(ValueError):
     """A figure that would be saved with overlapping tick labels or non-finite data drawn as points."""
 
 
-def legibility_problems(fig) -> list[str]:
-    """What makes ``fig`` hard to read: overlapping tick labels, non-finite data in a plotted series.
+#: The least space between two tick labels of one axis, in points: labels closer than this read as
+#: one ("3x10^-24x10^-2"), though their boxes do not intersect.
+TICK_LABEL_GAP_PT = 2.0
 
-    Tick labels of one axis overlap when their drawn boxes intersect by more than half a pixel
-    (ticks outside the view are not drawn and not counted). A series drawn with markers, or a
+
+def legibility_problems(fig) -> list[str]:
+    """What makes ``fig`` hard to read: colliding tick labels, non-finite data in a plotted series.
+
+    Tick labels of one axis collide when their drawn boxes overlap or come closer than
+    :data:`TICK_LABEL_GAP_PT` (ticks outside the view are not drawn and not counted). A series drawn with markers, or a
     scatter, with a NaN or infinite value has a point matplotlib silently leaves out: the figure
     must filter such points and mark them itself (a "not converged" legend entry, say). A line
     without markers may use NaN as a gap.
@@ -80,6 +85,7 @@ def legibility_problems(fig) -> list[str]:
         One line per problem, naming the axes (its title or index) and the labels or series.
     """
     fig.canvas.draw()
+    gap = TICK_LABEL_GAP_PT * fig.dpi / 72.0  # in the pixels of the drawn boxes
     problems = []
     for i, ax in enumerate(fig.axes):
         name = f"axes {i}" + (f" ({ax.get_title()})" if ax.get_title() else "")
@@ -96,8 +102,9 @@ def legibility_problems(fig) -> list[str]:
                     labels.append((lab.get_text(), b))
             labels.sort(key=(lambda t: t[1].x0) if which == "x" else (lambda t: t[1].y0))
             for (ta, a), (tb, b) in zip(labels, labels[1:]):
-                if min(a.x1, b.x1) - max(a.x0, b.x0) > 0.5 and min(a.y1, b.y1) - max(a.y0, b.y0) > 0.5:
-                    problems.append(f"{name}: {which} tick labels {ta!r} and {tb!r} overlap")
+                if min(a.x1, b.x1) - max(a.x0, b.x0) > -gap and min(a.y1, b.y1) - max(a.y0, b.y0) > -gap:
+                    problems.append(f"{name}: {which} tick labels {ta!r} and {tb!r} overlap or touch (less than "
+                                    f"{TICK_LABEL_GAP_PT:g} pt apart)")
         for line in ax.get_lines():
             if line.get_marker() in (None, "None", "", " "):
                 continue  # a plain line: NaN is a gap, not a point
@@ -370,7 +377,6 @@ def noise_scaling(points, theory):
     return fig
 
 
-@_styled
 def _log_ticks(axis, values=None) -> None:
     """Log-axis labels that never collide: at ``values`` (the points run) or at 1, 2, 5 x 10^k.
 
@@ -386,6 +392,7 @@ def _log_ticks(axis, values=None) -> None:
     axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
 
 
+@_styled
 def gain_scale(rows):
     """Convergence time and steady errors against the gain scale L (rows: stewart.studies.GainScaleRow).
 
@@ -725,6 +732,7 @@ def high_gain_noise(points_eps, points_noise, slopes):
             axes[1].loglog(noise, e, marker=marker, ls=ls, color=f"C{2 * k}",
                            label=f"{'third-order' if obs == 'third' else 'high-gain'} {q}"
                                  + (f", slope {s:.2f}" if s is not None else ""))
+    _log_ticks(axes[0].xaxis)  # under a decade of eps: matplotlib would label 2, 3, 4, 6 x 10^-2 side by side
     axes[0].set_xlabel("eps of the high-gain observer")
     axes[0].set_title(f"noise amplitude {points_eps[0].noise:g}")
     axes[1].set_xlabel("noise amplitude on y")

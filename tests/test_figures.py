@@ -63,3 +63,52 @@ def test_savefig_refuses_an_illegible_figure(tmp_path, monkeypatch):
     with pytest.raises(plotting.IllegibleFigure, match="figure bad: .*non-finite"):
         run.savefig(fig, "bad")
     assert not list(run.staging.rglob("*.png"))
+
+
+#: What plotting exports that is not a figure of a notebook.
+_NOT_FIGURES = {"STYLE", "style", "detached_figure", "png_bytes", "legibility_problems", "IllegibleFigure"}
+
+
+def test_every_figure_is_drawn_in_the_projects_style(monkeypatch):
+    # a figure drawn outside STYLE depends on the user's matplotlibrc (the gain-scale figure was, once a
+    # helper was inserted between it and its decorator); each figure function enters style() itself
+    entered = []
+
+    @__import__("contextlib").contextmanager
+    def spy():
+        entered.append(True)
+        yield
+
+    monkeypatch.setattr(plotting, "style", spy)
+    figures = [n for n in plotting.__all__ if n not in _NOT_FIGURES]
+    assert "gain_scale" in figures and "high_gain_noise" in figures
+    unstyled = []
+    for name in figures:
+        entered.clear()
+        try:
+            getattr(plotting, name)()  # no arguments: the style is entered before the figure's own work
+        except Exception:
+            pass
+        if not entered:
+            unstyled.append(name)
+    assert unstyled == []
+
+
+def test_tick_labels_that_touch_are_caught_as_well_as_overlapping_ones():
+    # the eps axis of notebook 08's noise figure had '3x10^-2' and '4x10^-2' 0-1 px apart: their boxes
+    # did not intersect, and they read as one label
+    fig = plotting.detached_figure((5.0, 2.0))
+    ax = fig.add_subplot()
+    ax.set_xlim(0.0, 1.0)
+    ax.set_xticks([0.2], ["AAAA"])
+    fig.canvas.draw()
+    w, W, pt = ax.get_xticklabels()[0].get_window_extent().width, ax.get_window_extent().width, fig.dpi / 72
+
+    def apart(px):  # two equal labels whose boxes are px apart (negative: overlapping)
+        ax.set_xticks([0.2, 0.2 + (w + px) / W], ["AAAA", "AAAA"])
+        return plotting.legibility_problems(fig)
+
+    assert apart(2 * plotting.TICK_LABEL_GAP_PT * pt) == []
+    for px in (1.0, -3.0):
+        found = apart(px)
+        assert len(found) == 1 and "overlap or touch" in found[0], (px, found)
