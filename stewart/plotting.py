@@ -8,6 +8,7 @@ module changes no global setting. This is the only module that imports matplotli
 from __future__ import annotations
 
 import contextlib
+import functools
 
 import matplotlib
 import matplotlib.ticker
@@ -151,8 +152,6 @@ def png_bytes(fig, dpi: int = 100) -> bytes:
 
 def _styled(func):
     """Draw the figure inside :func:`style`."""
-    import functools
-
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         with style():
