@@ -731,7 +731,7 @@ def high_gain_noise(points_eps, points_noise, slopes):
             axes[1].loglog(noise, e, marker=marker, ls=ls, color=f"C{2 * k}",
                            label=f"{'third-order' if obs == 'third' else 'high-gain'} {q}"
                                  + (f", slope {s:.2f}" if s is not None else ""))
-    _log_ticks(axes[0].xaxis)  # under a decade of eps: matplotlib would label 2, 3, 4, 6 x 10^-2 side by side
+    _log_ticks(axes[0].xaxis, eps)  # at the eps run: matplotlib would label 2, 3, 4, 6 x 10^-2 side by side
     axes[0].set_xlabel("eps of the high-gain observer")
     axes[0].set_title(f"noise amplitude {points_eps[0].noise:g}")
     axes[1].set_xlabel("noise amplitude on y")
