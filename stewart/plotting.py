@@ -59,7 +59,7 @@ def style():
 
 
 class IllegibleFigure(ValueError):
-    """A figure that would be saved with overlapping tick labels or non-finite data drawn as points."""
+    """A figure that would be saved with colliding tick labels or non-finite data drawn as points."""
 
 
 #: The least space between two tick labels of one axis, in points: labels closer than this read as
@@ -71,10 +71,10 @@ def legibility_problems(fig) -> list[str]:
     """What makes ``fig`` hard to read: colliding tick labels, non-finite data in a plotted series.
 
     Tick labels of one axis collide when their drawn boxes overlap or come closer than
-    :data:`TICK_LABEL_GAP_PT` (ticks outside the view are not drawn and not counted). A series drawn with markers, or a
-    scatter, with a NaN or infinite value has a point matplotlib silently leaves out: the figure
-    must filter such points and mark them itself (a "not converged" legend entry, say). A line
-    without markers may use NaN as a gap.
+    :data:`TICK_LABEL_GAP_PT` (ticks outside the view are not drawn and not counted). A series
+    drawn with markers, or a scatter, with a NaN or infinite value has a point matplotlib
+    silently leaves out: the figure must filter such points and mark them itself (a "not
+    converged" legend entry, say). A line without markers may use NaN as a gap.
 
     Parameters
     ----------

@@ -225,7 +225,7 @@ class Run:
     def savefig(self, fig, name: str) -> None:
         """Save ``fig`` as ``<name>.png`` and ``.pdf`` (fixed style and metadata) into the staging.
 
-        Refused (:class:`stewart.plotting.IllegibleFigure`) when its tick labels overlap or a series
+        Refused (:class:`stewart.plotting.IllegibleFigure`) when its tick labels collide or a series
         drawn as points holds a non-finite value (:func:`stewart.plotting.legibility_problems`).
 
         Returns nothing, so that a notebook cell ending with it shows the figure and no paths;
