@@ -1,9 +1,11 @@
-"""Saved figures are legible: no two tick labels of an axis overlap, no non-finite value drawn as a point.
+"""Saved figures are legible: no two tick labels of an axis overlap or touch, no non-finite value drawn as a point.
 
 :meth:`stewart.results.Run.savefig` refuses a figure that fails :func:`stewart.plotting.legibility_problems`,
 so every figure of every notebook is checked whenever nbval or ``make reproduce`` runs it; these tests
 show the check catches each defect, and that notebook 05's gain-scale figure (which had both) passes.
 """
+import contextlib
+
 import matplotlib
 
 matplotlib.use("agg")
@@ -74,7 +76,7 @@ def test_every_figure_is_drawn_in_the_projects_style(monkeypatch):
     # helper was inserted between it and its decorator); each figure function enters style() itself
     entered = []
 
-    @__import__("contextlib").contextmanager
+    @contextlib.contextmanager
     def spy():
         entered.append(True)
         yield
