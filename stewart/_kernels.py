@@ -52,6 +52,7 @@ __all__ = [
     "STATE_ROWS",
     "RESYNC",
     "STATUS",
+    "STATUS_OF",
     "LinearMaps",
     "WIND_AMP", "WIND_OMEGA", "WIND_PHASE", "WIND_SIN", "WIND_COS", "WIND_CD", "WIND_SD",
     "MAP_CONTROL", "MAP_WIND", "MAP_PLANT", "MAP_KNOWN", "MAP_OWN",
@@ -63,7 +64,7 @@ __all__ = [
     "Records",
     "Metrics",
     "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
-    "OBSERVERS", "NOBS", "O_EHGO", "CHANNELS", "NX", "MET_FIELDS", "NQ", "RECORD_FIELDS",
+    "AddedObserver", "ADDED_OBSERVERS", "OBSERVERS", "NOBS", "O_EHGO", "CHANNELS", "NX", "MET_FIELDS", "NQ", "RECORD_FIELDS",
     "constant",
     "source_of",
     "fma",
@@ -120,28 +121,71 @@ _JIT = dict(cache=True, error_model="numpy")
 #: on this machine's kind, 16 lanes 50 ns, 32 43 ns, 64 33 ns, 128 28 ns; 64 keeps a block's
 #: arrays within L1/L2 and wastes little on ensembles of a few hundred runs.
 LANES = 64
+
+# --- the counts, in one table: every other file takes them from here --------------------------------
+#: An observer a run may add beside the paper's two: the :class:`LoopConfig` field that switches it on,
+#: its own fields of :class:`LoopConfig` (its gains, its matrices) and what its divergence message calls it.
+AddedObserver = namedtuple("AddedObserver", ["switch", "fields", "title"])
+#: The observers a run may add, by kind, in the order of their rows, metric blocks and status codes:
+#: their rows of V, records, metrics, status codes and loop fields all follow from this entry (a
+#: new observer adds one entry, its equations and its calls in the phases, under its switch).
+ADDED_OBSERVERS = {
+    # ``ke`` (3,): alpha_i / eps^i; ``Me`` (9,): the backward-Euler matrix of the implicit scheme
+    "ehgo": AddedObserver(switch="high_gain", fields=("ke", "Me"), title="extended high-gain observer"),
+}
+#: The loop's observers, in the order of their rows xhat, z and F, their metric rows (o = 0, 1, ...)
+#: and their status codes: the paper's (7) and (14), which always run, then the added ones, each when
+#: a run asks for it (its switch in :class:`LoopConfig`).
+OBSERVERS = ("second", "third") + tuple(ADDED_OBSERVERS)
+NOBS = len(OBSERVERS)
+#: The extended high-gain observer's index o.
+O_EHGO = OBSERVERS.index("ehgo")
+#: Channels: the legs, one measured position y_j = x_(2j) each.
+CHANNELS = 3
+#: Coordinates of the plant's state (position and velocity of each channel).
+NX = 2 * CHANNELS
+#: The metric quantities (MET_* rows of blocks of NQ = NOBS x CHANNELS rows).
+MET_FIELDS = ("last_bad", "velocity", "position", "identification", "identification_sq")
+NQ = NOBS * CHANNELS
+NMET = len(MET_FIELDS) * NQ
+#: The recorded fields and their widths, in the order of :class:`Records`: the plant's, the
+#: super-twisting observer's (its injection too), then each other observer's xhat and z.
+RECORD_FIELDS = {"x": NX, "u": CHANNELS, "g": CHANNELS, "w": 2, "xhat_second": NX, "z_second": CHANNELS,
+                 "zeq_second": CHANNELS, **{f"{f}_{o}": w for o in OBSERVERS[1:] for f, w in (("xhat", NX), ("z", CHANNELS))}}
+
+
+def _rows(blocks) -> dict:
+    """The first row of each block of rows (name, height), laid out one after the other."""
+    starts = np.cumsum([0] + [height for _, height in blocks])
+    return {name: int(at) for (name, _), at in zip(blocks, starts)}
+
+
 #: Rows of the loop's array V (NV x lanes): the state of a run (NSTATE rows, carried from call
 #: to call: the plant, each observer's estimates xhat (in the order of OBSERVERS, contiguous, so
 #: that one pass checks them all for divergence), each one's perturbation estimate z, the
 #: injection (11), the nonlinear plant's dependent coordinates), then the work rows of a step: the
 #: measurements y(k) and y(k + 1), u, w, a row of ones, g, dx and each observer's known term F_j.
-STATE_ROWS = {"x": 0, "xhat_second": 6, "xhat_third": 12, "xhat_ehgo": 18, "z_second": 24, "z_third": 27,
-              "z_ehgo": 30, "zeq_second": 33, "dependent": 36, "y": 39, "y_next": 42, "u": 45, "w": 48, "one": 50,
-              "g": 51, "dx": 57, "F_second": 63, "F_third": 66, "F_ehgo": 69}
-NSTATE = 39
-NV = 72
+_STATE_BLOCKS = (("x", NX), *((f"xhat_{o}", NX) for o in OBSERVERS), *((f"z_{o}", CHANNELS) for o in OBSERVERS),
+                 ("zeq_second", CHANNELS), ("dependent", CHANNELS))
+_WORK_BLOCKS = (("y", CHANNELS), ("y_next", CHANNELS), ("u", CHANNELS), ("w", 2), ("one", 1), ("g", NX), ("dx", NX),
+                *((f"F_{o}", CHANNELS) for o in OBSERVERS))
+STATE_ROWS = _rows(_STATE_BLOCKS + _WORK_BLOCKS)
+NSTATE = STATE_ROWS["y"]
+NV = sum(height for _, height in _STATE_BLOCKS + _WORK_BLOCKS)
 #: Rows that every call writes before it reads them (y(k + 1), u, w, the ones, g, dx): nothing
 #: carries them from one call to the next, so the one-lane loop keeps them in registers and does
 #: not write them back (tests/test_simulation.py poisons them between chunks). The rest of V, the
 #: state and the pending y(k) and F_j, is what a call leaves for the next.
-SCRATCH_ROWS = tuple(range(STATE_ROWS["y_next"], STATE_ROWS["dx"] + 6))
+SCRATCH_ROWS = tuple(range(STATE_ROWS["y_next"], STATE_ROWS["dx"] + NX))
 #: The wind's sinusoids are advanced by rotation and recomputed exactly every RESYNC steps, so
 #: their rounding drift stays below ~1e-13 at any horizon.
 RESYNC = 4096
-#: Status codes of a run: what diverged.
+#: Status codes of a run: what diverged (the added observers' from 5 on, in their order).
 STATUS = {0: "ok", 1: "plant state x", 2: "second-order observer state xhat_second",
           3: "third-order observer state xhat_third", 4: "constraint solve of the nonlinear plant",
-          5: "extended high-gain observer state xhat_ehgo"}
+          **{5 + i: f"{a.title} state xhat_{kind}" for i, (kind, a) in enumerate(ADDED_OBSERVERS.items())}}
+#: The status code of each observer's state xhat.
+STATUS_OF = {"second": 2, "third": 3, **{kind: 5 + i for i, kind in enumerate(ADDED_OBSERVERS)}}
 #: A state (plant or observer) beyond this magnitude counts as divergence.
 BLOWUP = 1e6
 #: All but the sign bit of a float64, and the bits of BLOWUP: |x| <= BLOWUP exactly when
@@ -162,11 +206,10 @@ BLOWUP_BITS = 0x412E848000000000
 #: unsigned too, so the loop does no index arithmetic and no negative-index handling for them.
 LinearMaps = namedtuple("LinearMaps", ["dst", "src", "scale", "vals", "bounds"])
 MAP_CONTROL, MAP_WIND, MAP_PLANT, MAP_KNOWN, MAP_OWN = 0, 1, 2, 3, 4
-#: ``ke`` (3,) are the extended high-gain observer's gains (alpha_i / eps^i) and ``Me`` (9,) its
-#: backward-Euler matrix; ``high_gain`` switches that observer on.
+#: The run's settings, then each added observer's fields and its switch (:data:`ADDED_OBSERVERS`).
 LoopConfig = namedtuple("LoopConfig", [
     "dt", "nsteps", "every", "tau", "ks", "kt", "W2", "W3", "compensate", "feedback_third", "implicit",
-    "ke", "Me", "high_gain",
+    *(name for a in ADDED_OBSERVERS.values() for name in (*a.fields, a.switch)),
 ])
 #: Per-lane sinusoidal wind w_a = offset_a + sum_m amplitude_am sin(omega_am t + phase_am), a = x, y:
 #: ``offset`` (2, lanes) and ``modes`` (7, 2, M, lanes) holding, by WIND_* row, the amplitudes,
@@ -186,26 +229,6 @@ Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "z
 Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
 MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ = range(5)
 
-# --- the counts, in one table: every other file takes them from here --------------------------------
-#: The loop's observers, in the order of their rows xhat, z and F, their metric rows (o = 0, 1, 2)
-#: and their status codes (2, 3, 5): the paper's (7) and (14), which always run, and the extended
-#: high-gain observer, which runs when a run asks for it (``LoopConfig.high_gain``).
-OBSERVERS = ("second", "third", "ehgo")
-NOBS = len(OBSERVERS)
-#: The extended high-gain observer's index o.
-O_EHGO = OBSERVERS.index("ehgo")
-#: Channels: the legs, one measured position y_j = x_(2j) each.
-CHANNELS = 3
-#: Coordinates of the plant's state (position and velocity of each channel).
-NX = 2 * CHANNELS
-#: The metric quantities (MET_* rows of blocks of NQ = NOBS x CHANNELS rows).
-MET_FIELDS = ("last_bad", "velocity", "position", "identification", "identification_sq")
-NQ = NOBS * CHANNELS
-NMET = len(MET_FIELDS) * NQ
-#: The recorded fields and their widths, in the order of :class:`Records`.
-RECORD_FIELDS = {"x": NX, "u": CHANNELS, "g": CHANNELS, "w": 2, "xhat_second": NX, "z_second": CHANNELS,
-                 "zeq_second": CHANNELS, "xhat_third": NX, "z_third": CHANNELS, "xhat_ehgo": NX,
-                 "z_ehgo": CHANNELS}
 
 
 #: The text of this file as this process imported it: the generated modules copy its kernels' sources.
@@ -869,6 +892,8 @@ def rotate(sn, cs, cd, sd):
     STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "xhat_ehgo", "z_second", "z_third", "z_ehgo",
                             "zeq_second", "dependent", "y", "y_next", "u", "w", "one", "g", "dx", "F_second",
                             "F_third", "F_ehgo"))
+#: Each observer's status code (:data:`STATUS_OF`), as an integer the loop can fold.
+CODE_XS, CODE_XT, CODE_XE = (STATUS_OF[o] for o in ("second", "third", "ehgo"))
 #: Scratch of a call: the implicit corrections' predictors and results (sizes 2, 2, 3, 3) and
 #: work (2, 3, 3, 4), the plant's failure flags (lanes,) and a row of lanes for the triplets.
 Work = namedtuple("Work", ["pred2", "z2", "pred3", "z3", "c2", "h3", "c3", "h4", "fail", "T"])
@@ -999,7 +1024,7 @@ def diverged_lanes(V, status, k, lanes):
         if status[0, l] != 0:
             continue
         for i in range(6):
-            for code, row in ((1, ROW_X), (2, ROW_XS), (3, ROW_XT), (5, ROW_XE)):
+            for code, row in ((1, ROW_X), (CODE_XS, ROW_XS), (CODE_XT, ROW_XT), (CODE_XE, ROW_XE)):
                 if status[0, l] == 0 and not (abs(V[(row + i) * lanes + l]) <= BLOWUP):
                     status[0, l], status[1, l], status[2, l] = code, k, i
         if status[0, l] != 0:

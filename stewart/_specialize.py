@@ -448,8 +448,10 @@ def _loop_tree():
     return ast.parse(textwrap.dedent(kernels.source_of(kernels.closed_loop))).body[0]
 
 
-#: The closed loop's run-time switches that a one-lane loop may have fixed (see :func:`one_lane_source`).
-SWITCHES = ("implicit", "high_gain", "recording", "tracking", "sampled_wind", "sampled_noise", "uniform")
+#: The closed loop's run-time switches that a one-lane loop may have fixed (see :func:`one_lane_source`):
+#: the scheme, each added observer's (:data:`stewart._kernels.ADDED_OBSERVERS`), the outputs and the inputs.
+SWITCHES = ("implicit", *(a.switch for a in kernels.ADDED_OBSERVERS.values()), "recording", "tracking",
+            "sampled_wind", "sampled_noise", "uniform")
 
 
 #: Inline functions of _kernels.py the rewrite has its own rule for (the triplets of apply_maps).

@@ -610,7 +610,7 @@ def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
     """
 
     return one_lane(inputs.maps, inputs.wind.modes_per_axis, implicit=bool(inputs.config.implicit),
-                    high_gain=bool(inputs.config.high_gain),
+                    **{a.switch: bool(getattr(inputs.config, a.switch)) for a in kernels.ADDED_OBSERVERS.values()},
                     recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
                     sampled_wind=spec.wind_sampled, sampled_noise=spec.noise_sampled,
                     uniform=inputs.noise.eps.size > 0)

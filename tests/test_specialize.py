@@ -57,7 +57,7 @@ def _assert_identical(a, b, samples=None):
     assert np.array_equal(a.status, b.status)
     assert np.array_equal(a.metrics.M, b.metrics.M)
     for name, ra, rb, width in zip(kernels.RECORD_FIELDS, a.records, b.records, simulation.RECORD_WIDTHS):
-        if ra.size == rb.size == 0 and name.endswith("_ehgo"):
+        if ra.size == rb.size == 0 and name.rsplit("_", 1)[-1] in kernels.ADDED_OBSERVERS:
             continue  # an observer the run did not add records nothing
         n = ra.size if samples is None else samples * width
         assert n > 0 and np.array_equal(ra[:n], rb[:n], equal_nan=True)
