@@ -892,8 +892,8 @@ def rotate(sn, cs, cd, sd):
     STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "xhat_ehgo", "z_second", "z_third", "z_ehgo",
                             "zeq_second", "dependent", "y", "y_next", "u", "w", "one", "g", "dx", "F_second",
                             "F_third", "F_ehgo"))
-#: Each observer's status code (:data:`STATUS_OF`), as an integer the loop can fold.
-CODE_XS, CODE_XT, CODE_XE = (STATUS_OF[o] for o in ("second", "third", "ehgo"))
+#: (status code, first row) of each state whose divergence a lane reports: the plant's, then each observer's xhat.
+DIVERGENCE_ROWS = ((1, ROW_X),) + tuple((STATUS_OF[o], STATE_ROWS[f"xhat_{o}"]) for o in OBSERVERS)
 #: Scratch of a call: the implicit corrections' predictors and results (sizes 2, 2, 3, 3) and
 #: work (2, 3, 3, 4), the plant's failure flags (lanes,) and a row of lanes for the triplets.
 Work = namedtuple("Work", ["pred2", "z2", "pred3", "z3", "c2", "h3", "c3", "h4", "fail", "T"])
@@ -1023,8 +1023,8 @@ def diverged_lanes(V, status, k, lanes):
     for l in range(lanes):
         if status[0, l] != 0:
             continue
-        for i in range(6):
-            for code, row in ((1, ROW_X), (CODE_XS, ROW_XS), (CODE_XT, ROW_XT), (CODE_XE, ROW_XE)):
+        for i in range(NX):
+            for code, row in DIVERGENCE_ROWS:
                 if status[0, l] == 0 and not (abs(V[(row + i) * lanes + l]) <= BLOWUP):
                     status[0, l], status[1, l], status[2, l] = code, k, i
         if status[0, l] != 0:
@@ -1515,8 +1515,8 @@ def track(V, k, lanes, tol, klo, khi, met_M, high_gain):
     inwin = klo <= k <= khi
     for o in range(NOBS):
         if o != O_EHGO or high_gain:  # the added observer, only when the run added it
-            xh = ROW_XS if o == 0 else (ROW_XT if o == 1 else ROW_XE)
-            zh = ROW_ZS if o == 0 else (ROW_ZT if o == 1 else ROW_ZE)
+            xh = ROW_XS + NX * o  # the estimates xhat and z of the observers are blocks in their order
+            zh = ROW_ZS + CHANNELS * o
             for j in range(CHANNELS):
                 q = o * CHANNELS + j
                 for l in range(lanes):

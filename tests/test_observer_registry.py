@@ -57,14 +57,18 @@ def test_its_rows_records_and_status_follow_from_its_entry(kind):
 
 
 def test_the_rows_are_blocks_that_tile_v():
-    """No two blocks overlap, none is left out, and the estimates xhat are one contiguous run after x."""
+    """No two blocks overlap, none is left out, and each observer's xhat and z are blocks in its order."""
     heights = dict(kernels._STATE_BLOCKS + kernels._WORK_BLOCKS)
     covered = np.zeros(kernels.NV, dtype=int)
     for name, at in kernels.STATE_ROWS.items():
         covered[at:at + heights[name]] += 1
     assert covered.tolist() == [1] * kernels.NV
+    # the loop finds observer o's rows as ROW_XS + NX o and ROW_ZS + CHANNELS o
     xhat = [kernels.STATE_ROWS[f"xhat_{o}"] for o in kernels.OBSERVERS]
-    assert xhat == [kernels.NX * (i + 1) for i in range(kernels.NOBS)]
+    assert xhat == [kernels.ROW_X + kernels.NX * (i + 1) for i in range(kernels.NOBS)]
+    z = [kernels.STATE_ROWS[f"z_{o}"] for o in kernels.OBSERVERS]
+    assert z == [kernels.ROW_ZS + kernels.CHANNELS * i for i in range(kernels.NOBS)]
+    assert kernels.DIVERGENCE_ROWS == ((1, kernels.ROW_X),) + tuple(zip(kernels.STATUS_OF.values(), xhat))
 
 
 def _runs(kind, **kw):
