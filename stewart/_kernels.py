@@ -64,7 +64,8 @@ __all__ = [
     "Records",
     "Metrics",
     "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
-    "AddedObserver", "ADDED_OBSERVERS", "OBSERVERS", "NOBS", "O_EHGO", "CHANNELS", "NX", "MET_FIELDS", "NQ", "RECORD_FIELDS",
+    "AddedObserver", "ADDED_OBSERVERS", "OBSERVERS", "NOBS", "O_EHGO", "CHANNELS", "NX", "MET_FIELDS", "NQ",
+    "RECORD_FIELDS",
     "constant",
     "source_of",
     "fma",
@@ -151,7 +152,8 @@ NMET = len(MET_FIELDS) * NQ
 #: The recorded fields and their widths, in the order of :class:`Records`: the plant's, the
 #: super-twisting observer's (its injection too), then each other observer's xhat and z.
 RECORD_FIELDS = {"x": NX, "u": CHANNELS, "g": CHANNELS, "w": 2, "xhat_second": NX, "z_second": CHANNELS,
-                 "zeq_second": CHANNELS, **{f"{f}_{o}": w for o in OBSERVERS[1:] for f, w in (("xhat", NX), ("z", CHANNELS))}}
+                 "zeq_second": CHANNELS,
+                 **{f"{f}_{o}": w for o in OBSERVERS[1:] for f, w in (("xhat", NX), ("z", CHANNELS))}}
 
 
 def _rows(blocks) -> dict:
@@ -228,7 +230,6 @@ Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "z
 #: identification errors and MET_ID_SQ the summed squared identification errors over steps klo..khi.
 Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
 MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ = range(5)
-
 
 
 #: The text of this file as this process imported it: the generated modules copy its kernels' sources.

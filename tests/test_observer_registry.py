@@ -49,7 +49,8 @@ def test_its_rows_records_and_status_follow_from_its_entry(kind):
     R = kernels.STATE_ROWS
     assert R[f"xhat_{kind}"] < kernels.NSTATE and R[f"z_{kind}"] < kernels.NSTATE  # carried from call to call
     assert R[f"F_{kind}"] >= kernels.NSTATE and R[f"F_{kind}"] not in kernels.SCRATCH_ROWS  # read by the next step
-    assert kernels.RECORD_FIELDS[f"xhat_{kind}"] == kernels.NX and kernels.RECORD_FIELDS[f"z_{kind}"] == kernels.CHANNELS
+    assert kernels.RECORD_FIELDS[f"xhat_{kind}"] == kernels.NX
+    assert kernels.RECORD_FIELDS[f"z_{kind}"] == kernels.CHANNELS
     assert len(kernels.Records._fields) == len(kernels.RECORD_FIELDS)
     code = kernels.STATUS_OF[kind]
     assert f"xhat_{kind}" in kernels.STATUS[code]
