@@ -16,8 +16,12 @@ Contents
 * signal kernels: :func:`differentiate_explicit`, :func:`differentiate_implicit`, :func:`lowpass`;
 * the closed loop of Sections III-VI: one body, :func:`closed_loop`, with the plant passed in and
   ``lanes`` runs advanced in lock-step (``lanes`` is a compile-time constant: 1 for
-  :func:`stewart.simulation.simulate`, :data:`LANES` for :mod:`stewart.ensemble`), and its cached
-  entry points for the linear plant, :func:`run_linear` and :func:`run_linear_lanes`.
+  :func:`stewart.simulation.simulate`, :data:`LANES` for :mod:`stewart.ensemble`), its phases, and
+  the table of the observers a run may add (:data:`ADDED_OBSERVERS`). Every loop that runs is
+  generated from ``closed_loop``'s source by :mod:`stewart._specialize`, which weaves in the added
+  observers' phases (their own kernels modules, e.g. :mod:`stewart._high_gain`) where
+  :func:`added_observers` marks their place, and names each generated module by a hash of its text
+  and of every file it compiles.
 
 Every kernel uses ``error_model="numpy"``: IEEE semantics for division, no Python exception
 checks in the loops. The closed loop writes each Euler update, each sum of products and the cube
@@ -56,15 +60,15 @@ __all__ = [
     "LinearMaps",
     "WIND_AMP", "WIND_OMEGA", "WIND_PHASE", "WIND_SIN", "WIND_COS", "WIND_CD", "WIND_SD",
     "MAP_CONTROL", "MAP_WIND", "MAP_PLANT", "MAP_KNOWN", "MAP_OWN",
-    "ROW_X", "ROW_XS", "ROW_XT", "ROW_XE", "ROW_ZS", "ROW_ZT", "ROW_ZE", "ROW_ZEQ", "ROW_DEP", "ROW_Y", "ROW_YNEW",
-    "ROW_U", "ROW_W", "ROW_ONE", "ROW_G", "ROW_DX", "ROW_FS", "ROW_FT", "ROW_FE",
+    "ROW_X", "ROW_XS", "ROW_XT", "ROW_ZS", "ROW_ZT", "ROW_ZEQ", "ROW_DEP", "ROW_Y", "ROW_YNEW",
+    "ROW_U", "ROW_W", "ROW_ONE", "ROW_G", "ROW_DX", "ROW_FS", "ROW_FT",
     "LoopConfig",
     "WindState",
     "NoiseSpec",
     "Records",
     "Metrics",
     "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
-    "AddedObserver", "ADDED_OBSERVERS", "OBSERVERS", "NOBS", "O_EHGO", "CHANNELS", "NX", "MET_FIELDS", "NQ",
+    "AddedObserver", "ADDED_OBSERVERS", "OBSERVERS", "NOBS", "CHANNELS", "NX", "MET_FIELDS", "NQ",
     "RECORD_FIELDS",
     "constant",
     "source_of",
@@ -82,8 +86,6 @@ __all__ = [
     "injection",
     "lowpass_step",
     "third_order_step",
-    "high_gain_step",
-    "high_gain_implicit_step",
     "super_twisting_implicit_step",
     "third_order_implicit_step",
     "euler",
@@ -105,14 +107,17 @@ __all__ = [
     "clear_control_and_plant",
     "inject",
     "record",
+    "record_estimates",
     "track",
+    "track_observer",
     "advance",
+    "share_known_terms",
+    "own_velocity_terms",
+    "added_observers",
     "closed_loop",
     "plant",
     "uniform_noise",
     "uniform_noise_block",
-    "run_linear",
-    "run_linear_lanes",
 ]
 
 _JIT = dict(cache=True, error_model="numpy")
@@ -125,22 +130,23 @@ LANES = 64
 
 # --- the counts, in one table: every other file takes them from here --------------------------------
 #: An observer a run may add beside the paper's two: the :class:`LoopConfig` field that switches it on,
-#: its own fields of :class:`LoopConfig` (its gains, its matrices) and what its divergence message calls it.
-AddedObserver = namedtuple("AddedObserver", ["switch", "fields", "title"])
+#: its own fields of :class:`LoopConfig` (its gains, its matrices), what its divergence message calls
+#: it, the module of its compiled code (its equations and phases, woven into the generated loops by
+#: :mod:`stewart._specialize`) and its class (``module.Name``, what ``simulate(observers=)`` takes).
+AddedObserver = namedtuple("AddedObserver", ["switch", "fields", "title", "kernels", "cls"])
 #: The observers a run may add, by kind, in the order of their rows, metric blocks and status codes:
-#: their rows of V, records, metrics, status codes and loop fields all follow from this entry (a
-#: new observer adds one entry, its equations and its calls in the phases, under its switch).
+#: the one registration of an added observer. Its rows of V, records, metrics, status code, loop
+#: fields and switch follow from its entry, and the generated loops run its phases under its switch.
 ADDED_OBSERVERS = {
     # ``ke`` (3,): alpha_i / eps^i; ``Me`` (9,): the backward-Euler matrix of the implicit scheme
-    "ehgo": AddedObserver(switch="high_gain", fields=("ke", "Me"), title="extended high-gain observer"),
+    "ehgo": AddedObserver(switch="high_gain", fields=("ke", "Me"), title="extended high-gain observer",
+                          kernels="stewart._high_gain", cls="stewart.observers.ExtendedHighGainObserver"),
 }
 #: The loop's observers, in the order of their rows xhat, z and F, their metric rows (o = 0, 1, ...)
 #: and their status codes: the paper's (7) and (14), which always run, then the added ones, each when
 #: a run asks for it (its switch in :class:`LoopConfig`).
 OBSERVERS = ("second", "third") + tuple(ADDED_OBSERVERS)
 NOBS = len(OBSERVERS)
-#: The extended high-gain observer's index o.
-O_EHGO = OBSERVERS.index("ehgo")
 #: Channels: the legs, one measured position y_j = x_(2j) each.
 CHANNELS = 3
 #: Coordinates of the plant's state (position and velocity of each channel).
@@ -223,7 +229,8 @@ WIND_AMP, WIND_OMEGA, WIND_PHASE, WIND_SIN, WIND_COS, WIND_CD, WIND_SD = range(7
 #: per lane, or ``samples`` (n, 3) for one chunk of steps.
 NoiseSpec = namedtuple("NoiseSpec", ["eps", "seed", "samples", "k0"])
 #: Recorded samples, arrays (n_records, width, lanes); n_records = 0 records nothing.
-Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "zt", "xe", "ze"])
+Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "zt",
+                                 *(f"{f}_{kind}" for kind in ADDED_OBSERVERS for f in ("xhat", "z"))])
 #: Metrics on the fly, in one array ``M`` (NMET rows x lanes, flat): for each quantity q, observer
 #: o (0 second, 1 third) and channel j, row q * NQ + o * CHANNELS + j holds MET_LAST_BAD the last step with
 #: |velocity error| > tol (-1: none), MET_VEL/MET_POS/MET_ID the max velocity, position and
@@ -781,75 +788,6 @@ def third_order_implicit_step(y_new, x1, x2, zeta, F, k, W, dt, pred, z, c, h):
 
 
 @numba.njit(inline="always", **_JIT)
-def high_gain_step(y, x1, x2, x3, F, l1, l2, l3, dt):
-    """One explicit Euler step of the extended high-gain observer of one channel (not in the paper).
-
-    x1' = x2 + l1 e, x2' = F + x3 + l2 e and x3' = l3 e, with e = y - x1 and l_i = alpha_i / eps^i,
-    every right-hand side at step k - 1, as (14) is stepped (:func:`third_order_step`); x3
-    estimates the perturbation g of (2) (:class:`stewart.observers.ExtendedHighGainObserver`).
-
-    Parameters
-    ----------
-    y : float
-        The measurement y_j(k - 1).
-    x1, x2, x3 : float
-        The estimates of position, velocity and perturbation at k - 1.
-    F : float
-        The known term F_j at k - 1.
-    l1, l2, l3 : float
-        The gains alpha_1 / eps, alpha_2 / eps^2, alpha_3 / eps^3.
-    dt : float
-        The step Delta.
-
-    Returns
-    -------
-    x1, x2, x3 : float
-        The estimates at k.
-
-    Examples
-    --------
-    >>> [float(v) for v in high_gain_step(1.0, 0.0, 0.0, 0.0, 0.0, 3.0, 3.0, 1.0, 0.5)]
-    [1.5, 1.5, 0.5]
-    """
-    e = y - x1
-    return fma(dt, fma(l1, e, x2), x1), fma(dt, fma(l2, e, F) + x3, x2), fma(dt * l3, e, x3)
-
-
-@numba.njit(inline="always", **_JIT)
-def high_gain_implicit_step(y_new, x1, x2, x3, F, l1, l2, l3, M, dt):
-    """One backward Euler step of the extended high-gain observer of one channel, at y(k).
-
-    Its error dynamics are linear, so the implicit step is exact in closed form:
-    xhat(k) = M (xhat(k - 1) + dt (l y(k) + e_2 F_j)) with M = (I - dt A_e)^-1
-    (:meth:`stewart.observers.ExtendedHighGainObserver.implicit_matrix`), F_j at k - 1 as in
-    (7) and (14)'s implicit steps.
-
-    Parameters
-    ----------
-    y_new : float
-        The measurement y_j(k).
-    x1, x2, x3 : float
-        The estimates at k - 1.
-    F : float
-        The known term F_j at k - 1.
-    l1, l2, l3 : float
-        The gains alpha_i / eps^i.
-    M : ndarray (9,)
-        (I - dt A_e)^-1, row-major.
-    dt : float
-        The step Delta.
-
-    Returns
-    -------
-    x1, x2, x3 : float
-        The estimates at k.
-    """
-    r1, r2, r3 = fma(dt, l1 * y_new, x1), fma(dt, fma(l2, y_new, F), x2), fma(dt, l3 * y_new, x3)
-    return (fma(M[2], r3, fma(M[1], r2, M[0] * r1)), fma(M[5], r3, fma(M[4], r2, M[3] * r1)),
-            fma(M[8], r3, fma(M[7], r2, M[6] * r1)))
-
-
-@numba.njit(inline="always", **_JIT)
 def euler(x, dx, dt):
     """x + dt dx: the forward Euler step of the plant (2) (or the nonlinear plant) of one coordinate.
 
@@ -888,11 +826,10 @@ def rotate(sn, cs, cd, sd):
 
 
 # --- the closed loop -----------------------------------------------------------------------------------
-(ROW_X, ROW_XS, ROW_XT, ROW_XE, ROW_ZS, ROW_ZT, ROW_ZE, ROW_ZEQ, ROW_DEP, ROW_Y, ROW_YNEW, ROW_U, ROW_W, ROW_ONE,
- ROW_G, ROW_DX, ROW_FS, ROW_FT, ROW_FE) = (
-    STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "xhat_ehgo", "z_second", "z_third", "z_ehgo",
-                            "zeq_second", "dependent", "y", "y_next", "u", "w", "one", "g", "dx", "F_second",
-                            "F_third", "F_ehgo"))
+(ROW_X, ROW_XS, ROW_XT, ROW_ZS, ROW_ZT, ROW_ZEQ, ROW_DEP, ROW_Y, ROW_YNEW, ROW_U, ROW_W, ROW_ONE, ROW_G, ROW_DX,
+ ROW_FS, ROW_FT) = (
+    STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "z_second", "z_third", "zeq_second", "dependent", "y",
+                            "y_next", "u", "w", "one", "g", "dx", "F_second", "F_third"))
 #: (status code, first row) of each state whose divergence a lane reports: the plant's, then each observer's xhat.
 DIVERGENCE_ROWS = ((1, ROW_X),) + tuple((STATUS_OF[o], STATE_ROWS[f"xhat_{o}"]) for o in OBSERVERS)
 #: Scratch of a call: the implicit corrections' predictors and results (sizes 2, 2, 3, 3) and
@@ -1279,8 +1216,8 @@ def filter_injection(V, lanes, gain_f):
 
 
 @numba.njit(inline="always", **_JIT)
-def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2, high_gain, ke0, ke1, ke2):
-    """Step k - 1 of the observers (7) and (14) (and the extended high-gain one), explicit Euler, every channel.
+def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2):
+    """Step k - 1 of the observers (7) and (14), explicit Euler, every channel.
 
     Parameters
     ----------
@@ -1293,9 +1230,6 @@ def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2, high_gain, ke0, ke1, ke2)
         The super-twisting observer's k1 (its k2 is in the injection, :func:`inject`).
     kt0, kt1, kt2 : float
         The third-order observer's gains.
-    high_gain : bool
-        Step the extended high-gain observer too, with gains ke0, ke1, ke2.
-    ke0, ke1, ke2 : float
     """
     for j in range(CHANNELS):
         pos = 2 * j
@@ -1307,18 +1241,11 @@ def observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2, high_gain, ke0, ke1, ke2)
             V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l], V[(ROW_ZT + j) * lanes + l] = \
                 third_order_step(y, V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l],
                                  V[(ROW_ZT + j) * lanes + l], V[(ROW_FT + j) * lanes + l], kt0, kt1, kt2, dt)
-        if high_gain:
-            for l in range(lanes):
-                V[(ROW_XE + pos) * lanes + l], V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l] = \
-                    high_gain_step(V[(ROW_Y + j) * lanes + l], V[(ROW_XE + pos) * lanes + l],
-                                   V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l],
-                                   V[(ROW_FE + j) * lanes + l], ke0, ke1, ke2, dt)
 
 
 @numba.njit(inline="always", **_JIT)
-def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4, high_gain, ke0, ke1, ke2,
-                     Me):
-    """Step k - 1 of the observers (7) and (14) (and the extended high-gain one), implicit, at y(k), every channel.
+def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4):
+    """Step k - 1 of the observers (7) and (14), implicit, at y(k), every channel.
 
     Parameters
     ----------
@@ -1333,10 +1260,6 @@ def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3,
         Their correction shapes.
     pred2, z2, c2, h3, pred3, z3, c3, h4 : ndarray
         Work arrays (:class:`Work`).
-    high_gain : bool
-        Step the extended high-gain observer too (backward Euler, gains ke0..ke2, matrix ``Me``).
-    ke0, ke1, ke2 : float
-    Me : ndarray (9,)
     """
     for j in range(CHANNELS):
         pos = 2 * j
@@ -1349,12 +1272,6 @@ def observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3,
                 third_order_implicit_step(y, V[(ROW_XT + pos) * lanes + l], V[(ROW_XT + pos + 1) * lanes + l],
                                           V[(ROW_ZT + j) * lanes + l], V[(ROW_FT + j) * lanes + l], kt, W3, dt,
                                           pred3, z3, c3, h4)
-        if high_gain:
-            for l in range(lanes):
-                V[(ROW_XE + pos) * lanes + l], V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l] = \
-                    high_gain_implicit_step(V[(ROW_YNEW + j) * lanes + l], V[(ROW_XE + pos) * lanes + l],
-                                            V[(ROW_XE + pos + 1) * lanes + l], V[(ROW_ZE + j) * lanes + l],
-                                            V[(ROW_FE + j) * lanes + l], ke0, ke1, ke2, Me, dt)
 
 
 @numba.njit(inline="always", **_JIT)
@@ -1453,7 +1370,7 @@ def inject(V, lanes, ks1):
 
 
 @numba.njit(inline="always", **_JIT)
-def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt, high_gain, rxe, rze):
+def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt):
     """Step k's sample of every lane into the records (:class:`Records`), k a multiple of ``every``.
 
     Parameters
@@ -1462,10 +1379,7 @@ def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt, high_ga
         The loop's flat array.
     k, lanes, every : int
     rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt : ndarray
-        The fields of :class:`Records`, flat.
-    high_gain : bool
-        Record the extended high-gain observer too, into ``rxe`` and ``rze`` (empty otherwise).
-    rxe, rze : ndarray
+        The fields of :class:`Records` of the plant and the paper's observers, flat.
     """
     # unsigned record offsets: a signed index costs a negative-index test on each store
     r = numba.uint64(k) // numba.uint64(every)
@@ -1485,21 +1399,34 @@ def record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt, high_ga
             rzt[ro] = V[(ROW_ZT + j) * lanes + l]
         rw[r2 + numba.uint64(l)] = V[ROW_W * lanes + l]
         rw[r2 + numba.uint64(lanes + l)] = V[(ROW_W + 1) * lanes + l]
-    if high_gain:
-        for l in range(lanes):
-            for i in range(NX):
-                rxe[r6 + numba.uint64(i * lanes + l)] = V[(ROW_XE + i) * lanes + l]
-            for j in range(CHANNELS):
-                rze[r3 + numba.uint64(j * lanes + l)] = V[(ROW_ZE + j) * lanes + l]
 
 
 @numba.njit(inline="always", **_JIT)
-def track(V, k, lanes, tol, klo, khi, met_M, high_gain):
-    """The metrics of step k (:class:`Metrics`), branch-free per lane so that the lanes vectorize.
+def record_estimates(V, k, lanes, every, rxa, rza, xrow, zrow):
+    """Step k's estimates xhat and z of an added observer into its records, k a multiple of ``every``.
 
-    For each observer and channel: the last step with |velocity error| > tol, and over the window
-    klo <= k <= khi the largest velocity, position and identification (z against g) errors and the
-    sum of the squared identification errors.
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    k, lanes, every : int
+    rxa, rza : ndarray
+        Its fields of :class:`Records`, flat.
+    xrow, zrow : int
+        Its first rows of xhat and z.
+    """
+    r = numba.uint64(k) // numba.uint64(every)
+    r6, r3 = r * numba.uint64(NX * lanes), r * numba.uint64(CHANNELS * lanes)
+    for l in range(lanes):
+        for i in range(NX):
+            rxa[r6 + numba.uint64(i * lanes + l)] = V[(xrow + i) * lanes + l]
+        for j in range(CHANNELS):
+            rza[r3 + numba.uint64(j * lanes + l)] = V[(zrow + j) * lanes + l]
+
+
+@numba.njit(inline="always", **_JIT)
+def track(V, k, lanes, tol, klo, khi, met_M):
+    """The metrics of step k (:class:`Metrics`) of the paper's two observers (:func:`track_observer`).
 
     Parameters
     ----------
@@ -1510,40 +1437,61 @@ def track(V, k, lanes, tol, klo, khi, met_M, high_gain):
     klo, khi : int
     met_M : ndarray
         :attr:`Metrics.M`, flat.
-    high_gain : bool
-        Track the extended high-gain observer too (its rows of ``met_M`` are left alone otherwise).
     """
-    inwin = klo <= k <= khi
-    for o in range(NOBS):
-        if o != O_EHGO or high_gain:  # the added observer, only when the run added it
-            xh = ROW_XS + NX * o  # the estimates xhat and z of the observers are blocks in their order
-            zh = ROW_ZS + CHANNELS * o
-            for j in range(CHANNELS):
-                q = o * CHANNELS + j
-                for l in range(lanes):
-                    ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                    i_last = (MET_LAST_BAD * NQ + q) * lanes + l
-                    met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
-                if inwin:
-                    for l in range(lanes):
-                        ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                        ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
-                        ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
-                        i_vel = (MET_VEL * NQ + q) * lanes + l
-                        i_pos = (MET_POS * NQ + q) * lanes + l
-                        i_id = (MET_ID * NQ + q) * lanes + l
-                        met_M[i_vel] = max(met_M[i_vel], ev)
-                        met_M[i_pos] = max(met_M[i_pos], ep)
-                        met_M[i_id] = max(met_M[i_id], ez)
-                        met_M[(MET_ID_SQ * NQ + q) * lanes + l] += ez * ez
+    for o in range(2):
+        track_observer(V, k, lanes, tol, klo, khi, met_M, o)
 
 
 @numba.njit(inline="always", **_JIT)
-def advance(V, lanes, dt, dst, src, scl, val, bnd, T, high_gain):
-    """The plant's forward Euler step to k + 1, then the observers' known terms F_j of step k.
+def track_observer(V, k, lanes, tol, klo, khi, met_M, o):
+    """The metrics of step k of observer o, branch-free per lane so that the lanes vectorize.
+
+    For each channel: the last step with |velocity error| > tol, and over the window klo <= k <= khi
+    the largest velocity, position and identification (z against g) errors and the sum of the
+    squared identification errors.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    k, lanes : int
+    tol : float
+    klo, khi : int
+    met_M : ndarray
+        :attr:`Metrics.M`, flat.
+    o : int
+        The observer's index in :data:`OBSERVERS` (its rows of V and of ``met_M``).
+    """
+    inwin = klo <= k <= khi
+    xh = ROW_XS + NX * o  # the estimates xhat and z of the observers are blocks in their order
+    zh = ROW_ZS + CHANNELS * o
+    for j in range(CHANNELS):
+        q = o * CHANNELS + j
+        for l in range(lanes):
+            ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+            i_last = (MET_LAST_BAD * NQ + q) * lanes + l
+            met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
+        if inwin:
+            for l in range(lanes):
+                ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+                ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
+                ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
+                i_vel = (MET_VEL * NQ + q) * lanes + l
+                i_pos = (MET_POS * NQ + q) * lanes + l
+                i_id = (MET_ID * NQ + q) * lanes + l
+                met_M[i_vel] = max(met_M[i_vel], ev)
+                met_M[i_pos] = max(met_M[i_pos], ep)
+                met_M[i_id] = max(met_M[i_id], ez)
+                met_M[(MET_ID_SQ * NQ + q) * lanes + l] += ez * ez
+
+
+@numba.njit(inline="always", **_JIT)
+def advance(V, lanes, dt, dst, src, scl, val, bnd, T):
+    """The plant's forward Euler step to k + 1, then the known term F_j of step k common to the observers.
 
     F_j (measured positions, estimated velocities, u) is the MAP_KNOWN triplets, common to the
-    observers, plus each observer's own velocity terms (MAP_OWN), used when step k completes.
+    observers (the paper's two here, the added ones by :func:`share_known_terms`), plus each
+    observer's own velocity terms (:func:`own_velocity_terms`), used when step k completes.
 
     Parameters
     ----------
@@ -1555,8 +1503,6 @@ def advance(V, lanes, dt, dst, src, scl, val, bnd, T, high_gain):
         The fields of :class:`LinearMaps`.
     T : ndarray (lanes,)
         Scratch of :func:`apply_maps`.
-    high_gain : bool
-        The extended high-gain observer runs: its F_j too.
     """
     for i in range(NX):
         for l in range(lanes):
@@ -1565,22 +1511,68 @@ def advance(V, lanes, dt, dst, src, scl, val, bnd, T, high_gain):
         for l in range(lanes):
             V[i * lanes + l] = 0.0
     apply_maps(V, dst, src, scl, val, bnd[MAP_KNOWN], bnd[MAP_KNOWN + 1], False, lanes, T)
+    share_known_terms(V, lanes, ROW_FT)
+
+
+@numba.njit(inline="always", **_JIT)
+def share_known_terms(V, lanes, frow):
+    """An observer's F_j rows (from ``frow``) start as the common known term of :func:`advance`.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    frow : int
+        The observer's first row of F_j.
+    """
     for i in range(CHANNELS):
         for l in range(lanes):
-            V[(ROW_FT + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
-    if high_gain:
-        for i in range(CHANNELS):
-            for l in range(lanes):
-                V[(ROW_FE + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
+            V[(frow + i) * lanes + l] = V[(ROW_FS + i) * lanes + l]
+
+
+@numba.njit(inline="always", **_JIT)
+def own_velocity_terms(V, lanes, dst, src, scl, val, bnd, T):
+    """Each observer's own velocity terms of F_j (the MAP_OWN triplets), added once every F_j is shared.
+
+    Parameters
+    ----------
+    V : ndarray
+        The loop's flat array.
+    lanes : int
+    dst, src, scl, val, bnd
+        The fields of :class:`LinearMaps`.
+    T : ndarray (lanes,)
+        Scratch of :func:`apply_maps`.
+    """
     apply_maps(V, dst, src, scl, val, bnd[MAP_OWN], bnd[MAP_OWN + 1], False, lanes, T)
+
+
+@numba.njit(inline="always", **_JIT)
+def added_observers(phase):
+    """Where the added observers take part in a step: ``phase`` names what they do there.
+
+    The loop as written runs the paper's two observers only; every loop that runs is generated
+    (:mod:`stewart._specialize`), and there each such statement becomes, for each observer of
+    :data:`ADDED_OBSERVERS`, ``if <its switch>: <its phase>(...)``: its own ``phase`` from its
+    kernels module, or else the phase of this file named ``phase`` ("record_estimates",
+    "track_observer", "share_known_terms"), its parameters bound by name. "check_divergence"
+    repeats the statement before it over the observer's rows xhat.
+
+    Parameters
+    ----------
+    phase : str
+        A literal.
+    """
 
 
 @numba.njit(**_JIT)
 def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
     """Steps k_start .. k_stop - 1 of the closed loop of Section VI, for ``lanes`` runs at once.
 
-    Plant (2) (or the nonlinear one), observers (7) and (14) (and, when ``cfg.high_gain``, the
-    extended high-gain observer), filter (12), control (6)/(30), one phase each. Step k (t_k = k dt) measures y(k) (:func:`measure`); completes step k - 1 of the
+    Plant (2) (or the nonlinear one), observers (7) and (14), filter (12), control (6)/(30), one
+    phase each; the added observers of a run take part where :func:`added_observers` marks it (in the
+    generated loops, which are what runs). Step k (t_k = k dt) measures y(k) (:func:`measure`); completes step k - 1 of the
     filter (:func:`filter_injection`) and the observers (:func:`observe_explicit`: explicit Euler with every right-hand side at
     k - 1; :func:`observe_implicit`: the Euler predictor of each observer's chain and one implicit
     correction at y(k)); checks for divergence; takes the wind (:func:`blow`), computes the control
@@ -1622,14 +1614,11 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     ks, kt, W2, W3, implicit = cfg.ks, cfg.kt, cfg.W2, cfg.W3, cfg.implicit
     ks0, ks1 = ks[0], ks[1]
     kt0, kt1, kt2 = kt[0], kt[1], kt[2]
-    high_gain, ke, Me = cfg.high_gain, cfg.ke, cfg.Me
-    ke0, ke1, ke2 = ke[0], ke[1], ke[2]
     gain_f = dt / tau
     dst, src, scl, val, bnd = maps.dst, maps.src, maps.scale, maps.vals, maps.bounds
     w_off, w_modes, w_samples, w_k0 = wind.offset, wind.modes, wind.samples, wind.k0
     n_eps, n_seed, n_samples, n_k0 = noise.eps, noise.seed, noise.samples, noise.k0
     rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt = rec.x, rec.u, rec.g, rec.w, rec.xs, rec.zs, rec.zeq, rec.xt, rec.zt
-    rxe, rze = rec.xe, rec.ze
     recording = rx.shape[0] > 0
     tracking, tol, klo, khi, met_M = met.on, met.tol, met.klo, met.khi, met.M
     pred2, z2, pred3, z3, c2, h3, c3, h4 = wk.pred2, wk.z2, wk.pred3, wk.z3, wk.c2, wk.h3, wk.c3, wk.h4
@@ -1638,6 +1627,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     sampled_noise = n_samples.shape[0] > 0
     uniform = n_eps.size > 0
     nm = wind.modes_per_axis
+    added_observers("unpack")
     alive = 0
     k_bad = -1
     for l in range(lanes):
@@ -1648,10 +1638,11 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
         if k > 0:
             filter_injection(V, lanes, gain_f)
             if not implicit:
-                observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2, high_gain, ke0, ke1, ke2)
+                observe_explicit(V, lanes, dt, ks0, kt0, kt1, kt2)
+                added_observers("observe_explicit")
             else:
-                observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4, high_gain,
-                                 ke0, ke1, ke2, Me)
+                observe_implicit(V, lanes, dt, ks, kt, W2, W3, pred2, z2, c2, h3, pred3, z3, c3, h4)
+                added_observers("observe_implicit")
             # divergence: a non-finite state, or one beyond BLOWUP
             # |x| <= BLOWUP exactly when the bits of |x| are at most BLOWUP's (IEEE order), and a NaN's
             # are above: an integer max, which may be reassociated (a float max may not), so it
@@ -1660,10 +1651,8 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             for i in range(ROW_X, ROW_XT + NX):
                 for l in range(lanes):
                     worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
-            if high_gain:  # the rows of an observer not run are not read: a block's working set stays in L1
-                for i in range(ROW_XE, ROW_XE + NX):
-                    for l in range(lanes):
-                        worst = max(worst, float_bits(V[i * lanes + l]) & numba.uint64(ABS_BITS))
+            # an observer not run is not read: a block's working set stays in L1
+            added_observers("check_divergence")
             if worst > numba.uint64(BLOWUP_BITS):
                 # sorted out by a call, so the step's code stays small; one lane that gets here has
                 # diverged (the test is exact, a dead lane's state is zero): sorted out after the loop
@@ -1691,12 +1680,16 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
                 for i in range(NSTATE):
                     V[i * lanes + l] = 0.0
         if recording and numba.uint64(k) % numba.uint64(every) == numba.uint64(0):
-            record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt, high_gain, rxe, rze)
+            record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt)
+            added_observers("record_estimates")
         if tracking:
-            track(V, k, lanes, tol, klo, khi, met_M, high_gain)
+            track(V, k, lanes, tol, klo, khi, met_M)
+            added_observers("track_observer")
         if k == nsteps or alive == 0:
             break
-        advance(V, lanes, dt, dst, src, scl, val, bnd, T, high_gain)
+        advance(V, lanes, dt, dst, src, scl, val, bnd, T)
+        added_observers("share_known_terms")
+        own_velocity_terms(V, lanes, dst, src, scl, val, bnd, T)
     if lanes == 1 and k_bad >= 0:
         alive -= diverged_lanes(V, status, k_bad, lanes)
     return alive
@@ -1704,29 +1697,3 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
 
 #: The plant this module's closed loop calls (see :func:`closed_loop`).
 plant = linear_plant
-
-
-# Two entry points of the same shape: the lane count must be a literal for Numba to unroll and
-# vectorize the lane loops, so each count gets its own compiled function.
-@numba.njit(nogil=True, **_JIT)
-def run_linear(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
-    """:func:`closed_loop` of one run on the linear plant (what :func:`~stewart.simulation.simulate` calls).
-
-    Parameters
-    ----------
-    V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata
-        As in :func:`closed_loop` (one lane).
-    """
-    return closed_loop(1, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
-
-
-@numba.njit(nogil=True, **_JIT)
-def run_linear_lanes(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):
-    """:func:`closed_loop` of LANES runs in lock-step on the linear plant (the ensemble's block).
-
-    Parameters
-    ----------
-    V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata
-        As in :func:`closed_loop` (LANES lanes).
-    """
-    return closed_loop(LANES, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)

@@ -38,7 +38,9 @@ import builtins
 import copy
 import functools
 import hashlib
+import importlib
 import importlib.util
+import inspect
 import os
 import sys
 import textwrap
@@ -51,7 +53,8 @@ from . import _validate as check
 from . import _kernels as kernels
 from . import paths
 
-__all__ = ["one_lane_source", "one_lane", "inlined_loop_source", "generic", "load_generated", "SWITCHES", "REGISTERS", "SpecializationRefused"]
+__all__ = ["one_lane_source", "one_lane", "inlined_loop_source", "inlined_closed_loop", "inlined_closed_loop_imports",
+           "generic", "load_generated", "source_files", "SWITCHES", "REGISTERS", "SpecializationRefused"]
 
 
 class SpecializationRefused(ValueError):
@@ -465,7 +468,7 @@ def _phase(name):
     body into the generic loop, and the one-lane loop substitutes the same body here, so both run
     the same operations.
     """
-    f = getattr(kernels, name, None)
+    f = _woven_phases().get(name, (None, getattr(kernels, name, None)))[1]
     if not isinstance(f, numba.core.registry.CPUDispatcher) or f.targetoptions.get("inline") != "always":
         return None
     return f
@@ -473,7 +476,178 @@ def _phase(name):
 
 @functools.lru_cache(maxsize=None)
 def _phase_tree(name):
+    if name in _woven_phases():
+        module, f = _woven_phases()[name]
+        text = kernels.source_of(f) if module is kernels else _observer_source(module, f)
+        return ast.parse(textwrap.dedent(text)).body[0]
     return ast.parse(textwrap.dedent(kernels.source_of(getattr(kernels, name)))).body[0]
+
+
+# --- the added observers, woven into the loop ----------------------------------------------------------
+#: Phases of _kernels.py that every added observer runs with its own rows (its kernels module may
+#: define its own of the same name instead).
+_SHARED_PHASES = ("record_estimates", "track_observer", "share_known_terms")
+#: Phases each added observer's kernels module must define: its steps.
+_OWN_PHASES = ("observe_explicit", "observe_implicit")
+#: Parameters of a woven phase that are the observer's own (bound to ``<kind>_<parameter>``), beside
+#: its fields of LoopConfig: its first rows of xhat, z and F_j, its index o and its records.
+_OWN_PARAMS = ("xrow", "zrow", "frow", "o", "rxa", "rza")
+
+
+@functools.lru_cache(maxsize=1)
+def _observer_modules() -> dict:
+    """The kernels module of each added observer (:data:`stewart._kernels.ADDED_OBSERVERS`), by kind.
+
+    With the sha256 of its file as this process imported it: the generated modules copy its
+    phases' sources and are named by a hash of the file as it is on disk (see :func:`_observer_source`).
+    """
+    out = {}
+    for kind, entry in kernels.ADDED_OBSERVERS.items():
+        module = importlib.import_module(entry.kernels)
+        out[kind] = (module, hashlib.sha256(Path(module.__file__).read_bytes()).hexdigest())
+    return out
+
+
+def _observer_source(module, fn) -> str:
+    """The source of a phase of an added observer's kernels module, as this process compiled it."""
+    sha = next(h for m, h in _observer_modules().values() if m is module)
+    if hashlib.sha256(Path(module.__file__).read_bytes()).hexdigest() != sha:
+        raise RuntimeError(f"{module.__file__} changed since this process imported it: its phases' sources cannot "
+                           "be copied into a generated module; restart the Python process (in Lab: restart the kernel)")
+    return inspect.getsource(fn.py_func)
+
+
+@functools.lru_cache(maxsize=1)
+def _woven_phases() -> dict:
+    """Each added observer's phases under the names the woven loop calls them, ``<kind>_<phase>``: (module, function)."""
+    out = {}
+    for kind, (module, _) in _observer_modules().items():
+        for phase in _OWN_PHASES:
+            if _inline(getattr(module, phase, None)) is None:
+                raise SpecializationRefused("added observer's phases",
+                                            f"{module.__name__} (the kernels of the added observer {kind!r}) defines no "
+                                            f"{phase} phase (an njit(inline='always') function): every added observer "
+                                            f"steps in both schemes, {_OWN_PHASES}")
+        for phase in _OWN_PHASES + _SHARED_PHASES:
+            own = _inline(getattr(module, phase, None))
+            out[f"{kind}_{phase}"] = (module, own) if own is not None else (kernels, getattr(kernels, phase))
+    return out
+
+
+def _inline(f):
+    """``f`` if it is an ``njit(inline="always")`` function, else None."""
+    ok = isinstance(f, numba.core.registry.CPUDispatcher) and f.targetoptions.get("inline") == "always"
+    return f if ok else None
+
+
+def _own_values(kind) -> dict:
+    """What the loop binds before its step loop for an added observer: its switch, fields, records, rows, index."""
+    entry, rows = kernels.ADDED_OBSERVERS[kind], kernels.STATE_ROWS
+    out = {entry.switch: f"cfg.{entry.switch}"}
+    out |= {f"{kind}_{f}": f"cfg.{f}" for f in entry.fields}
+    out |= {f"{kind}_rxa": f"rec.xhat_{kind}", f"{kind}_rza": f"rec.z_{kind}",
+            f"{kind}_xrow": str(rows[f"xhat_{kind}"]), f"{kind}_zrow": str(rows[f"z_{kind}"]),
+            f"{kind}_frow": str(rows[f"F_{kind}"]), f"{kind}_o": str(kernels.OBSERVERS.index(kind))}
+    return out
+
+
+def _weave(fn) -> None:
+    """Replace, in place, each ``added_observers("<phase>")`` of the loop by the added observers' part there.
+
+    For each observer of :data:`stewart._kernels.ADDED_OBSERVERS`, in order: "unpack" binds its own
+    values (:func:`_own_values`) before the step loop; "check_divergence" repeats the statement
+    before it (the pass over the paper's estimates, ``for i in range(ROW_X, ...)``) over its rows
+    xhat; any other phase becomes ``if <switch>: <kind>_<phase>(...)``, the phase's parameters bound
+    by name (its own, :data:`_OWN_PARAMS` and its fields, to ``<kind>_<name>``; the others to the
+    loop's names of the same name). Refused, by name: a marker of another form or phase, a woven name
+    the loop already uses, a parameter the loop has no name for, a divergence pass of another form.
+    """
+    loop_names = {a.arg for a in fn.args.args} | {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
+    kinds = list(kernels.ADDED_OBSERVERS)
+    own = {k: _own_values(k) for k in kinds}
+    woven = set(_woven_phases()) | {n for values in own.values() for n in values}
+    clash = sorted((woven - {kernels.ADDED_OBSERVERS[k].switch for k in kinds}) & loop_names)
+    if clash:
+        raise SpecializationRefused("woven name taken", f"closed_loop already uses {clash}, which the added observers' "
+                                    "woven code binds")
+    phases = {p for p in _OWN_PHASES + _SHARED_PHASES}
+
+    def marker(st):
+        call = st.value if isinstance(st, ast.Expr) and isinstance(st.value, ast.Call) else None
+        if call is None or not isinstance(call.func, ast.Name) or call.func.id != "added_observers":
+            return None
+        if len(call.args) != 1 or call.keywords or not isinstance(call.args[0], ast.Constant) \
+                or call.args[0].value not in phases | {"unpack", "check_divergence"}:
+            raise SpecializationRefused("added_observers marker", f"line {call.lineno}: {ast.unparse(call)}: the marker "
+                                        f"takes one literal among {sorted(phases | {'unpack', 'check_divergence'})}")
+        return call.args[0].value
+
+    def part(phase, before, lineno):
+        if phase == "unpack":
+            return [ast.parse(f"{name} = {value}").body[0] for k in kinds for name, value in own[k].items()]
+        out = []
+        for k in kinds:
+            switch = kernels.ADDED_OBSERVERS[k].switch
+            if phase == "check_divergence":
+                if not (isinstance(before, ast.For) and isinstance(before.iter, ast.Call)
+                        and ast.unparse(before.iter).startswith("range(ROW_X, ")):
+                    raise SpecializationRefused("divergence pass", f"line {lineno}: added_observers('check_divergence') "
+                                                "must follow the pass `for i in range(ROW_X, ...)` it repeats")
+                body = copy.deepcopy(before)
+                body.iter = ast.parse(f"range({k}_xrow, {k}_xrow + NX)").body[0].value
+            else:
+                tree = _phase_tree(f"{k}_{phase}")
+                params = [a.arg for a in tree.args.args]
+                mine = set(_OWN_PARAMS) | set(kernels.ADDED_OBSERVERS[k].fields)
+                unknown = sorted(p for p in params if p not in mine and p not in loop_names)
+                if unknown:
+                    raise SpecializationRefused("woven parameter unknown", f"{k}_{phase} takes {unknown}, which is "
+                                                "neither the observer's own nor a name of closed_loop")
+                args = ", ".join(f"{k}_{p}" if p in mine else p for p in params)
+                body = ast.parse(f"{k}_{phase}({args})").body[0]
+            out.append(ast.If(test=ast.Name(switch, ast.Load()), body=[body], orelse=[]))
+        return out
+
+    def visit_block(stmts):
+        out = []
+        for st in stmts:
+            phase = marker(st)
+            if phase is not None:
+                out.extend(part(phase, out[-1] if out else None, st.lineno))
+                continue
+            for field in ("body", "orelse"):
+                if isinstance(getattr(st, field, None), list) and not isinstance(st, ast.FunctionDef):
+                    setattr(st, field, visit_block(getattr(st, field)))
+            out.append(st)
+        return out
+
+    fn.body = visit_block(fn.body)
+    ast.fix_missing_locations(fn)
+
+
+def _imports(names) -> str:
+    """The import lines of a generated module for ``names``: from _kernels.py, the observers' modules, or an alias."""
+    names = set(names)
+    lines = [f"from stewart._kernels import {', '.join(sorted(n for n in names if hasattr(kernels, n)))}"]
+    rest = {n for n in names if not hasattr(kernels, n)}
+    for module, _ in _observer_modules().values():
+        mine = sorted(n for n in rest if n in getattr(module, "__all__", ()))
+        if mine:
+            lines.append(f"from {module.__name__} import {', '.join(mine)}")
+            rest -= set(mine)
+    for n in sorted(rest & set(_woven_phases())):
+        module, f = _woven_phases()[n]
+        lines.append(f"from {module.__name__} import {f.__name__} as {n}")
+        rest.discard(n)
+    if rest:
+        raise SpecializationRefused("unknown name", f"the loop uses {sorted(rest)}, defined neither in _kernels.py nor "
+                                    "in an added observer's kernels module")
+    return "\n".join(lines)
+
+
+def source_files() -> list:
+    """The files every generated loop compiles code of: _kernels.py and each added observer's kernels module."""
+    return [Path(kernels.__file__)] + [Path(m.__file__) for m, _ in _observer_modules().values()]
 
 
 def _inline_phases(fn, overrides=None, depth: int = 0):
@@ -593,7 +767,7 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     -------
     str
         A module defining ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk,
-        pdata)``, which does what :func:`stewart._kernels.run_linear` does for such a run.
+        pdata)``, which does what the generic loop's ``run_linear`` (:func:`generic`) does for such a run.
 
     Raises
     ------
@@ -638,16 +812,16 @@ def one_lane_source(maps: kernels.LinearMaps, modes_per_axis: int = 1, switches:
     fn.args.args = [ast.arg(a) for a in ARGS]
     fn.decorator_list = [ast.parse('numba.njit(nogil=True, cache=True, error_model="numpy")').body[0].value]
     fn = ast.fix_missing_locations(fn)
-    imports = sorted(_free_names(fn) - set(ARGS))
     text = ast.unparse(fn)
     return (f"# generated by stewart._specialize from stewart._kernels.closed_loop: do not edit\n"
-            f"import math\n\nimport numba\n\nfrom stewart._kernels import {', '.join(imports)}\n\n\n{text}\n")
+            f"import math\n\nimport numba\n\n{_imports(_free_names(fn) - set(ARGS))}\n\n\n{text}\n")
 
 
 def _expanded_loop(loop_source=None, phase_sources=None) -> ast.FunctionDef:
     """closed_loop's tree (or ``loop_source``'s), its layout checked and its phases substituted."""
     fn = copy.deepcopy(_loop_tree() if loop_source is None else ast.parse(textwrap.dedent(loop_source)).body[0])
     _refuse_layout(fn)
+    _weave(fn)
     return _inline_phases(fn, phase_sources)
 
 
@@ -658,8 +832,13 @@ def _free_names(fn) -> set:
     return loaded - stored - set(dir(builtins)) - {"math", "numba"}
 
 
-def _inlined_loop() -> ast.FunctionDef:
-    fn = _expanded_loop()
+def _inlined_loop(substitute: bool = True) -> ast.FunctionDef:
+    if substitute:
+        fn = _expanded_loop()
+    else:
+        fn = copy.deepcopy(_loop_tree())
+        _refuse_layout(fn)
+        _weave(fn)
     fn.decorator_list = [ast.parse('numba.njit(cache=True, error_model="numpy")').body[0].value]
     return ast.fix_missing_locations(fn)
 
@@ -669,51 +848,69 @@ def inlined_closed_loop() -> str:
     return ast.unparse(_inlined_loop())
 
 
-def inlined_loop_source() -> str:
+def inlined_closed_loop_imports() -> str:
+    """The import lines :func:`inlined_closed_loop` needs (besides ``math``, ``numba`` and its ``plant``)."""
+    return _imports(_free_names(_inlined_loop()) - set(ARGS) - {"lanes", "plant"})
+
+
+def inlined_loop_source(substitute: bool = True) -> str:
     """Python source of a module defining ``closed_loop`` with every phase substituted, and its entry points.
 
-    This is what every compiled loop runs. Numba's own inlining of the phases (``inline="always"``)
-    hands each phase's array arguments on through a new variable, which costs two reference-count
-    updates per array per step (the generic loop of one lane 1.6x slower, ``make bench``); the
-    phases substituted in the source cost nothing: the loop is one body again, as if written so.
-    :mod:`stewart.symbolic` compiles the same body (:func:`inlined_closed_loop`) against its
-    ``nonlinear_plant``.
+    This is what every compiled loop runs: ``closed_loop`` with the added observers woven in
+    (:func:`_weave`) and every phase substituted. Numba's own inlining of the phases
+    (``inline="always"``) hands each phase's array arguments on through a new variable, which costs
+    two reference-count updates per array per step (the generic loop of one lane 1.6x slower,
+    ``make bench``); the phases substituted in the source cost nothing: the loop is one body again,
+    as if written so. :mod:`stewart.symbolic` compiles the same body (:func:`inlined_closed_loop`)
+    against its ``nonlinear_plant``.
+
+    Parameters
+    ----------
+    substitute : bool
+        False leaves the phases as calls, for Numba to inline: the same loop inlined independently
+        (tests/test_specialize.py compares the two to the last bit).
 
     Returns
     -------
     str
         A module defining ``closed_loop``, ``run_linear`` (one lane) and ``run_linear_lanes``
-        (:data:`stewart._kernels.LANES` lanes), the same calls as those of :mod:`stewart._kernels`.
+        (:data:`stewart._kernels.LANES` lanes).
     """
-    fn = _inlined_loop()
+    fn = _inlined_loop(substitute)
     entry = ("\n\n@numba.njit(nogil=True, cache=True, error_model=\"numpy\")\n"
              "def {name}(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):\n"
              "    return closed_loop({lanes}, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)\n")
-    imports = sorted((_free_names(fn) - set(ARGS) - {"lanes", "plant"}) | {"linear_plant", "LANES"})
-    return (f"# generated by stewart._specialize from stewart._kernels.closed_loop, its phases substituted: do not edit\n"
-            f"import math\n\nimport numba\n\nfrom stewart._kernels import {', '.join(imports)}\n\n"
+    imports = _imports((_free_names(fn) - set(ARGS) - {"lanes", "plant"}) | {"linear_plant", "LANES"})
+    how = "its phases substituted" if substitute else "its phases left to Numba's inlining"
+    return (f"# generated by stewart._specialize from stewart._kernels.closed_loop, {how}: do not edit\n"
+            f"import math\n\nimport numba\n\n{imports}\n\n"
             f"plant = linear_plant\n\n\n{ast.unparse(fn)}\n" + entry.format(name="run_linear", lanes=1)
             + entry.format(name="run_linear_lanes", lanes="LANES"))
 
 
-@functools.lru_cache(maxsize=1)
-def generic():
+@functools.lru_cache(maxsize=2)
+def generic(substitute: bool = True):
     """The compiled generic loop (:func:`inlined_loop_source`), generated and compiled once.
+
+    Parameters
+    ----------
+    substitute : bool
+        As in :func:`inlined_loop_source` (False: the tests' independent inlining).
 
     Returns
     -------
     module
-        With ``run_linear`` and ``run_linear_lanes``, the calls of :func:`stewart._kernels.run_linear`
-        and :func:`stewart._kernels.run_linear_lanes`, bit for bit (tests/test_specialize.py).
+        With ``run_linear`` (one lane) and ``run_linear_lanes`` (LANES lanes).
     """
     with _IMPORTING:  # ast.parse is not thread-safe in CPython 3.11 (a shared AST recursion counter, gh-106905)
-        text = inlined_loop_source()
+        text = inlined_loop_source(substitute)
         return load_generated(f"generic_{_key(text)}", lambda: text)
 
 
 def _key(text: str) -> str:
-    # _kernels.py too: the helpers the module inlines (cbrt, sign, implicit_step) are compiled into it
-    return hashlib.sha256(text.encode() + Path(kernels.__file__).read_bytes()).hexdigest()[:16]
+    # the files too: the helpers the module calls (cbrt, sign, implicit_step, an observer's equations) are
+    # compiled into it, and Numba's cache would not see them change
+    return hashlib.sha256(text.encode() + b"".join(f.read_bytes() for f in source_files())).hexdigest()[:16]
 
 
 @functools.lru_cache(maxsize=64)
@@ -741,7 +938,7 @@ def one_lane(maps: kernels.LinearMaps, modes_per_axis: int = 1, **switches):
     -------
     callable
         ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)``, the same
-        call as :func:`stewart._kernels.run_linear`, bit for bit, for the runs it was written for.
+        call as the generic loop's ``run_linear`` (:func:`generic`), bit for bit, for the runs it was written for.
 
     Examples
     --------

@@ -14,6 +14,7 @@ would exceed the memory budget is refused before it starts.
 from __future__ import annotations
 
 import functools
+import importlib
 import inspect
 import math
 import os
@@ -28,7 +29,7 @@ from . import _kernels as kernels
 from .control import paper_gains
 from .disturbances import SinusoidalWind, UniformNoise, paper_wind
 from .model import LinearModel, derived_model, to_seconds
-from .observers import ExtendedHighGainObserver, deadbeat_weights, second_order_gains, third_order_gains
+from .observers import deadbeat_weights, second_order_gains, third_order_gains
 from .parameters import PlatformParameters
 from ._specialize import generic, one_lane
 
@@ -42,9 +43,11 @@ X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
 LOOP_SCHEMES = ("euler", "implicit")
 #: The paper's observers, which every run runs; the first feeds the control by default (Section VI).
 FEEDBACK = ("third", "second")
-#: The observers a run may add beside the paper's two (``observers=``), by their kind in the loop
-#: (:data:`stewart._kernels.OBSERVERS`): the one place a new observer registers.
-EXTRA_OBSERVERS = {"ehgo": ExtendedHighGainObserver}
+#: The observers a run may add beside the paper's two (``observers=``), by their kind in the loop: the
+#: classes their entries of :data:`stewart._kernels.ADDED_OBSERVERS` (the one place a new observer
+#: registers) name.
+EXTRA_OBSERVERS = {kind: getattr(importlib.import_module(entry.cls.rpartition(".")[0]), entry.cls.rpartition(".")[2])
+                   for kind, entry in kernels.ADDED_OBSERVERS.items()}
 BLOWUP = kernels.BLOWUP
 #: Steps per call of the compiled loop when a wind or noise is a user's callable or array.
 CHUNK = 1 << 16
@@ -583,8 +586,8 @@ def _one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     Returns
     -------
     callable
-        The generic loop (:func:`stewart._specialize.generic`, which is :func:`stewart._kernels.run_linear`
-        compiled with its phases substituted) or :func:`stewart._specialize.one_lane` of those inputs;
+        The generic loop (:func:`stewart._specialize.generic`: :func:`stewart._kernels.closed_loop` with the
+        added observers woven in and its phases substituted) or :func:`stewart._specialize.one_lane` of those inputs;
         always the former when the environment sets ``STEWART_SPECIALIZE=0``.
     """
     if os.environ.get("STEWART_SPECIALIZE", "1") == "0":  # the generic loop only: the specializer out of the way

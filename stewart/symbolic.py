@@ -46,7 +46,7 @@ from . import _kernels as kernels
 from . import _specialize as specialize
 from . import paths
 from .parameters import PlatformParameters
-from ._specialize import inlined_closed_loop, load_generated
+from ._specialize import inlined_closed_loop, inlined_closed_loop_imports, load_generated
 
 __all__ = [
     "SYMBOLS",
@@ -254,9 +254,10 @@ def _cache_key() -> str:
 
 
 def _module_key() -> str:
-    """Key of the generated nonlinear module: the derivation's key, the kernels it is compiled with and
-    the specializer that substitutes their phases."""
-    src = _cache_key().encode() + Path(kernels.__file__).read_bytes() + Path(specialize.__file__).read_bytes()
+    """Key of the generated nonlinear module: the derivation's key, the kernels it is compiled with (the
+    added observers' too) and the specializer that weaves and substitutes their phases."""
+    src = (_cache_key().encode() + b"".join(f.read_bytes() for f in specialize.source_files())
+           + Path(specialize.__file__).read_bytes())
     return hashlib.sha256(src).hexdigest()[:16]
 
 
@@ -511,7 +512,7 @@ def _nonlinear_source() -> str:
     for fn in (kernels.nonlinear_rhs, kernels.nonlinear_plant):
         src += ["", ""] + kernels.source_of(fn).rstrip().splitlines()
     # the loop with its phases substituted (specialize.inlined_closed_loop): one body, no calls that hand arrays on
-    src += ["", "", "plant = nonlinear_plant", "", ""] + inlined_closed_loop().splitlines()
+    src += ["", "", inlined_closed_loop_imports(), "", "plant = nonlinear_plant", "", ""] + inlined_closed_loop().splitlines()
     src += ["", "", '@numba.njit(cache=True, nogil=True, error_model="numpy")',
             "def run(S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):",
             "    return closed_loop(1, S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)"]

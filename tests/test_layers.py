@@ -10,12 +10,15 @@ from pathlib import Path
 
 import pytest
 
+from stewart._kernels import ADDED_OBSERVERS
+
 PACKAGE = Path(__file__).resolve().parent.parent / "stewart"
 
 #: Bottom to top. A module may import only from layers below its own.
 LAYERS = [
     {"_validate", "paths", "_kernels", "sweep", "records"},
-    {"parameters", "_specialize"},
+    # each added observer's kernels (stewart._kernels.ADDED_OBSERVERS) sit just above _kernels, as _specialize
+    {"parameters", "_specialize", *(e.kernels.rpartition(".")[2] for e in ADDED_OBSERVERS.values())},
     {"symbolic"},
     {"model", "disturbances", "observers"},
     {"control", "metrics"},

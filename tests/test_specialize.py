@@ -1,7 +1,7 @@
 """The one-lane loop written from closed_loop's source does what closed_loop does, to the last bit.
 
 The reference is the generic compiled loop itself (:func:`stewart._specialize.generic`, equal to the bit
-to :func:`stewart._kernels.run_linear`, closed_loop compiled as written: tested here), which the
+to the same woven loop with its phases left to Numba's inlining: tested here), which the
 engine-vs-pure-Python tests of test_simulation.py check independently: whatever the specialized
 loop computes differently, in any branch (scheme, noise, wind, divergence, chunks, records,
 metrics), shows as a differing bit here.
@@ -262,7 +262,8 @@ def test_the_loop_as_written_is_accepted_from_its_own_source():
 
 
 SNAPSHOT = Path(__file__).parent / "snapshots" / "one_lane_eq31.py"
-#: simulate()'s switches for Section VI's run on eq. (31) (Euler, every step recorded, no metrics).
+#: simulate()'s switches for Section VI's run on eq. (31) (Euler, every step recorded, no metrics); the added
+#: observers' switches are left to run time, so that the snapshot shows their woven code too.
 DEFAULT_SWITCHES = dict(implicit=False, recording=True, tracking=False, sampled_wind=False, sampled_noise=False,
                         uniform=False)
 
@@ -304,13 +305,13 @@ def test_a_kernels_file_edited_since_import_is_refused_not_copied(monkeypatch):
 
 @pytest.mark.parametrize("lanes", [1, kernels.LANES])
 def test_the_generic_loop_with_its_phases_substituted_equals_numba_inlining_them(lanes):
-    # what runs (specialize.generic: the phases substituted in the source) against closed_loop compiled as
-    # written (Numba inlines the phases): two independent inlinings, the same numbers to the last bit
+    # what runs (specialize.generic: the phases substituted in the source) against the same woven loop with its
+    # phases left to Numba's inlining: two independent inlinings, the same numbers to the last bit
     x0s = [np.asarray(simulation.X0_PAPER) * (1 + 0.1 * i) for i in range(lanes)]
     spec = simulation.RunSpec.build(PAPER, T=3.0, dt=1e-3, observers={"hg": ExtendedHighGainObserver(eps=0.1)})
     out = []
-    for run in (specialize.generic().run_linear if lanes == 1 else specialize.generic().run_linear_lanes,
-                kernels.run_linear if lanes == 1 else kernels.run_linear_lanes):
+    for module in (specialize.generic(), specialize.generic(substitute=False)):
+        run = module.run_linear if lanes == 1 else module.run_linear_lanes
         V = simulation.initial_state(x0s)
         M = np.zeros(kernels.NMET * lanes)
         met = kernels.Metrics(on=True, tol=1e-2, klo=1000, khi=3000, M=M)

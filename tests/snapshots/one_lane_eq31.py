@@ -3,7 +3,8 @@ import math
 
 import numba
 
-from stewart._kernels import diverged_lanes, euler, float_bits, fma, high_gain_step, injection, lowpass_step, rotate, super_twisting_step, third_order_step
+from stewart._kernels import diverged_lanes, euler, float_bits, fma, injection, lowpass_step, rotate, super_twisting_step, third_order_step
+from stewart._high_gain import high_gain_step
 
 
 @numba.njit(nogil=True, cache=True, error_model='numpy')
@@ -63,14 +64,11 @@ def run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
         raise ValueError('this loop was written for implicit = False')
     ks0, ks1 = (ks[0], ks[1])
     kt0, kt1, kt2 = (kt[0], kt[1], kt[2])
-    high_gain, ke, Me = (cfg.high_gain, cfg.ke, cfg.Me)
-    ke0, ke1, ke2 = (ke[0], ke[1], ke[2])
     gain_f = dt / tau
     dst, src, scl, val, bnd = (maps.dst, maps.src, maps.scale, maps.vals, maps.bounds)
     w_off, w_modes, w_samples, w_k0 = (wind.offset, wind.modes, wind.samples, wind.k0)
     n_eps, n_seed, n_samples, n_k0 = (noise.eps, noise.seed, noise.samples, noise.k0)
     rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt = (rec.x, rec.u, rec.g, rec.w, rec.xs, rec.zs, rec.zeq, rec.xt, rec.zt)
-    rxe, rze = (rec.xe, rec.ze)
     if (rx.shape[0] > 0) != True:
         raise ValueError('this loop was written for recording = True')
     tol, klo, khi, met_M = (met.tol, met.klo, met.khi, met.M)
@@ -86,6 +84,15 @@ def run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
         raise ValueError('this loop was written for uniform = False')
     if wind.modes_per_axis != 1:
         raise ValueError('this loop was written for nm = 1')
+    high_gain = cfg.high_gain
+    ehgo_ke = cfg.ke
+    ehgo_Me = cfg.Me
+    ehgo_rxa = rec.xhat_ehgo
+    ehgo_rza = rec.z_ehgo
+    ehgo_xrow = 18
+    ehgo_zrow = 30
+    ehgo_frow = 69
+    ehgo_o = 2
     alive = 0
     k_bad = -1
     V50 = 1.0
@@ -149,20 +156,21 @@ def run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
             _observe_explicit_y = V39
             V6, V7 = super_twisting_step(_observe_explicit_y, V6, V7, V63, V33, ks0, dt)
             V12, V13, V27 = third_order_step(_observe_explicit_y, V12, V13, V27, V66, kt0, kt1, kt2, dt)
-            if high_gain:
-                V18, V19, V30 = high_gain_step(V39, V18, V19, V30, V69, ke0, ke1, ke2, dt)
             _observe_explicit_pos = 2
             _observe_explicit_y = V40
             V8, V9 = super_twisting_step(_observe_explicit_y, V8, V9, V64, V34, ks0, dt)
             V14, V15, V28 = third_order_step(_observe_explicit_y, V14, V15, V28, V67, kt0, kt1, kt2, dt)
-            if high_gain:
-                V20, V21, V31 = high_gain_step(V40, V20, V21, V31, V70, ke0, ke1, ke2, dt)
             _observe_explicit_pos = 4
             _observe_explicit_y = V41
             V10, V11 = super_twisting_step(_observe_explicit_y, V10, V11, V65, V35, ks0, dt)
             V16, V17, V29 = third_order_step(_observe_explicit_y, V16, V17, V29, V68, kt0, kt1, kt2, dt)
             if high_gain:
-                V22, V23, V32 = high_gain_step(V41, V22, V23, V32, V71, ke0, ke1, ke2, dt)
+                _ehgo_observe_explicit_pos = 0
+                V18, V19, V30 = high_gain_step(V39, V18, V19, V30, V69, ehgo_ke[0], ehgo_ke[1], ehgo_ke[2], dt)
+                _ehgo_observe_explicit_pos = 2
+                V20, V21, V31 = high_gain_step(V40, V20, V21, V31, V70, ehgo_ke[0], ehgo_ke[1], ehgo_ke[2], dt)
+                _ehgo_observe_explicit_pos = 4
+                V22, V23, V32 = high_gain_step(V41, V22, V23, V32, V71, ehgo_ke[0], ehgo_ke[1], ehgo_ke[2], dt)
             worst = numba.uint64(0)
             worst = max(worst, float_bits(V0) & numba.uint64(9223372036854775807))
             worst = max(worst, float_bits(V1) & numba.uint64(9223372036854775807))
@@ -307,15 +315,17 @@ def run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
             rw[_record_r2 + numba.uint64(0)] = V48
             rw[_record_r2 + numba.uint64(1)] = V49
             if high_gain:
-                rxe[_record_r6 + numba.uint64(0)] = V18
-                rxe[_record_r6 + numba.uint64(1)] = V19
-                rxe[_record_r6 + numba.uint64(2)] = V20
-                rxe[_record_r6 + numba.uint64(3)] = V21
-                rxe[_record_r6 + numba.uint64(4)] = V22
-                rxe[_record_r6 + numba.uint64(5)] = V23
-                rze[_record_r3 + numba.uint64(0)] = V30
-                rze[_record_r3 + numba.uint64(1)] = V31
-                rze[_record_r3 + numba.uint64(2)] = V32
+                _ehgo_record_estimates_r = numba.uint64(k) // numba.uint64(every)
+                _ehgo_record_estimates_r6, _ehgo_record_estimates_r3 = (_ehgo_record_estimates_r * numba.uint64(6), _ehgo_record_estimates_r * numba.uint64(3))
+                ehgo_rxa[_ehgo_record_estimates_r6 + numba.uint64(0)] = V18
+                ehgo_rxa[_ehgo_record_estimates_r6 + numba.uint64(1)] = V19
+                ehgo_rxa[_ehgo_record_estimates_r6 + numba.uint64(2)] = V20
+                ehgo_rxa[_ehgo_record_estimates_r6 + numba.uint64(3)] = V21
+                ehgo_rxa[_ehgo_record_estimates_r6 + numba.uint64(4)] = V22
+                ehgo_rxa[_ehgo_record_estimates_r6 + numba.uint64(5)] = V23
+                ehgo_rza[_ehgo_record_estimates_r3 + numba.uint64(0)] = V30
+                ehgo_rza[_ehgo_record_estimates_r3 + numba.uint64(1)] = V31
+                ehgo_rza[_ehgo_record_estimates_r3 + numba.uint64(2)] = V32
         if k == nsteps or alive == 0:
             break
         V0 = euler(V0, V57, dt)
