@@ -1,12 +1,14 @@
-"""Every compiled (Numba) kernel of the package, in one file.
+"""The compiled (Numba) kernels of the package: the paper's equations, the phases and the loop.
 
 Numba's on-disk cache (``cache=True``) checks the content of the file that defines a cached
 function and nothing else: a cached function that calls an njit helper from another file keeps
 serving the old machine code after that helper is edited. So every njit function the package
-runs lives here, and an edit, checkout or revert of this file recompiles all of them in the next
-process. The only compiled code outside this file is the nonlinear plant generated from the
-Lagrangian (:mod:`stewart.symbolic`), written to a file whose name carries a hash of this file,
-of ``symbolic.py`` and of the SymPy version, so its cache is keyed on everything it compiles.
+calls directly lives here, and an edit, checkout or revert of this file recompiles all of them in
+the next process. Compiled code elsewhere runs only inside generated modules whose file names
+carry a hash of every file they compile code of: the loops of :mod:`stewart._specialize` (this
+file and each added observer's kernels module, e.g. :mod:`stewart._high_gain`), and the nonlinear
+plant generated from the Lagrangian (:mod:`stewart.symbolic`; also ``symbolic.py`` and the SymPy
+version).
 
 Contents
 --------

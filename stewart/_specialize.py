@@ -551,7 +551,7 @@ def _own_values(kind) -> dict:
     return out
 
 
-def _weave(fn) -> None:
+def _weave(fn, overrides=None) -> None:
     """Replace, in place, each ``added_observers("<phase>")`` of the loop by the added observers' part there.
 
     For each observer of :data:`stewart._kernels.ADDED_OBSERVERS`, in order: "unpack" binds its own
@@ -561,7 +561,9 @@ def _weave(fn) -> None:
     by name (its own, :data:`_OWN_PARAMS` and its fields, to ``<kind>_<name>``; the others to the
     loop's names of the same name). Refused, by name: a marker of another form or phase, a woven name
     the loop already uses, a parameter the loop has no name for, a divergence pass of another form.
+    ``overrides``: other sources of phases by name, as for :func:`_inline_phases` (the tests').
     """
+    overrides = overrides or {}
     loop_names = {a.arg for a in fn.args.args} | {n.id for n in ast.walk(fn) if isinstance(n, ast.Name)}
     kinds = list(kernels.ADDED_OBSERVERS)
     own = {k: _own_values(k) for k in kinds}
@@ -570,7 +572,7 @@ def _weave(fn) -> None:
     if clash:
         raise SpecializationRefused("woven name taken", f"closed_loop already uses {clash}, which the added observers' "
                                     "woven code binds")
-    phases = {p for p in _OWN_PHASES + _SHARED_PHASES}
+    phases = set(_OWN_PHASES + _SHARED_PHASES)
 
     def marker(st):
         call = st.value if isinstance(st, ast.Expr) and isinstance(st.value, ast.Call) else None
@@ -596,7 +598,8 @@ def _weave(fn) -> None:
                 body = copy.deepcopy(before)
                 body.iter = ast.parse(f"range({k}_xrow, {k}_xrow + NX)").body[0].value
             else:
-                tree = _phase_tree(f"{k}_{phase}")
+                alias = f"{k}_{phase}"
+                tree = ast.parse(textwrap.dedent(overrides[alias])).body[0] if alias in overrides else _phase_tree(alias)
                 params = [a.arg for a in tree.args.args]
                 mine = set(_OWN_PARAMS) | set(kernels.ADDED_OBSERVERS[k].fields)
                 unknown = sorted(p for p in params if p not in mine and p not in loop_names)
@@ -821,7 +824,7 @@ def _expanded_loop(loop_source=None, phase_sources=None) -> ast.FunctionDef:
     """closed_loop's tree (or ``loop_source``'s), its layout checked and its phases substituted."""
     fn = copy.deepcopy(_loop_tree() if loop_source is None else ast.parse(textwrap.dedent(loop_source)).body[0])
     _refuse_layout(fn)
-    _weave(fn)
+    _weave(fn, phase_sources)
     return _inline_phases(fn, phase_sources)
 
 

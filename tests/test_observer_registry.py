@@ -1,12 +1,15 @@
 """Every added observer is registered whole: one entry gives it its rows, records, metrics, status and switch.
 
-A new observer is its class in :mod:`stewart.observers`, its entry in ``_kernels.ADDED_OBSERVERS``
-(with its equations and its calls in the phases) and its registration in
-``simulation.EXTRA_OBSERVERS``. These tests fail, by the observer's kind, when one of those is
-missing or disagrees with another, and check for each one what every observer must satisfy: it
-watches the plant (its estimates reach the state), it changes no number of the paper's two, and
-the one-lane loop and the generic loop give it the same numbers to the last bit.
+A new observer is its class in :mod:`stewart.observers`, its kernels module (its equations and step
+phases, as ``stewart/_high_gain.py`` is the extended high-gain observer's) and its entry in
+``_kernels.ADDED_OBSERVERS``, from which ``simulation.EXTRA_OBSERVERS`` takes its class. These tests
+fail, by the observer's kind, when one of those is missing or disagrees with another, and check for
+each one what every observer must satisfy: it watches the plant (its estimates reach the state), it
+changes no number of the paper's two, and the one-lane loop and the generic loop give it the same
+numbers to the last bit.
 """
+import importlib
+
 import numpy as np
 import pytest
 
@@ -27,6 +30,11 @@ def test_the_registrations_name_the_same_kinds():
     for kind, cls in simulation.EXTRA_OBSERVERS.items():
         assert cls.kind == kind, f"{cls.__name__}.kind is {cls.kind!r}, registered as {kind!r}"
     assert kernels.OBSERVERS[:2] == ("second", "third")
+    for kind, entry in kernels.ADDED_OBSERVERS.items():
+        module = importlib.import_module(entry.kernels)
+        for phase in ("observe_explicit", "observe_implicit"):
+            assert getattr(module, phase).targetoptions.get("inline") == "always", (kind, phase)
+        assert simulation.EXTRA_OBSERVERS[kind].__module__ + "." + simulation.EXTRA_OBSERVERS[kind].__name__ == entry.cls
 
 
 @pytest.mark.parametrize("kind", KINDS)

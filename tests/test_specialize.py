@@ -208,6 +208,15 @@ EDITS = {
     "one step loop over k": _LOOP.replace(_STEP, "    for step in range(k_start, k_stop):\n"),
     # (e) a statement before the docstring: the rewrite drops the first statement
     "docstring first": _edited('    """Steps k_start', '    lanes = lanes\n    """Steps k_start'),
+    # the added observers' place marked in another way, a name the woven code binds taken, the divergence
+    # marker away from the pass it repeats: the woven loop would not be the one the marks describe
+    "added_observers marker": _edited('added_observers("observe_explicit")', 'added_observers("observe_sideways")'),
+    "added_observers marker (not a literal)": _edited('added_observers("observe_explicit")',
+                                                      'added_observers(str("observe_explicit"))'),
+    "woven name taken": _edited(_STEP, "    ehgo_xrow = 0\n" + _STEP),
+    "divergence pass": _edited('            added_observers("check_divergence")\n', "").replace(
+        "            worst = numba.uint64(0)\n",
+        "            worst = numba.uint64(0)\n            added_observers(\"check_divergence\")\n"),
     # apply_maps with its bounds by keyword: read as positional arguments
     "apply_maps called in another form": _edited(
         "apply_maps(V, dst, src, scl, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], False, lanes, T)",
@@ -218,7 +227,7 @@ EDITS = {
 @pytest.mark.parametrize("rule", sorted(EDITS))
 def test_an_edit_it_cannot_prove_is_refused_by_name(rule):
     maps = simulation.linear_maps(PAPER, control.paper_gains())
-    with pytest.raises(specialize.SpecializationRefused, match=rule.split(" (")[0]) as err:
+    with pytest.raises(specialize.SpecializationRefused, match=rule.split(" (")[0].replace("(", r"\(")) as err:
         specialize.one_lane_source(maps, 1, loop_source=EDITS[rule])
     assert rule.split(" (")[0] in err.value.rule
 
@@ -240,6 +249,65 @@ def test_a_phase_it_cannot_substitute_exactly_is_refused_by_name(rule):
     with pytest.raises(specialize.SpecializationRefused, match=rule) as err:
         specialize.one_lane_source(maps, 1, phase_sources={"inject": PHASE_EDITS[rule]})
     assert err.value.rule == rule
+
+
+def test_a_woven_phase_whose_parameter_the_loop_lacks_is_refused_by_name():
+    from stewart import _high_gain
+    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    own = inspect.getsource(_high_gain.observe_explicit.py_func)
+    edited = own.replace("def observe_explicit(V, lanes, dt, ke, xrow, zrow, frow):",
+                         "def observe_explicit(V, lanes, dt, ke, xrow, zrow, frow, bogus):")
+    assert edited != own
+    with pytest.raises(specialize.SpecializationRefused, match=r"ehgo_observe_explicit takes \['bogus'\]") as err:
+        specialize.one_lane_source(maps, 1, phase_sources={"ehgo_observe_explicit": edited})
+    assert err.value.rule == "woven parameter unknown"
+
+
+def test_an_added_observer_without_its_step_phases_is_refused_by_name(monkeypatch):
+    from types import SimpleNamespace
+
+    from stewart import _high_gain
+    half = SimpleNamespace(__name__="stewart._half", __file__=_high_gain.__file__,
+                           observe_explicit=_high_gain.observe_explicit)  # no observe_implicit
+    monkeypatch.setattr(specialize, "_observer_modules", lambda: {"ehgo": (half, "0" * 64)})
+    with pytest.raises(specialize.SpecializationRefused, match="defines no observe_implicit phase") as err:
+        specialize._woven_phases.__wrapped__()
+    assert err.value.rule == "added observer's phases"
+
+
+def test_a_name_from_nowhere_is_refused_not_imported():
+    with pytest.raises(specialize.SpecializationRefused, match=r"\['no_such_kernel'\]") as err:
+        specialize._imports({"fma", "no_such_kernel"})
+    assert err.value.rule == "unknown name"
+
+
+def test_an_observer_kernels_file_edited_since_import_is_refused_not_copied(monkeypatch):
+    from stewart import _high_gain
+    monkeypatch.setattr(specialize, "_observer_modules", lambda: {"ehgo": (_high_gain, "0" * 64)})
+    with pytest.raises(RuntimeError, match="_high_gain.py changed since this process imported it"):
+        specialize._observer_source(_high_gain, _high_gain.observe_explicit)
+
+
+def test_the_generated_modules_are_keyed_on_the_observers_files_too(tmp_path, monkeypatch):
+    from stewart import _high_gain
+    assert specialize.source_files() == [Path(kernels.__file__), Path(_high_gain.__file__)]
+    copy = tmp_path / "_high_gain.py"
+    copy.write_bytes(Path(_high_gain.__file__).read_bytes())
+    monkeypatch.setattr(specialize, "source_files", lambda: [Path(kernels.__file__), copy])
+    before = specialize._key("the same text")
+    copy.write_bytes(copy.read_bytes() + b"# an edit\n")
+    assert specialize._key("the same text") != before
+
+
+def test_the_woven_loop_names_no_added_observer_in_closed_loop_and_runs_each_under_its_switch():
+    assert "high_gain" not in _LOOP and "ehgo" not in _LOOP
+    text = specialize.inlined_loop_source(substitute=False)
+    for kind, entry in kernels.ADDED_OBSERVERS.items():
+        for phase in ("observe_explicit", "observe_implicit", "record_estimates", "track_observer", "share_known_terms"):
+            call = next(line for line in text.splitlines() if f"{kind}_{phase}(" in line and "import" not in line)
+            before = text.splitlines()[text.splitlines().index(call) - 1]
+            assert before.strip() == f"if {entry.switch}:", (phase, before)
+    assert "added_observers(" not in text
 
 
 def test_a_phase_is_substituted_with_its_parameters_renamed_and_its_locals_its_own():
