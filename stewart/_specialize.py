@@ -519,13 +519,13 @@ def _observer_source(module, fn) -> str:
 
 @functools.lru_cache(maxsize=1)
 def _woven_phases() -> dict:
-    """Each added observer's phases under the names the woven loop calls them, ``<kind>_<phase>``: (module, function)."""
+    """Each added observer's phases by the names the woven loop calls them, ``<kind>_<phase>``: (module, function)."""
     out = {}
     for kind, (module, _) in _observer_modules().items():
         for phase in _OWN_PHASES:
             if _inline(getattr(module, phase, None)) is None:
                 raise SpecializationRefused("added observer's phases",
-                                            f"{module.__name__} (the kernels of the added observer {kind!r}) defines no "
+                                            f"{module.__name__} (the kernels of the added observer {kind!r}) has no "
                                             f"{phase} phase (an njit(inline='always') function): every added observer "
                                             f"steps in both schemes, {_OWN_PHASES}")
         for phase in _OWN_PHASES + _SHARED_PHASES:
@@ -580,8 +580,8 @@ def _weave(fn, overrides=None) -> None:
             return None
         if len(call.args) != 1 or call.keywords or not isinstance(call.args[0], ast.Constant) \
                 or call.args[0].value not in phases | {"unpack", "check_divergence"}:
-            raise SpecializationRefused("added_observers marker", f"line {call.lineno}: {ast.unparse(call)}: the marker "
-                                        f"takes one literal among {sorted(phases | {'unpack', 'check_divergence'})}")
+            raise SpecializationRefused("added_observers marker", f"line {call.lineno}: {ast.unparse(call)}: the "
+                                        f"marker takes one literal among {sorted(phases | {'unpack', 'check_divergence'})}")
         return call.args[0].value
 
     def part(phase, before, lineno):
@@ -593,13 +593,14 @@ def _weave(fn, overrides=None) -> None:
             if phase == "check_divergence":
                 if not (isinstance(before, ast.For) and isinstance(before.iter, ast.Call)
                         and ast.unparse(before.iter).startswith("range(ROW_X, ")):
-                    raise SpecializationRefused("divergence pass", f"line {lineno}: added_observers('check_divergence') "
-                                                "must follow the pass `for i in range(ROW_X, ...)` it repeats")
+                    raise SpecializationRefused("divergence pass", f"line {lineno}: the marker 'check_divergence' must "
+                                                "follow the pass `for i in range(ROW_X, ...)` it repeats")
                 body = copy.deepcopy(before)
                 body.iter = ast.parse(f"range({k}_xrow, {k}_xrow + NX)").body[0].value
             else:
                 alias = f"{k}_{phase}"
-                tree = ast.parse(textwrap.dedent(overrides[alias])).body[0] if alias in overrides else _phase_tree(alias)
+                tree = (ast.parse(textwrap.dedent(overrides[alias])).body[0] if alias in overrides
+                        else _phase_tree(alias))
                 params = [a.arg for a in tree.args.args]
                 mine = set(_OWN_PARAMS) | set(kernels.ADDED_OBSERVERS[k].fields)
                 unknown = sorted(p for p in params if p not in mine and p not in loop_names)

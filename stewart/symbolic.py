@@ -512,7 +512,8 @@ def _nonlinear_source() -> str:
     for fn in (kernels.nonlinear_rhs, kernels.nonlinear_plant):
         src += ["", ""] + kernels.source_of(fn).rstrip().splitlines()
     # the loop with its phases substituted (specialize.inlined_closed_loop): one body, no calls that hand arrays on
-    src += ["", "", inlined_closed_loop_imports(), "", "plant = nonlinear_plant", "", ""] + inlined_closed_loop().splitlines()
+    src += ["", "", inlined_closed_loop_imports(), "", "plant = nonlinear_plant", "", ""]
+    src += inlined_closed_loop().splitlines()
     src += ["", "", '@numba.njit(cache=True, nogil=True, error_model="numpy")',
             "def run(S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):",
             "    return closed_loop(1, S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)"]

@@ -34,7 +34,8 @@ def test_the_registrations_name_the_same_kinds():
         module = importlib.import_module(entry.kernels)
         for phase in ("observe_explicit", "observe_implicit"):
             assert getattr(module, phase).targetoptions.get("inline") == "always", (kind, phase)
-        assert simulation.EXTRA_OBSERVERS[kind].__module__ + "." + simulation.EXTRA_OBSERVERS[kind].__name__ == entry.cls
+        cls = simulation.EXTRA_OBSERVERS[kind]
+        assert f"{cls.__module__}.{cls.__name__}" == entry.cls
 
 
 @pytest.mark.parametrize("kind", KINDS)

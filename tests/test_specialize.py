@@ -270,7 +270,7 @@ def test_an_added_observer_without_its_step_phases_is_refused_by_name(monkeypatc
     half = SimpleNamespace(__name__="stewart._half", __file__=_high_gain.__file__,
                            observe_explicit=_high_gain.observe_explicit)  # no observe_implicit
     monkeypatch.setattr(specialize, "_observer_modules", lambda: {"ehgo": (half, "0" * 64)})
-    with pytest.raises(specialize.SpecializationRefused, match="defines no observe_implicit phase") as err:
+    with pytest.raises(specialize.SpecializationRefused, match="has no observe_implicit phase") as err:
         specialize._woven_phases.__wrapped__()
     assert err.value.rule == "added observer's phases"
 
@@ -303,7 +303,7 @@ def test_the_woven_loop_names_no_added_observer_in_closed_loop_and_runs_each_und
     assert "high_gain" not in _LOOP and "ehgo" not in _LOOP
     text = specialize.inlined_loop_source(substitute=False)
     for kind, entry in kernels.ADDED_OBSERVERS.items():
-        for phase in ("observe_explicit", "observe_implicit", "record_estimates", "track_observer", "share_known_terms"):
+        for phase in specialize._OWN_PHASES + specialize._SHARED_PHASES:
             call = next(line for line in text.splitlines() if f"{kind}_{phase}(" in line and "import" not in line)
             before = text.splitlines()[text.splitlines().index(call) - 1]
             assert before.strip() == f"if {entry.switch}:", (phase, before)
