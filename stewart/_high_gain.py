@@ -16,9 +16,12 @@ from __future__ import annotations
 
 import numba
 
-from ._kernels import _JIT, CHANNELS, ROW_Y, ROW_YNEW, fma
+from ._kernels import CHANNELS, ROW_Y, ROW_YNEW, fma
 
 __all__ = ["high_gain_step", "high_gain_implicit_step", "observe_explicit", "observe_implicit"]
+
+#: As every kernel of _kernels.py: IEEE semantics, no Python exception checks in the loops.
+_JIT = dict(cache=True, error_model="numpy")
 
 
 @numba.njit(inline="always", **_JIT)

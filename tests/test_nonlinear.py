@@ -64,14 +64,20 @@ def test_parameters_as_the_first_argument_are_refused_by_name(K):
 
 
 def test_the_nonlinear_module_finds_every_name_its_loop_uses():
-    # the generated module takes the loop's constants and equations by `from stewart._kernels import *`:
-    # a name of closed_loop missing from _kernels.__all__ is a NameError only when Numba compiles it
+    # the generated module takes the loop's constants and equations by `from stewart._kernels import *` and
+    # the added observers' by the lines of specialize.inlined_closed_loop_imports(): a name of the woven loop
+    # found by neither is a NameError only when Numba compiles it
+    import importlib
+
     from stewart import _kernels as kernels
     from stewart import _specialize as specialize
 
     fn = specialize._inlined_loop()
+    observers = {n for e in kernels.ADDED_OBSERVERS.values() for n in importlib.import_module(e.kernels).__all__}
     missing = specialize._free_names(fn) - set(specialize.ARGS) - {"lanes", "plant"} - set(kernels.__all__)
-    assert not missing, f"add to stewart._kernels.__all__: {sorted(missing)}"
+    assert not missing - observers, f"add to stewart._kernels.__all__: {sorted(missing - observers)}"
+    assert "from stewart._high_gain import high_gain_implicit_step, high_gain_step" in \
+        specialize.inlined_closed_loop_imports()
 
 
 def test_the_nonlinear_plant_runs_the_added_observer(K):
