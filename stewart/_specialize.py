@@ -612,21 +612,31 @@ def _weave(fn, overrides=None) -> None:
             out.append(ast.If(test=ast.Name(switch, ast.Load()), body=[body], orelse=[]))
         return out
 
-    def visit_block(stmts):
-        out = []
-        for st in stmts:
-            phase = marker(st)
-            if phase is not None:
-                out.extend(part(phase, out[-1] if out else None, st.lineno))
-                continue
-            for field in ("body", "orelse"):
-                if isinstance(getattr(st, field, None), list) and not isinstance(st, ast.FunctionDef):
-                    setattr(st, field, visit_block(getattr(st, field)))
-            out.append(st)
-        return out
+    def woven(st, done):
+        phase = marker(st)
+        return None if phase is None else part(phase, done[-1] if done else None, st.lineno)
 
-    fn.body = visit_block(fn.body)
+    fn.body = _replace_statements(fn.body, woven)
     ast.fix_missing_locations(fn)
+
+
+def _replace_statements(stmts, replace) -> list:
+    """``stmts`` with each statement for which ``replace(statement, done)`` gives a list replaced by that list.
+
+    Nested blocks (of if, for, while, with) are visited too, function definitions not; ``done`` is
+    what the statement's block holds before it, replacements included.
+    """
+    out = []
+    for st in stmts:
+        new = replace(st, out)
+        if new is not None:
+            out.extend(new)
+            continue
+        for field in ("body", "orelse"):
+            if isinstance(getattr(st, field, None), list) and not isinstance(st, ast.FunctionDef):
+                setattr(st, field, _replace_statements(getattr(st, field), replace))
+        out.append(st)
+    return out
 
 
 def _imports(names) -> str:
@@ -669,21 +679,14 @@ def _inline_phases(fn, overrides=None, depth: int = 0):
     if depth > 8:
         raise SpecializationRefused("phase inlining", "phases nested more than 8 deep (a phase calling itself?)")
 
-    def visit_block(stmts):
-        out = []
-        for st in stmts:
-            call = st.value if isinstance(st, ast.Expr) and isinstance(st.value, ast.Call) else None
-            name = call.func.id if call is not None and isinstance(call.func, ast.Name) else None
-            if name is not None and name not in _OWN_RULES and (name in overrides or _phase(name) is not None):
-                out.extend(_substitute(name, call, overrides, depth))
-                continue
-            for field in ("body", "orelse"):
-                if isinstance(getattr(st, field, None), list) and not isinstance(st, ast.FunctionDef):
-                    setattr(st, field, visit_block(getattr(st, field)))
-            out.append(st)
-        return out
+    def substituted(st, done):
+        call = st.value if isinstance(st, ast.Expr) and isinstance(st.value, ast.Call) else None
+        name = call.func.id if call is not None and isinstance(call.func, ast.Name) else None
+        if name is not None and name not in _OWN_RULES and (name in overrides or _phase(name) is not None):
+            return _substitute(name, call, overrides, depth)
+        return None
 
-    fn.body = visit_block(fn.body)
+    fn.body = _replace_statements(fn.body, substituted)
     return fn
 
 
