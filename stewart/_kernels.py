@@ -57,6 +57,7 @@ __all__ = [
     "SCRATCH_ROWS",
     "STATE_ROWS",
     "RESYNC",
+    "PLANT_FAILED",
     "STATUS",
     "STATUS_OF",
     "LinearMaps",
@@ -190,9 +191,11 @@ SCRATCH_ROWS = tuple(range(STATE_ROWS["y_next"], STATE_ROWS["dx"] + NX))
 #: The wind's sinusoids are advanced by rotation and recomputed exactly every RESYNC steps, so
 #: their rounding drift stays below ~1e-13 at any horizon.
 RESYNC = 4096
+#: The status code of a lane whose plant failed (the nonlinear plant's solve: :func:`nonlinear_rhs`).
+PLANT_FAILED = 4
 #: Status codes of a run: what diverged (the added observers' from 5 on, in their order).
 STATUS = {0: "ok", 1: "plant state x", 2: "second-order observer state xhat_second",
-          3: "third-order observer state xhat_third", 4: "constraint solve of the nonlinear plant",
+          3: "third-order observer state xhat_third", PLANT_FAILED: "solve of the nonlinear plant",
           **{5 + i: f"{a.title} state xhat_{kind}" for i, (kind, a) in enumerate(ADDED_OBSERVERS.items())}}
 #: The status code of each observer's state xhat.
 STATUS_OF = {"second": 2, "third": 3, **{kind: 5 + i for i, kind in enumerate(ADDED_OBSERVERS)}}
@@ -1048,10 +1051,13 @@ def augmented(q, u, df, w, p, M, F):
 
 @numba.njit(**_JIT)
 def nonlinear_rhs(x, u, w, prm, work, dx):
-    """The constrained 6-coordinate plant in normalized units; 1 when the constraint solve fails.
+    """The constrained 6-coordinate plant in normalized units; 1 when its solve fails.
 
     Newton on the three constraints for the dependent coordinates (px, py, psi), warm-started
     from ``work``; their rates from J q' = 0; then the augmented system [M J'; J 0] for q''.
+    Fails (returns 1) when Newton does not converge in 60 iterations or meets a non-finite iterate,
+    or the augmented system is not finite: the loop reports it as :data:`PLANT_FAILED`, where
+    ``np.linalg.solve`` would raise a ``LinAlgError`` from inside the compiled loop.
     ``constraints`` and ``augmented`` are the equations generated from the Lagrangian: this
     function is compiled only in the generated module of :func:`stewart.symbolic.compiled_nonlinear`,
     which defines them.
@@ -1086,6 +1092,8 @@ def nonlinear_rhs(x, u, w, prm, work, dx):
     for _ in range(60):
         q[0], q[1], q[3] = work[0], work[1], work[2]
         constraints(q, prm, phi, J)
+        if not (np.isfinite(phi).all() and np.isfinite(J).all()):
+            break  # a non-finite iterate has failed; np.linalg.solve would raise on it, out of the loop
         if max(abs(phi[0]), abs(phi[1]), abs(phi[2])) < 1e-14:
             converged = True
             break
@@ -1112,6 +1120,8 @@ def nonlinear_rhs(x, u, w, prm, work, dx):
     for i in range(3):
         df[i] = f0 * u[i]
     augmented(q, qd, df, w, prm, M, F)
+    if not (np.isfinite(M).all() and np.isfinite(F).all()):
+        return 1
     sol = np.linalg.solve(M, F)
     dx[0] = x[1]
     dx[1] = sol[4] / (s * s)
@@ -1138,12 +1148,12 @@ def nonlinear_plant(pdata, V, lanes, fail):
         The loop's array.
     lanes : int
     fail : ndarray (lanes,)
-        Output: 1 where the constraint solve failed.
+        Output: 1 where its solve failed (:func:`nonlinear_rhs`).
 
     Returns
     -------
     int
-        The number of lanes whose constraint solve failed this step.
+        The number of lanes whose solve failed this step.
     """
     failed = 0
     xl = np.empty(6)
@@ -1677,7 +1687,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             inject(V, lanes, ks1)
         for l in range(lanes if failed > 0 else 0):  # the linear plant never fails: no test per step
             if fail[l] and status[0, l] == 0:
-                status[0, l], status[1, l], status[2, l] = 4, k, -1
+                status[0, l], status[1, l], status[2, l] = PLANT_FAILED, k, -1
                 alive -= 1
                 for i in range(NSTATE):
                     V[i * lanes + l] = 0.0

@@ -530,7 +530,8 @@ class CompiledPlant(NamedTuple):
     """The nonlinear plant of Section II-A, compiled (see :func:`compiled_nonlinear`)."""
 
     #: ``rhs(x, u, w, p, work, dx)``: d x / d tau of the normalized state into ``dx``; 0, or 1 when
-    #: the constraint solve fails; ``work`` (3,) is the warm start of (px, py, psi), updated in place.
+    #: its solve fails (:func:`stewart._kernels.nonlinear_rhs`); ``work`` (3,) is the warm start of
+    #: (px, py, psi), updated in place.
     rhs: object
     #: ``run(...)``: :func:`stewart._kernels.closed_loop` with this plant (what
     #: :func:`stewart.simulation.simulate_nonlinear` calls).

@@ -58,6 +58,23 @@ def test_nonlinear_needs_gains_and_reports_divergence(K):
         sim.simulate_nonlinear(params=P, T=20.0, dt=1e-4, K=K, x0=2.0 * np.asarray(sim.X0_PAPER))
 
 
+
+def test_a_failed_plant_solve_is_reported_by_name(K):
+    # Newton on the constraints converged from every finite pose tried (|alpha| up to 1e5 rad, h from 0 to 1e5 h0);
+    # a non-finite iterate is how it fails, and that raised numpy's LinAlgError out of the compiled loop before
+    # nonlinear_rhs checked for it. Provoked here by a warm start that is not finite.
+    from stewart import _kernels as kernels
+
+    spec = sim.RunSpec.build(model.derived_model(P), require_K=True, T=1.0, dt=1e-3, K=K)
+    plant = symbolic.compiled_nonlinear(P)
+    inp = spec.kernel_inputs(plant="nonlinear")
+    inp.V[kernels.ROW_DEP:kernels.ROW_DEP + 3] = np.nan
+    inp.run(plant.run, spec, plant.p)
+    assert tuple(inp.status[:, 0]) == (kernels.PLANT_FAILED, 0, -1)
+    assert not inp.V[:kernels.NSTATE].any()  # the failed lane is zeroed, not left half-stepped
+    with pytest.raises(sim.SimulationDiverged, match="at t = 0 .*solve of the nonlinear plant is"):
+        sim._trajectory(spec, inp, "nonlinear", P)
+
 def test_parameters_as_the_first_argument_are_refused_by_name(K):
     with pytest.raises(TypeError, match=r"model must be a LinearModel \(the plant's parameters go in params=\)"):
         sim.simulate_nonlinear(P, T=0.5, dt=1e-3, K=K)
