@@ -71,7 +71,8 @@ __all__ = [
     "Records",
     "Metrics",
     "MET_LAST_BAD", "MET_VEL", "MET_POS", "MET_ID", "MET_ID_SQ", "NMET",
-    "AddedObserver", "ADDED_OBSERVERS", "OBSERVERS", "NOBS", "CHANNELS", "NX", "MET_FIELDS", "NQ",
+    "AddedObserver", "ADDED_OBSERVERS", "PAPER_OBSERVERS", "OBSERVERS", "NOBS", "NPAPER",
+    "CHANNELS", "NX", "MET_FIELDS", "NQ",
     "RECORD_FIELDS",
     "constant",
     "source_of",
@@ -148,8 +149,11 @@ ADDED_OBSERVERS = {
 #: The loop's observers, in the order of their rows xhat, z and F, their metric rows (o = 0, 1, ...)
 #: and their status codes: the paper's (7) and (14), which always run, then the added ones, each when
 #: a run asks for it (its switch in :class:`LoopConfig`).
-OBSERVERS = ("second", "third") + tuple(ADDED_OBSERVERS)
+PAPER_OBSERVERS = ("second", "third")
+OBSERVERS = PAPER_OBSERVERS + tuple(ADDED_OBSERVERS)
 NOBS = len(OBSERVERS)
+#: How many of OBSERVERS are the paper's, run by every loop (o = 0 .. NPAPER - 1).
+NPAPER = len(PAPER_OBSERVERS)
 #: Channels: the legs, one measured position y_j = x_(2j) each.
 CHANNELS = 3
 #: Coordinates of the plant's state (position and velocity of each channel).
@@ -1450,7 +1454,7 @@ def track(V, k, lanes, tol, klo, khi, met_M):
     met_M : ndarray
         :attr:`Metrics.M`, flat.
     """
-    for o in range(2):
+    for o in range(NPAPER):
         track_observer(V, k, lanes, tol, klo, khi, met_M, o)
 
 

@@ -196,7 +196,7 @@ def _interleave(triplets):
 
 
 def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: bool = True,
-                plant: str = "linear", lanes: int = 1, kinds=("second", "third")) -> kernels.LinearMaps:
+                plant: str = "linear", lanes: int = 1, kinds=kernels.PAPER_OBSERVERS) -> kernels.LinearMaps:
     """One step's linear algebra as triplets of the loop's array V (:class:`stewart._kernels.LinearMaps`).
 
     * control: u = K xhat - B^+ zhat (eqs. (6), (30)), the estimates of the ``feedback`` observer,
@@ -491,7 +491,7 @@ class RunSpec:
     @property
     def kinds(self) -> tuple:
         """The loop's names (:data:`stewart._kernels.OBSERVERS`) of the run's observers, the paper's first."""
-        return ("second", "third") + tuple(obs.kind for _, obs in self.observers)
+        return kernels.PAPER_OBSERVERS + tuple(obs.kind for _, obs in self.observers)
 
     @property
     def feedback_kind(self) -> str:
@@ -504,7 +504,7 @@ class RunSpec:
 
     def estimate_names(self) -> dict:
         """Each observer's name in :attr:`Trajectory.estimates` and its loop kind."""
-        return {"second": "second", "third": "third", **{name: obs.kind for name, obs in self.observers}}
+        return {**{kind: kind for kind in kernels.PAPER_OBSERVERS}, **{name: obs.kind for name, obs in self.observers}}
 
     def t_record(self) -> np.ndarray:
         """Normalized times of the records (k dt for the recorded steps k)."""
