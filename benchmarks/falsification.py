@@ -5,7 +5,10 @@ question a falsification tool asks: is there an x0 in the ball |x0| <= mu whose 
 each mu and seed, each method spends at most ``BUDGET`` runs and stops at its first counterexample:
 
 * ours: :func:`stewart.falsify.worst_initial_condition` with ``stop_at_counterexample=True`` (CMA-ES on
-  the peak margin from a seeded first population; every population is one batched ensemble);
+  the peak margin from a first population that follows the plant's channels,
+  :func:`stewart.falsify.structure_directions`; every population is one batched ensemble);
+* ours without that structure (``seeds`` empty: the first population is uniform draws only), so
+  the table shows what the search itself does and what the model's structure adds;
 * uniform random sampling of the ball, in batches of the same ensemble engine;
 * PSY-TaLiRo (``psy-taliro``) with its optimizers, one simulation per sample, as it asks for them: the
   same margin (:func:`stewart.falsify.margins`) of the same run (an ensemble of one run, which takes the
@@ -33,14 +36,14 @@ T, DT = 35.0, 1e-4
 BATCH = 128
 
 
-def ours(mu: float, seed: int) -> tuple[int | None, float]:
+def ours(mu: float, seed: int, structure: bool = True) -> tuple[int | None, float]:
     """Runs to the first counterexample (None: none within the budget) and the wall time."""
     from stewart import falsify
     from stewart.model import paper_model
 
     t0 = time.perf_counter()
     s = falsify.worst_initial_condition(paper_model(), mu, T=T, dt=DT, budget=BUDGET, seed=seed,
-                                        stop_at_counterexample=True)
+                                        stop_at_counterexample=True, seeds=None if structure else np.empty((0, 6)))
     return s.runs_to_counterexample, time.perf_counter() - t0
 
 
@@ -106,9 +109,10 @@ def table() -> tuple[list[str], dict]:
     from stewart.model import paper_model
 
     ensemble.simulate_ensemble(paper_model(), np.zeros((1, 6)), T=10 * DT, dt=DT)  # compiled before any clock
-    out: dict = {"ours (CMA-ES, batched)": {}, "uniform random sampling": {}}
+    out: dict = {"ours (CMA-ES, batched)": {}, "ours, no structure seeds": {}, "uniform random sampling": {}}
     for mu in MUS:
         out["ours (CMA-ES, batched)"][mu] = list(zip(*(ours(mu, s) for s in SEEDS)))
+        out["ours, no structure seeds"][mu] = list(zip(*(ours(mu, s, structure=False) for s in SEEDS)))
         out["uniform random sampling"][mu] = list(zip(*(random_sampling(mu, s) for s in SEEDS)))
     version = importlib.metadata.version("psy-taliro")
     with cf.ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:

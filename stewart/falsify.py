@@ -16,8 +16,8 @@ not mistaken for a failure):
   over the steady window (T/2, T) of eq. (17); a run that diverges gets ``DIVERGED_ID`` plus its
   stabilization margin, below any run that does not.
 
-Searches: :func:`worst_initial_condition` (x0 in the ball, SciPy's ``differential_evolution`` with
-``vectorized=True``), :func:`worst_wind` (x0 and a wind that lies in V by construction, jointly),
+Searches: :func:`worst_initial_condition` (x0 in the ball, CMA-ES from a first population that follows
+the plant's structure, :func:`structure_directions`), :func:`worst_wind` (x0 and a wind that lies in V by construction, jointly),
 :func:`failure_radius` (the smallest diverging radius along given directions, batched bisection),
 :func:`basin` (failing fraction of uniform samples with a Clopper-Pearson interval) and
 :func:`recheck` (a counterexample rerun at dt/2, with the implicit scheme, on the nonlinear plant).
@@ -44,7 +44,7 @@ from .records import Record
 from .simulation import SimulationDiverged, simulate, simulate_nonlinear, whole_steps
 
 __all__ = ["CLAIMS", "MARGIN_KINDS", "DIVERGED_ID", "ID_TOL", "Search", "Basin", "SafeRadius", "Slice", "margins", "ball_point",
-           "wind_in_V", "worst_initial_condition", "worst_wind", "failure_radius", "smallest_failure_radius",
+           "wind_in_V", "structure_directions", "worst_initial_condition", "worst_wind", "failure_radius", "smallest_failure_radius",
            "FailureRadius", "CHECK_RTOL", "Profile", "margin_profile", "basin", "longer_horizon",
            "largest_safe_radius", "margin_slice", "perturbation_rate", "recheck"]
 
@@ -340,19 +340,20 @@ def _cma(objective, starts, sigma0: float, counter: _Budget, rng, popsize: int, 
     return best_z, best_f
 
 
-def _population(budget: int, dim: int, popsize: int) -> tuple[int, int]:
+def _population(budget: int, dim: int, popsize: int, n_known: int = 12) -> tuple[int, int]:
     """The first population's size and how many CMA-ES generations of ``popsize`` the rest of the budget allows."""
-    first = _first_population(dim, popsize)
+    first = _first_population(dim, popsize, n_known)
     if budget < first + popsize:
         raise ValueError(f"budget must allow the first population and one generation, at least {first + popsize} "
                          f"runs ({first} in the first population, {popsize} a generation), got {budget}")
     return first, (budget - first) // popsize
 
 
-def _first_population(dim: int, popsize: int) -> int:
-    """Seeds and uniform draws evaluated before CMA-ES starts: the axis points and as many again at random;
-    with a wind searched (dim > 6), room for single sines at 16 frequencies and three phases each."""
-    return max(2 * popsize, 24) if dim <= 6 else max(4 * popsize, 64)
+def _first_population(dim: int, popsize: int, n_known: int = 12) -> int:
+    """Seeds and uniform draws evaluated before CMA-ES starts: the ``n_known`` seeds (the twelve axis points
+    by default) and at least twelve uniform draws; with a wind searched (dim > 6), room for single sines
+    at 16 frequencies and three phases each."""
+    return max(2 * popsize, 24, n_known + 12) if dim <= 6 else max(4 * popsize, 64, n_known + 12)
 
 
 def _axis_points() -> np.ndarray:
@@ -361,18 +362,64 @@ def _axis_points() -> np.ndarray:
     return np.vstack([eye, -eye])
 
 
+def structure_directions(model: LinearModel, n_angles: int = 12) -> np.ndarray:
+    """Unit directions that follow the plant's own structure: each decoupled channel's plane, all round.
+
+    The channels are the blocks of A's coupling graph (states i and j in one block when A_ij or
+    A_ji is nonzero; SciPy's ``connected_components``). In the paper's model (eq. (31)) they are
+    the three (position, rate) pairs (x1, x2), (x3, x4), (x5, x6). A growing instability starts
+    in one channel before the wind's bilinear terms (``Gwx``) carry it to the others, so its worst
+    initial conditions lie near one channel's plane. Each two-state channel gets ``n_angles``
+    directions evenly round its circle (the axes among them). Any other block gets its axes with
+    both signs.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The plant.
+    n_angles : int
+        Directions round each two-state channel's circle, a multiple of 4 (so the axes are
+        among them), at least 4.
+
+    Returns
+    -------
+    ndarray (k, 6)
+        Unit vectors, channel by channel, angle 2 pi j / n_angles from the channel's first state
+        toward its second.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    model = _check_model(model)
+    n_angles = check.integer("n_angles", n_angles, minimum=4)
+    if n_angles % 4:
+        raise ValueError(f"n_angles must be a multiple of 4 (the axes among the directions), got {n_angles}")
+    A = np.asarray(model.A)
+    _, label = connected_components((A != 0) | (A.T != 0), directed=False)
+    rows = []
+    for block in (np.flatnonzero(label == b) for b in np.unique(label)):
+        if len(block) == 2:
+            angle = 2.0 * np.pi * np.arange(n_angles) / n_angles
+            d = np.zeros((n_angles, len(A)))
+            d[:, block[0]], d[:, block[1]] = np.cos(angle), np.sin(angle)
+        else:
+            d = np.vstack([np.eye(len(A))[block], -np.eye(len(A))[block]])
+        rows.append(d)
+    return np.vstack(rows)
+
+
 def _starts(Z, f, n: int = 8) -> list:
     """The ``n`` points of a population with the smallest values, best first: CMA-ES's starts."""
     return [Z[i] for i in np.argsort(f, kind="stable")[:n]]
 
 
 def _minimize(objective, known, bounds, budget, seed, popsize, counter, claim, settings, *, sigma0=0.25,
-              stop_below=None):
-    """The first population (the ``known`` points, then uniform draws in ``bounds``), then CMA-ES from its
-    best points in turn (:func:`_cma`). Ctrl-C ends it with the best run so far."""
+              stop_below=None, n_known: int = 12):
+    """The first population (the ``known`` points, then uniform draws in ``bounds``; its size
+    :func:`_first_population` with ``n_known``), then CMA-ES from its best points in turn (:func:`_cma`).
+    Ctrl-C ends it with the best run so far."""
     lo, hi = np.array(bounds, dtype=float).T
     rng = np.random.default_rng(seed)
-    first, _ = _population(budget, len(bounds), popsize)
+    first, _ = _population(budget, len(bounds), popsize, n_known)
     Z = rng.uniform(lo, hi, size=(first, len(bounds)))
     if known is not None:
         Z[:min(len(known), first)] = known[:first]
@@ -397,12 +444,14 @@ def _minimize(objective, known, bounds, budget, seed, popsize, counter, claim, s
 def worst_initial_condition(model: LinearModel, mu: float, *, wind=None, T: float = 35.0, dt: float = 1e-4,
                             compensate: bool = True, budget: int = 4000, seed: int = 0,
                             claim: str = "stabilization", popsize: int = 16, progress: bool = False,
-                            executor=None, stop_at_counterexample: bool = False) -> Search:
+                            executor=None, stop_at_counterexample: bool = False, seeds=None) -> Search:
     """The x0 in |x0| <= mu with the smallest margin of ``claim`` (a counterexample when negative).
 
     The search runs over u in [-1.5, 1.5]^6, x0 = :func:`ball_point` (u, mu) (inside the unit ball as
     it is, outside projected onto the sphere, where a growing instability's worst cases lie). Its
-    first population holds the twelve axis points of the sphere, then uniform draws; CMA-ES
+    first population holds the ``seeds`` on the sphere (by default the plant's own structure,
+    :func:`structure_directions`: each channel's plane all round), then at least twelve uniform
+    draws; CMA-ES
     (``cma``: covariance-matrix adaptation, a population per generation, so one
     :func:`~stewart.ensemble.simulate_ensemble` each) then starts from its best points in turn. The
     margin (:func:`margins`, ``kind="peak"``) orders the surviving runs by how near they came to
@@ -438,20 +487,33 @@ def worst_initial_condition(model: LinearModel, mu: float, *, wind=None, T: floa
         Runs each population's ensemble there (:func:`~stewart.ensemble.simulate_ensemble`).
     stop_at_counterexample : bool
         End at the first negative margin (a falsification's question) instead of minimizing on.
+    seeds : array_like (k, 6), optional
+        Directions of the first population, put on the sphere |x0| = mu. None: the 36 of
+        :func:`structure_directions` (model). Any other (k, 6) array is used as given, for example a
+        basin's failing samples. An empty (0, 6) array means uniform draws only. ``make bench`` runs
+        that case as the race's ablation.
 
     Returns
     -------
     Search
         The worst run found.
+
+    Notes
+    -----
+    The structure pays: in the paper's model the channel plane (x1, x2) at 150 degrees (and 330)
+    fails from r = 0.609. In the race of ``make bench`` the first population therefore holds a
+    counterexample at every mu >= 0.61. Below r(150 degrees), CMA-ES descends from that point to the
+    thinner cone around the smallest failure radius.
     """
     model, T, dt, compensate = _check_run(model, T, dt, compensate, wind)
     mu = check.positive("mu", mu)
+    known = structure_directions(model) if seeds is None else _check_seeds(seeds)
     budget, seed = check.integer("budget", budget, minimum=1), check.integer("seed", seed, minimum=0)
     claim, popsize = check.choice("claim", claim, CLAIMS), check.integer("popsize", popsize, minimum=2)
     progress = check.boolean("progress", progress)
     stop = check.boolean("stop_at_counterexample", stop_at_counterexample)
     executor = check.executor("executor", executor)
-    _population(budget, 6, popsize)
+    _population(budget, 6, popsize, len(known))
     counter = _Budget(budget, progress, f"worst x0 ({claim})")
 
     def objective(U):
@@ -462,9 +524,10 @@ def worst_initial_condition(model: LinearModel, mu: float, *, wind=None, T: floa
         return m
 
     settings = dict(mu=mu, T=T, dt=dt, compensate=compensate, budget=budget, seed=seed, popsize=popsize,
-                    wind="Section VI" if wind is None else "given")
-    found = _minimize(objective, _axis_points(), [(-1.5, 1.5)] * 6, budget, seed, popsize, counter, claim, settings,
-                      stop_below=0.0 if stop else None)
+                    wind="Section VI" if wind is None else "given",
+                    seeds="structure" if seeds is None else f"{len(known)} given")
+    found = _minimize(objective, known, [(-1.5, 1.5)] * 6, budget, seed, popsize, counter, claim, settings,
+                      stop_below=0.0 if stop else None, n_known=len(known))
     return dataclasses.replace(found, wind=wind)  # a rerun needs the wind it failed under
 
 

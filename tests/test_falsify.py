@@ -5,6 +5,7 @@ into V against the bounds they promise (evaluated on a dense grid, v in closed f
 against single ``simulate()`` runs of what they report. The runs are short (T = 5, so 2T = 10) and
 coarse (dt = 1e-3): what is tested is the machinery, not the paper's horizon (notebook 09).
 """
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -106,8 +107,44 @@ def test_failure_radius_agrees_with_a_bisection_by_single_simulate_runs():
         assert not _diverges_single(1.5, dirs[1])
 
 
+def test_structure_directions_go_round_each_channel_plane_of_A():
+    d = falsify.structure_directions(paper_model())
+    assert d.shape == (36, 6) and np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    support = [frozenset(np.flatnonzero(np.abs(row) > 1e-12) // 2) for row in d]
+    assert all(len(s) == 1 for s in support)  # each in one (position, rate) plane: (x1, x2), (x3, x4), (x5, x6)
+    for c in range(3):
+        plane = d[12 * c:12 * (c + 1), 2 * c:2 * c + 2]
+        angles = np.sort(np.mod(np.arctan2(plane[:, 1], plane[:, 0]), 2 * np.pi))
+        assert np.allclose(np.diff(angles), np.pi / 6)  # evenly round the circle
+    axes = np.vstack([np.eye(6), -np.eye(6)])
+    assert all(np.min(np.linalg.norm(d - a, axis=1)) < 1e-12 for a in axes)
+    # a block of one state or of three gets its axes, both signs
+    A = np.zeros((6, 6))
+    A[0, 1] = A[1, 2] = 1.0
+    A[4, 5] = 2.0
+    m = dataclasses.replace(paper_model(), A=A)
+    d = falsify.structure_directions(m, n_angles=4)
+    assert d.shape == (6 + 2 + 4, 6)
+    assert np.array_equal(d[:6], np.vstack([np.eye(6)[:3], -np.eye(6)[:3]]))
+    with pytest.raises(ValueError, match="n_angles must be a multiple of 4"):
+        falsify.structure_directions(paper_model(), n_angles=6)
+
+
+def test_the_first_population_holds_the_structure_and_fails_where_a_bisection_says_it_does():
+    """r(d) along the structure's directions, by bisection, against the search's first population."""
+    m, mu = paper_model(), 0.95
+    r = falsify.failure_radius(m, falsify.structure_directions(m), wind=MILD, T=T, dt=DT, r_max=1.5, rtol=1e-3)
+    assert np.isfinite(r).any() and np.nanmin(r) < mu * (1 - 1e-3)
+    s = falsify.worst_initial_condition(m, mu, wind=MILD, T=T, dt=DT, budget=64, popsize=16, seed=0,
+                                        stop_at_counterexample=True)
+    assert s.runs_to_counterexample == 48  # 36 directions and 12 uniform draws: the first population
+    assert s.counterexample and np.linalg.norm(s.x0) == pytest.approx(mu)
+    assert falsify.failure_radius(m, s.x0[None] / mu, wind=MILD, T=T, dt=DT, r_max=1.5, rtol=1e-3)[0] <= mu * 1.001
+
+
 def test_worst_initial_condition_returns_a_counterexample_that_diverges_on_its_own_and_at_half_dt():
-    s = falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=48, popsize=4, seed=3)
+    s = falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=48, popsize=4, seed=3,
+                                        seeds=np.empty((0, 6)))
     assert 24 + 4 <= s.runs <= 48 and len(s.history) == 1 + (s.runs - 24) // 4 and np.all(np.diff(s.history) <= 0)
     assert np.linalg.norm(s.x0) <= 1.2 + 1e-12
     assert s.counterexample and s.diverged and 0 < s.runs_to_counterexample <= 48
@@ -131,8 +168,11 @@ def test_worst_wind_finds_its_wind_in_V_and_the_margin_is_that_of_a_rerun():
 
 def test_bad_arguments_are_refused_by_name_before_any_work():
     m = paper_model()
-    with pytest.raises(ValueError, match=r"budget must allow the first population and one generation, at least 48"):
-        falsify.worst_initial_condition(m, 0.5, budget=40)
+    with pytest.raises(ValueError, match=r"budget must allow the first population and one generation, at least 64 "
+                                         r"runs \(48 in the first population"):
+        falsify.worst_initial_condition(m, 0.5, budget=60)
+    with pytest.raises(ValueError, match="seeds must have shape"):
+        falsify.worst_initial_condition(m, 0.5, seeds=np.ones((3, 5)))
     with pytest.raises(ValueError, match="mu must be a finite number > 0"):
         falsify.worst_initial_condition(m, -1.0)
     with pytest.raises(ValueError, match="claim must be one of"):
@@ -173,11 +213,15 @@ def test_largest_safe_radius_stays_below_a_known_failure_radius():
     r1 = falsify.failure_radius(paper_model(), e1[None], wind=STRONG, T=T, dt=DT, rtol=1e-3)[0]
     assert np.isfinite(r1)
     safe = falsify.largest_safe_radius(paper_model(), 1.05 * r1, wind=STRONG, T=T, dt=DT, budget=120,
-                                       n_samples=20, seed=0)
-    # the search is seeded with the axis points: at 0.99 * 1.05 r1 > r1, the +x1 point fails in round one
+                                       n_samples=20, seed=0, shrink=0.9, max_rounds=12)
+    # the search is seeded with the channels' planes, +x1 among them: at 0.9 * 1.05 r1 < r1 it still finds
+    # directions that fail (channel 1's plane at 150 degrees fails nearer the origin than +x1 does)
     assert safe.rounds[0]["found"] is not None and len(safe.rounds) >= 2
     assert safe.mu <= r1 and safe.margin >= 0 and safe.rounds[-1]["found"] is None
     assert not _diverges_single(safe.mu, e1)
+    structure = falsify.structure_directions(paper_model())
+    r = falsify.failure_radius(paper_model(), structure, wind=STRONG, T=T, dt=DT, rtol=1e-3)
+    assert np.nanmin(r) < r1 and safe.mu < np.nanmin(r)  # below the bisected radius of every direction it was seeded with
 
 
 def test_a_margin_slice_holds_its_point_and_its_sign_change_brackets_the_failure_radius():
@@ -214,7 +258,7 @@ def test_a_search_cut_short_keeps_its_best_so_far(monkeypatch):
         return real(*args, **kwargs)
     monkeypatch.setattr(falsify, "simulate_ensemble", ctrl_c_on_the_third_population)
     s = falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=96, popsize=2, seed=3)
-    assert s.interrupted and s.runs == 24 + 2 and len(s.history) == 2  # the first population, one generation
+    assert s.interrupted and s.runs == 48 + 2 and len(s.history) == 2  # the first population (36 + 12), one generation
     assert s.margin == min(s.history) and np.linalg.norm(s.x0) <= 1.2 + 1e-12
     monkeypatch.setattr(falsify, "simulate_ensemble", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
     with pytest.raises(KeyboardInterrupt, match="before its first population"):
