@@ -101,6 +101,17 @@ def test_every_committed_notebook_is_a_fixed_point_of_the_filter():
         assert out == f.read_text(), f.name
 
 
+def test_every_checked_cell_of_a_committed_notebook_records_what_it_printed():
+    """A checked cell with no recorded output checks nothing under nbval (04's and 07's did, until make
+    reproduce compared them with the paper-scale run): each must hold the output make record took."""
+    empty = []
+    for f in sorted(paths.NOTEBOOKS.glob("*.ipynb")):
+        for k, cell in enumerate(c for c in nbformat.read(f, as_version=4).cells if c.cell_type == "code"):
+            if pipeline.CHECK in cell.source and not any(o.get("text") or o.get("data") for o in cell.outputs):
+                empty.append(f"{f.name} code cell {k}")
+    assert not empty, f"checked cells without a recorded output (make record NOTEBOOKS=...): {empty}"
+
+
 def test_the_set_up_installs_the_filter_in_a_fresh_clone_with_its_venv_as_made(tmp_path):
     # a fresh clone, its .venv made the way tools/setup_venv.py makes it (uv venv, or venv where uv cannot
     # run): bin/python is a symlink to the base interpreter, outside the clone (was: resolved, then skipped)
