@@ -303,7 +303,10 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     Every notebook's checked cells (``NBVAL_CHECK_OUTPUT``), run or reused, must print what the
     committed notebook records: one that does not fails the reproduction, naming the notebook and
     the cell (its executed copy is kept as ``<name>.changed.ipynb``, which ``make record`` takes).
-    While notebooks run, a status line shows each one's cell and elapsed time, and the progress
+    That batch is held back whole under the staging directory (``pending``, never in figures/ or
+    results/). Once ``make record`` has taken its findings, the next reproduction adopts each of
+    its notebooks whose key is still current and whose checked cells agree with the committed
+    notebook, instead of running it again. While notebooks run, a status line shows each one's cell and elapsed time, and the progress
     its long computations report (:mod:`stewart.progress`).
 
     With ``STEWART_OUTPUT_DIR`` set, the whole reproduction (figures, results, summary, executed
@@ -319,18 +322,15 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     srcs = [Path(nb).resolve() for nb in notebooks]  # here, not in the threads: papermill changes directory
     names = [src.stem for src in srcs]
     keys = {src.stem: executions.execution_key(src) for src in srcs}
-    reused = [] if force else [src for src in srcs if executions.reusable(src, keys[src.stem], root)]
-    todo = [src for src in srcs if src not in reused]
-    for src in reused:
-        print(f"{src.name:32s}  reused: unchanged since its last run (its key, code, stewart/, lock, kernel)",
-              flush=True)
-    if not todo:
-        return _all_reused(reused, root)
     staging = paths.staging_root(root)
+    pending = staging / PENDING
+    reused, adopted, todo = _plan(srcs, keys, force, root, pending)
+    if not todo and not adopted:
+        return _all_reused(reused, root)
     staging.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=staging, prefix="reproduce-"))
-    done: list[str] = [src.stem for src in reused]
-    times: dict[str, float] = {}
+    times: dict[str, float] = _adopt(adopted, pending, stage)
+    done: list[str] = [src.stem for src in reused + adopted]
     changed: list[tuple] = []
     saved = {k: os.environ.get(k) for k in ("STEWART_STAGE_DIR", "STEWART_OUTPUT_DIR")}
     os.environ.pop("STEWART_OUTPUT_DIR", None)  # the kernels commit into their stage, not straight into the output dir
@@ -385,13 +385,14 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
         changed += [d for src in reused for d in checked_differences(src, root / "build" / "notebooks" / src.name)]
         if changed:
             _keep_changed(changed, stage, root)
+            _hold_back(stage, times, pending)
             return _report_changed(changed, root)
         # every notebook succeeded: one move of everything (signals wait until it is over)
         deferred: list[int] = []
         for sig in previous:
             signal.signal(sig, lambda signum, frame: deferred.append(signum))
         try:
-            _finish(stage, [src.stem for src in todo], names, times, jobs, root)
+            _finish(stage, [src.stem for src in todo + adopted], names, times, jobs, root)
         except OSError as exc:
             print(f"the final move failed ({exc}); figures/ and results/ are as they were", file=sys.stderr)
             return incomplete(f"the final move failed: {exc.strerror or exc}", 1)
@@ -403,13 +404,35 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
         if staging != paths.STAGING and staging.exists() and not any(staging.iterdir()):
             staging.rmdir()  # an output dir's own .staging, empty again
     paths.incomplete_file(root).unlink(missing_ok=True)
+    shutil.rmtree(pending, ignore_errors=True)  # what it held is in place now, or outdated
     print(f"summary: {_shown(paths.summary_file(root))}   {len(names)} notebooks ({len(todo)} run, {len(reused)} "
-          f"reused), {jobs} at a time", flush=True)
+          f"reused{f', {len(adopted)} adopted' if adopted else ''}), {jobs} at a time", flush=True)
     if deferred:
         print(f"signal {deferred[0]} came during the final move, which completed: the reproduction is whole",
               file=sys.stderr, flush=True)
         return 128 + deferred[0]
     return 0
+
+
+def _plan(srcs: list[Path], keys: dict, force: bool, root: Path, pending: Path) -> tuple[list, list, list]:
+    """Which notebooks are reused (their outputs in place), adopted (held back in ``pending``) and run."""
+    reused = [] if force else [src for src in srcs if executions.reusable(src, keys[src.stem], root)]
+    for src in reused:
+        print(f"{src.name:32s}  reused: unchanged since its last run (its key, code, stewart/, lock, kernel)",
+              flush=True)
+    rest = [src for src in srcs if src not in reused]
+    adopted = [] if force else [src for src in rest if _adoptable(src, keys[src.stem], pending)]
+    return reused, adopted, [src for src in rest if src not in adopted]
+
+
+def _adopt(adopted: list[Path], pending: Path, stage: Path) -> dict:
+    """Move each adopted run into the batch's ``stage`` as if it had just run; its wall time from when it ran."""
+    seconds = _pending_seconds(pending)
+    for src in adopted:  # a finished run held back only because its findings changed, which make record took since
+        os.replace(pending / src.stem, stage / src.stem)
+        print(f"{src.name:32s}  adopted: the held-back run of its current key, its checked findings now the "
+              "committed ones (not run again)", flush=True)
+    return {src.stem: seconds.get(src.stem) for src in adopted}
 
 
 def _all_reused(reused: list[Path], root: Path) -> int:
@@ -430,9 +453,40 @@ def _keep_changed(changed: list[tuple], stage: Path, root: Path) -> None:
     for d in changed:
         staged = stage / d[0] / "build" / "notebooks" / f"{d[0]}.ipynb"
         if staged.exists():
-            os.replace(staged, root / "build" / "notebooks" / f"{d[0]}.changed.ipynb")
-            os.replace(executions.manifest_file(d[0], stage / d[0]),
-                       root / "build" / "notebooks" / f"{d[0]}.changed.key.json")
+            shutil.copy2(staged, root / "build" / "notebooks" / f"{d[0]}.changed.ipynb")
+            shutil.copy2(executions.manifest_file(d[0], stage / d[0]),
+                         root / "build" / "notebooks" / f"{d[0]}.changed.key.json")
+
+
+#: Under the staging directory: a batch that finished but was held back because checked findings changed.
+PENDING = "pending"
+
+
+def _hold_back(stage: Path, times: dict, pending: Path) -> None:
+    """Keep a finished batch's stage (every notebook's outputs and manifest) as ``pending``, replacing any older one.
+
+    It is not the reproduction: nothing of it is in figures/ or results/. Once ``make record`` has taken
+    the changed findings, the next ``make reproduce`` adopts each notebook of it whose key is still current
+    and whose checked cells now agree with the committed notebook (:func:`_adoptable`), instead of running
+    it again.
+    """
+    atomic_write(stage / "seconds.json", json.dumps(times, indent=1, sort_keys=True) + "\n")
+    shutil.rmtree(pending, ignore_errors=True)
+    os.replace(stage, pending)
+
+
+def _pending_seconds(pending: Path) -> dict:
+    try:
+        return json.loads((pending / "seconds.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _adoptable(src: Path, key: str, pending: Path) -> bool:
+    """Whether ``pending`` holds a whole run of ``src`` under ``key`` whose checked cells match the committed ones."""
+    mine = pending / src.stem
+    executed = mine / "build" / "notebooks" / src.name
+    return executions.reusable(src, key, mine) and executed.is_file() and not checked_differences(src, executed)
 
 
 def _report_changed(changed: list[tuple], root: Path, reused: bool = False) -> int:

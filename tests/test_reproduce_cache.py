@@ -112,6 +112,29 @@ def test_a_changed_checked_finding_fails_by_name_and_record_takes_it_without_a_r
     rc, out, err = _pipeline(project, "reproduce", *NBS)
     assert rc == 0, err
     assert not (project / "results" / "INCOMPLETE").exists()
+    # the held-back run is adopted, not run again: its outputs are those of value 2.0, and nothing is pending
+    assert "toy_b.ipynb" in out and "adopted: the held-back run" in out and "(0 run, 1 reused, 1 adopted)" in out
+    assert json.loads((project / "results" / "toy_b.json").read_text())["results"]["parameters"]["value"] == 2.0
+    assert not (project / "build" / "staging" / "pending").exists()
+    rc, out, err = _pipeline(project, "reproduce", *NBS)  # and it is then in place like any other
+    assert rc == 0 and "all reused" in out, err
+
+
+def test_a_held_back_run_is_not_adopted_once_its_key_is_outdated_or_its_findings_still_differ(project):  # noqa: F811
+    _with_check(project, "value is 1.0\n")
+    assert _pipeline(project, "reproduce", *NBS)[0] == 0
+    f = project / "notebooks" / "toy_b.ipynb"
+    nb = nbformat.read(f, as_version=4)
+    nb.cells[0].source = nb.cells[0].source.replace("value: float = 1.0", "value: float = 2.0")
+    nbformat.write(nb, f)
+    assert _pipeline(project, "reproduce", *NBS)[0] == 1  # CHANGED: held back
+    assert (project / "build" / "staging" / "pending" / "toy_b").is_dir()
+    rc, out, err = _pipeline(project, "reproduce", *NBS)  # not recorded: the findings still differ, so it runs
+    assert rc == 1 and "adopted" not in out and "CHANGED toy_b.ipynb" in err
+    _record(project, "notebooks/toy_b.ipynb")
+    (project / "stewart" / "extra_module.py").write_text("# an edit under stewart/: every key changes\n")
+    rc, out, err = _pipeline(project, "reproduce", *NBS)
+    assert rc == 0 and "adopted" not in out and "(2 run, 0 reused)" in out, err
 
 
 def test_a_committed_finding_the_outputs_in_place_contradict_fails_the_reproduction(project):  # noqa: F811
