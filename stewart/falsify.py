@@ -10,14 +10,17 @@ with an optimizer that asks for a whole population at once, and each population 
 Margins (:func:`margins`), for a run to 2T (twice the claim's horizon, so that a slow converger is
 not mistaken for a failure):
 
-* *stabilization*: ``log10(BLOWUP / |x(2T)|_inf)`` when the run stays below ``BLOWUP``; when it
-  diverges at t_d, ``-(1 - t_d / 2T)``, in (-1, 0]: the earlier, the worse.
+* *stabilization*: ``log10(BLOWUP / peak)`` when the run stays below ``BLOWUP``, with ``peak`` the
+  largest |x_i| or |xhat_i| over the run (``kind="peak"``, what every search uses; ``kind="final"``
+  takes |x(2T)|_inf instead); when it diverges at t_d, ``-(1 - t_d / 2T)``, in (-1, 0]: the earlier,
+  the worse.
 * *identification*: ``log10(id_tol / e)`` with e the largest identification error of observer (14)
   over the steady window (T/2, T) of eq. (17); a run that diverges gets ``DIVERGED_ID`` plus its
   stabilization margin, below any run that does not.
 
 Searches: :func:`worst_initial_condition` (x0 in the ball, CMA-ES from a first population that follows
-the plant's structure, :func:`structure_directions`), :func:`worst_wind` (x0 and a wind that lies in V by construction, jointly),
+the plant's structure, :func:`structure_directions`), :func:`worst_wind` (x0 and a wind that lies in V
+by construction, jointly),
 :func:`failure_radius` (the smallest diverging radius along given directions, batched bisection),
 :func:`basin` (failing fraction of uniform samples with a Clopper-Pearson interval) and
 :func:`recheck` (a counterexample rerun at dt/2, with the implicit scheme, on the nonlinear plant).
@@ -44,7 +47,8 @@ from .records import Record
 from .simulation import SimulationDiverged, simulate, simulate_nonlinear, whole_steps
 
 __all__ = ["CLAIMS", "MARGIN_KINDS", "DIVERGED_ID", "ID_TOL", "Search", "Basin", "SafeRadius", "Slice", "margins", "ball_point",
-           "wind_in_V", "structure_directions", "worst_initial_condition", "worst_wind", "failure_radius", "smallest_failure_radius",
+           "wind_in_V", "structure_directions", "worst_initial_condition", "worst_wind", "failure_radius",
+           "smallest_failure_radius",
            "FailureRadius", "CHECK_RTOL", "Profile", "margin_profile", "basin", "longer_horizon",
            "largest_safe_radius", "margin_slice", "perturbation_rate", "recheck"]
 

@@ -306,8 +306,8 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     That batch is held back whole under the staging directory (``pending``, never in figures/ or
     results/). Once ``make record`` has taken its findings, the next reproduction adopts each of
     its notebooks whose key is still current and whose checked cells agree with the committed
-    notebook, instead of running it again. While notebooks run, a status line shows each one's cell and elapsed time, and the progress
-    its long computations report (:mod:`stewart.progress`).
+    notebook, instead of running it again. While notebooks run, a status line shows each one's
+    cell and elapsed time, and the progress its long computations report (:mod:`stewart.progress`).
 
     With ``STEWART_OUTPUT_DIR`` set, the whole reproduction (figures, results, summary, executed
     copies, timings) goes there instead of into the repository, all or nothing as well: the kernels
