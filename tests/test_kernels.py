@@ -54,7 +54,21 @@ def test_cbrt_is_within_two_thirds_of_an_ulp(lo, hi):
     for xi, yi in zip(x, y):
         u = Fraction(2, 3) * _ulp(yi)  # the true root lies within 0.667 ulp of yi (Evans' bound)
         assert (Fraction(yi) - u) ** 3 <= Fraction(xi) <= (Fraction(yi) + u) ** 3, (xi, yi)
-    assert np.max(np.abs(y - np.cbrt(x)) / np.spacing(y)) <= 1.0  # within 1 ulp of libm's
+        # and within one ulp of the correctly rounded root, decided exactly (not against np.cbrt: glibc's
+        # is not correctly rounded, up to 3 ulp from it on x86_64, and NumPy takes SVML's only on AVX-512)
+        assert abs(yi - _correctly_rounded_cbrt(xi, yi)) <= np.spacing(yi), (xi, yi)
+
+
+def _correctly_rounded_cbrt(x, y):
+    """The double nearest the real cube root of x > 0, found from a neighbour y by comparing the cubes of
+    the midpoints between doubles with x in exact rationals (ties do not occur: a midpoint's cube is
+    not a double)."""
+    X = Fraction(x)
+    while (Fraction(y) + Fraction(np.nextafter(y, np.inf))) ** 3 / 8 < X:
+        y = np.nextafter(y, np.inf)
+    while (Fraction(y) + Fraction(np.nextafter(y, 0.0))) ** 3 / 8 > X:
+        y = np.nextafter(y, 0.0)
+    return y
 
 
 def test_cbrt_of_exact_cubes_and_zero():
