@@ -163,19 +163,28 @@ def _c_on_all_cores(lib, prm, dt, n, cores, per_thread=24, repeat=3) -> float:
 
 
 def _simd_lib():
-    """simd_paper.c: fast_paper.c's loop, 8 runs per AVX-512 register (None where the CPU has no AVX-512)."""
-    if "avx512f" not in Path("/proc/cpuinfo").read_text():
+    """simd_paper.c: fast_paper.c's loop, one run per lane of the CPU's widest vector register (8 with
+    AVX-512, 4 with AVX2; None with neither); its ``lanes`` attribute says how many."""
+    flags = set(Path("/proc/cpuinfo").read_text().split())
+    if "avx512f" in flags:
+        lanes, width = 8, ["-mprefer-vector-width=512"]
+    elif "avx2" in flags:
+        lanes, width = 4, []
+    else:
         return None
-    lib = _lib("simd_paper", ["-O3", "-march=native", "-mprefer-vector-width=512", "-ffp-contract=off"])
+    lib = _lib("simd_paper", ["-O3", "-march=native", *width, "-ffp-contract=off", f"-DLANES={lanes}"])
+    lib.lanes = lanes
+    lib.isa = "AVX-512" if lanes == 8 else "AVX2"
     return lib
 
 
 def _simd_runs(lib, prm, dt, n, x0s):
-    """Final states (N, 6) and divergence steps (N,) of the runs from ``x0s``, 8 at a time (N a multiple of 8)."""
-    xf, div = np.empty_like(x0s), np.zeros(len(x0s), dtype=np.int64)
-    for g in range(0, len(x0s), 8):
-        lib.closed_loop(_ptr(prm), _ptr(x0s[g:g + 8]), ctypes.c_double(dt), ctypes.c_long(n),
-                        div[g:].ctypes.data_as(ctypes.POINTER(ctypes.c_long)), _ptr(xf[g:g + 8]))
+    """Final states (N, 6) and divergence steps (N,) of the runs from ``x0s``, ``lib.lanes`` at a time (N a
+    multiple of it)."""
+    xf, div, L = np.empty_like(x0s), np.zeros(len(x0s), dtype=np.int64), lib.lanes
+    for g in range(0, len(x0s), L):
+        lib.closed_loop(_ptr(prm), _ptr(x0s[g:g + L]), ctypes.c_double(dt), ctypes.c_long(n),
+                        div[g:].ctypes.data_as(ctypes.POINTER(ctypes.c_long)), _ptr(xf[g:g + L]))
     return xf, div
 
 
@@ -194,15 +203,17 @@ def _simd_agrees(lib, prm, dt, n) -> str:
 
 
 def _simd_on_all_cores(lib, prm, dt, n, x0s, cores, repeat=3) -> float:
-    """Wall seconds for the runs from ``x0s`` with ``cores`` threads each taking groups of 8 (ctypes drops the GIL)."""
+    """Wall seconds for the runs from ``x0s`` with ``cores`` threads each taking groups of ``lib.lanes`` (ctypes
+    drops the GIL)."""
     import concurrent.futures as cf
 
-    parts = np.array_split(np.arange(len(x0s) // 8), cores)
+    L = lib.lanes
+    parts = np.array_split(np.arange(len(x0s) // L), cores)
     best = math.inf
     with cf.ThreadPoolExecutor(max_workers=cores) as pool:
         for _ in range(repeat + 1):  # the first is the warm-up
             t0 = time.perf_counter()
-            list(pool.map(lambda p: _simd_runs(lib, prm, dt, n, np.ascontiguousarray(x0s[p[0] * 8:(p[-1] + 1) * 8]))
+            list(pool.map(lambda p: _simd_runs(lib, prm, dt, n, np.ascontiguousarray(x0s[p[0] * L:(p[-1] + 1) * L]))
                           if len(p) else None, parts))
             best = min(best, time.perf_counter() - t0)
     return best
@@ -403,13 +414,14 @@ def main():
           f"three observers / two: {t['three observers'] / t['paper wind']:.2f}")
     simd = _simd_lib()
     if simd is None:
-        print("  SIMD C: this CPU has no AVX-512 (simd_paper.c not timed)")
+        print("  SIMD C: this CPU has neither AVX-512 nor AVX2 (simd_paper.c not timed)")
     else:
         x512 = np.ascontiguousarray(ensemble.sample_ball(1.0, 512, seed=0))
         t_simd = _simd_on_all_cores(simd, prm, dt, n, x512, cores)
         t_ens = _race({"ens": lambda: ensemble.simulate_ensemble(m, x512, T=T, dt=dt)}, 2)["ens"]
         per = lambda s: s / (512 * steps) * 1e9 * cores  # noqa: E731
-        print(f"  SIMD C (simd_paper.c: 8 runs per AVX-512 register, state in registers), 512 runs on {cores} threads:"
+        print(f"  SIMD C (simd_paper.c: {simd.lanes} runs per {simd.isa} register, state in registers), 512 runs on "
+              f"{cores} threads:"
               f" {t_simd:.2f} s, {per(t_simd):.1f} ns per lane-step per core; agrees with fast_paper.c: "
               f"{_simd_agrees(simd, prm, dt, n)}")
         print(f"  simulate_ensemble, the same 512 runs (its metrics on the fly too): {t_ens:.2f} s, "

@@ -1,9 +1,11 @@
-/* fast_paper.c's closed loop for 8 runs at once: one AVX-512 register per state coordinate.
+/* fast_paper.c's closed loop for LANES runs at once: one vector register per state coordinate
+ * (LANES = 8 on a CPU with AVX-512, 4 with AVX2: the register's width; -DLANES=4 selects it).
  *
  * The same work as fast_paper.c (eq. (31), explicit Euler, compensated, third-order feedback, the
  * wind advanced by rotation and recomputed every 4096 steps, the FreeBSD cube root), vectorized across
- * runs: every state coordinate of the 8 runs is one GNU C vector of 8 doubles, a local that lives in a
- * register across the whole time loop (21 state vectors, the gains broadcast once). The operations of
+ * runs: every state coordinate of the LANES runs is one GNU C vector of LANES doubles, a local that lives
+ * in a register across the whole time loop (21 state vectors, the gains broadcast once; AVX2 has 16
+ * registers, so there some of them spill, as they would in anyone's AVX2 code of this loop). The operations of
  * each lane are fast_paper.c's, in its order, so with the same contraction (-ffp-contract=off for both)
  * each lane gives fast_paper.c's numbers to the bit (benchmarks/run.py checks it); nothing is stored
  * to memory inside the loop but a lane's divergence step.
@@ -11,20 +13,29 @@
  * The wind is Section VI's, the same for every run (one rotation, shared by the lanes). A lane that
  * diverges (|x| > 1e6 or not finite in the plant or either observer) records k + 1, as fast_paper.c
  * returns it, and is carried along; the loop ends when all have diverged or at nsteps.
- * Built by benchmarks/run.py with gcc -O3 -march=native -mprefer-vector-width=512. */
+ * Built by benchmarks/run.py with gcc -O3 -march=native (and -mprefer-vector-width=512 for 8 lanes). */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
 #include <immintrin.h>
 
+#ifndef LANES
 #define LANES 8
+#endif
+#if LANES != 8 && LANES != 4
+#error "LANES must be 8 (AVX-512) or 4 (AVX2)"
+#endif
 typedef double vd __attribute__((vector_size(8 * LANES)));
 typedef int64_t vl __attribute__((vector_size(8 * LANES)));
 typedef uint64_t vu __attribute__((vector_size(8 * LANES)));
 
-static inline vd bcast(double a) { return (vd){a, a, a, a, a, a, a, a}; }
+static inline vd bcast(double a) { vd v; for (int l = 0; l < LANES; l++) v[l] = a; return v; }
 static inline vd vabs(vd x) { return (vd)((vu)x & 0x7fffffffffffffffull); }
+#if LANES == 8
 static inline vd vsqrt(vd x) { return (vd)_mm512_sqrt_pd((__m512d)x); }
+#else
+static inline vd vsqrt(vd x) { return (vd)_mm256_sqrt_pd((__m256d)x); }
+#endif
 /* 1.0, -1.0 or 0.0 (also for NaN), as fast_paper.c's sgn */
 static inline vd vsgn(vd e) {
     vu one = (vu)bcast(1.0);
