@@ -174,7 +174,6 @@ def _simd_lib():
         return None
     lib = _lib("simd_paper", ["-O3", "-march=native", *width, "-ffp-contract=off", f"-DLANES={lanes}"])
     lib.lanes = lanes
-    lib.isa = "AVX-512" if lanes == 8 else "AVX2"
     return lib
 
 
@@ -420,7 +419,7 @@ def main():
         t_simd = _simd_on_all_cores(simd, prm, dt, n, x512, cores)
         t_ens = _race({"ens": lambda: ensemble.simulate_ensemble(m, x512, T=T, dt=dt)}, 2)["ens"]
         per = lambda s: s / (512 * steps) * 1e9 * cores  # noqa: E731
-        print(f"  SIMD C (simd_paper.c: {simd.lanes} runs per {simd.isa} register, state in registers), 512 runs on "
+        print(f"  SIMD C (simd_paper.c: {simd.lanes} runs per {'AVX-512' if simd.lanes == 8 else 'AVX2'} register, state in registers), 512 runs on "
               f"{cores} threads:"
               f" {t_simd:.2f} s, {per(t_simd):.1f} ns per lane-step per core; agrees with fast_paper.c: "
               f"{_simd_agrees(simd, prm, dt, n)}")
