@@ -23,9 +23,9 @@ from . import _engine as kernels
 from .disturbances import SinusoidalWind, UniformNoise
 from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
-from .simulation import (Estimate, KernelInputs, RunSpec, gone_message, initial_state, memory_budget, noise_spec,
-                         one_run_kernel, run_settings, wind_state)
-from ._engine.generate import generic
+from .simulation import (SPECIALIZE_MIN_STEPS, Estimate, KernelInputs, RunSpec, gone_message, initial_state,
+                         memory_budget, noise_spec, one_run_kernel, run_settings, run_switches, wind_state)
+from ._engine.generate import ensure_compiled, fused_lanes, generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
 
@@ -179,23 +179,59 @@ _FIELDS = tuple(kernels.RECORD_FIELDS)
 #: (the generic one-lane loop 0.097-0.13 s), a block of LANES lanes 2.05 s whatever it holds: crossover
 #: near 32 runs. A lane performs the same floating-point operations either way (tests/test_ensemble.py).
 SMALL_BLOCK = 32
+#: The same crossover for long runs' blocks of FUSED_LANES lanes in the fused loop (:func:`_block`). Measured
+#: the same way, 2026-12-22 (AMD EPYC, AVX2): a block of 16 lanes 0.32 s whatever it holds, one run 0.057 s.
+SMALL_FUSED_BLOCK = 5
+
+
+def _long(spec: RunSpec) -> bool:
+    """Do the runs of ``spec`` take the loops written for their structure? (As :func:`simulate`'s run does.)"""
+    return os.environ.get("STEWART_SPECIALIZE", "1") != "0" and spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS
 
 
 def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
-    """Run one block of <= LANES runs; returns its raw outputs (rows x runs)."""
-    if len(x0s) <= SMALL_BLOCK:
-        parts = [_lanes(spec, [x], [w], tol, klo, khi, every, [nz], 1, None) for x, w, nz in zip(x0s, winds, noises)]
-        out = {key: np.concatenate([p[key] for p in parts], axis=1) for key in ("V", "M", "status")}
-        if "records" in parts[0]:
-            out["records"] = [np.concatenate([p["records"][i] for p in parts], axis=0) for i in range(len(_FIELDS))]
-        return out
-    return _lanes(spec, x0s, winds, tol, klo, khi, every, noises, kernels.LANES, generic().run_linear_lanes)
+    """Run one block of <= LANES runs; returns its raw outputs (rows x runs).
+
+    Long runs (:func:`_long`) go FUSED_LANES at a time through the fused loop written for their
+    structure (:func:`stewart._engine.generate.fused_lanes`), the others LANES at a time through the
+    generic loop; a few runs go one lane at a time (:data:`SMALL_BLOCK`, :data:`SMALL_FUSED_BLOCK`).
+    Every lane performs the same floating-point operations whichever loop runs it.
+    """
+    def one(xs, ws, ns):  # a run at a time, each in the loop simulate() takes for it
+        return [_lanes(spec, [x], [w], tol, klo, khi, every, [nz], 1, None) for x, w, nz in zip(xs, ws, ns)]
+    if not _long(spec):
+        if len(x0s) <= SMALL_BLOCK:
+            return _joined(one(x0s, winds, noises))
+        return _lanes(spec, x0s, winds, tol, klo, khi, every, noises, kernels.LANES, _generic)
+    F, parts = kernels.FUSED_LANES, []
+    for i in range(0, len(x0s), F):
+        xs, ws, ns = x0s[i:i + F], winds[i:i + F], noises[i:i + F]
+        parts += one(xs, ws, ns) if len(xs) <= SMALL_FUSED_BLOCK else [_lanes(spec, xs, ws, tol, klo, khi, every, ns, F, _fused)]
+    return _joined(parts)
 
 
-def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, run):
-    """Run <= L runs through the loop ``run`` of L lanes; returns its raw outputs.
+def _joined(parts):
+    """The raw outputs of consecutive blocks as one (rows x runs)."""
+    out = {key: np.concatenate([p[key] for p in parts], axis=1) for key in ("V", "M", "status")}
+    if "records" in parts[0]:
+        out["records"] = [np.concatenate([p["records"][i] for p in parts], axis=0) for i in range(len(_FIELDS))]
+    return out
 
-    ``run`` None (one lane): the loop :func:`~stewart.simulation.simulate` would take for the run, the
+
+def _generic(spec: RunSpec, inputs: KernelInputs):
+    """The generic loop of LANES lanes."""
+    return generic().run_linear_lanes
+
+
+def _fused(spec: RunSpec, inputs: KernelInputs):
+    """The fused loop of FUSED_LANES lanes written for these inputs (their structure, wind modes, switches)."""
+    return fused_lanes(inputs.maps, inputs.wind.modes_per_axis, kernels.FUSED_LANES, **run_switches(spec, inputs))
+
+
+def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, kernel):
+    """Run <= L runs through a loop of L lanes, ``kernel(spec, inputs)``; returns its raw outputs.
+
+    ``kernel`` None (one lane): the loop :func:`~stewart.simulation.simulate` would take for the run, the
     one written for its structure and switches when it is long (the same numbers, to the bit).
     """
     n = len(x0s)
@@ -214,9 +250,11 @@ def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, run):
     status = np.zeros((3, L), dtype=np.int64)
     inputs = KernelInputs(V=Vv, config=cfg, maps=spec.maps(lanes=L), wind=wind_state(winds, spec.dt),
                           noise=noise_spec(noises), records=rec, metrics=met, status=status, work=kernels.work(L))
-    run = one_run_kernel(spec, inputs) if run is None else run
-    run(inputs.V, 0, spec.nsteps + 1, inputs.config, inputs.maps, inputs.wind, inputs.noise, rec, met, status,
-        inputs.work, 0)
+    run = (one_run_kernel if kernel is None else kernel)(spec, inputs)
+    args = (inputs.V, 0, spec.nsteps + 1, inputs.config, inputs.maps, inputs.wind, inputs.noise, rec, met, status,
+            inputs.work, 0)
+    ensure_compiled(run, args)  # once per machine: the first process compiles, the others load it
+    run(*args)
     keep = slice(0, n)
     out = {"V": Vv.reshape(kernels.NV, L)[:, keep].copy(), "M": M.reshape(kernels.NMET, L)[:, keep].copy(),
            "status": status[:, keep].copy()}

@@ -705,7 +705,7 @@ class RunSpec:
 #: (:mod:`stewart._engine.generate`: the same numbers to the last bit, about a fifth faster); shorter ones
 #: the generic loop, since a structure met for the first time compiles for about 7 s (once per
 #: machine: the compiled module is cached), which a run of under 100,000 steps (~10 ms) never repays.
-_SPECIALIZE_MIN_STEPS = 100_000
+SPECIALIZE_MIN_STEPS = 100_000
 
 
 def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
@@ -714,7 +714,7 @@ def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     Parameters
     ----------
     spec : RunSpec
-        The run (its number of steps decides, see :data:`_SPECIALIZE_MIN_STEPS`).
+        The run (its number of steps decides, see :data:`SPECIALIZE_MIN_STEPS`).
     inputs : KernelInputs
         Its kernel inputs (:meth:`RunSpec.kernel_inputs`): their maps' structure and their wind's
         number of modes make the specialized loop.
@@ -728,7 +728,7 @@ def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
     """
     if os.environ.get("STEWART_SPECIALIZE", "1") == "0":  # the generic loop only: the specializer out of the way
         return generic().run_linear
-    return _one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= _SPECIALIZE_MIN_STEPS else generic().run_linear
+    return _one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS else generic().run_linear
 
 
 def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
@@ -745,14 +745,31 @@ def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
     -------
     callable
         :func:`stewart._engine.generate.one_lane` with every switch of :data:`stewart._engine.generate.SWITCHES`
-        decided.
+        decided (:func:`run_switches`).
     """
+    return one_lane(inputs.maps, inputs.wind.modes_per_axis, **run_switches(spec, inputs))
 
-    return one_lane(inputs.maps, inputs.wind.modes_per_axis, implicit=bool(inputs.config.implicit),
-                    **{a.switch: bool(getattr(inputs.config, a.switch)) for a in kernels.ADDED_OBSERVERS.values()},
-                    recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
-                    sampled_wind=spec.wind_sampled, sampled_noise=spec.noise_sampled,
-                    uniform=inputs.noise.eps.size > 0)
+
+def run_switches(spec: RunSpec, inputs: "KernelInputs") -> dict:
+    """The value of every run-time switch of the closed loop (:data:`stewart._engine.weave.SWITCHES`) for these inputs.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run (or a block's runs: what they share).
+    inputs : KernelInputs
+        Its kernel inputs, as they will be passed (records and metrics included).
+
+    Returns
+    -------
+    dict
+        Switch name to bool: what a loop written for these inputs decides in its source.
+    """
+    return dict(implicit=bool(inputs.config.implicit),
+                **{a.switch: bool(getattr(inputs.config, a.switch)) for a in kernels.ADDED_OBSERVERS.values()},
+                recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
+                sampled_wind=spec.wind_sampled, sampled_noise=spec.noise_sampled,
+                uniform=inputs.noise.eps.size > 0)
 
 
 def initial_state(x0s) -> np.ndarray:

@@ -45,6 +45,7 @@ ENGINE_LAYERS = [
     {"high_gain"},  # an added observer's kernels: woven into the loops by the weaver, never imported below it
     {"weave"},
     {"specialize"},
+    {"fuse"},
     {"generate"},
 ]
 #: Package modules that may be imported inside a function, and why.

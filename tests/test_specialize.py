@@ -138,7 +138,7 @@ def test_simulate_takes_the_specialized_loop_only_for_long_runs(monkeypatch):
     monkeypatch.delenv("STEWART_SPECIALIZE", raising=False)  # the default choice, also in a suite run with it 0
     short = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-4)
     long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
-    assert short.nsteps + 1 < simulation._SPECIALIZE_MIN_STEPS <= long.nsteps + 1
+    assert short.nsteps + 1 < simulation.SPECIALIZE_MIN_STEPS <= long.nsteps + 1
     assert simulation.one_run_kernel(short, short.kernel_inputs()) is generate.generic().run_linear
     inp = long.kernel_inputs()
     assert simulation.one_run_kernel(long, inp) is simulation._one_lane_kernel(long, inp) is generate.one_lane(

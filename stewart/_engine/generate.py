@@ -21,12 +21,13 @@ from pathlib import Path
 
 from .. import paths
 from .sources import files
-from .layout import LinearMaps
+from .layout import FUSED_LANES, LinearMaps
 from .weave import ARGS, _expanded_loop, _free_names, _imports, _loop_tree, _observer_modules, _refuse_layout, _weave
 from .specialize import one_lane_source
+from .fuse import fused_lanes_source
 
 __all__ = ["generic", "inlined_closed_loop", "inlined_closed_loop_imports", "inlined_loop_source", "load_generated", "one_lane",
-           "source_files", "ensure_compiled"]
+           "fused_lanes", "source_files", "ensure_compiled"]
 
 
 #: First line of a generated module: the sha256 of everything after it.
@@ -233,6 +234,50 @@ def one_lane(maps: LinearMaps, modes_per_axis: int = 1, **switches):
     """
     return _compiled(tuple(tuple(int(v) for v in a) for a in (maps.dst, maps.src, maps.scale, maps.bounds)),
                      modes_per_axis, tuple(sorted(switches.items())))
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled_fused(structure: tuple, modes_per_axis: int, switches: tuple, lanes: int):
+    dst, src, scale, bounds = structure
+    maps = LinearMaps(dst=dst, src=src, scale=scale, vals=(), bounds=bounds)
+    with _IMPORTING:
+        text = fused_lanes_source(maps, modes_per_axis, dict(switches), lanes)
+        return load_generated(f"fused_{_key(text)}", lambda: text).run
+
+
+def fused_lanes(maps: LinearMaps, modes_per_axis: int = 1, lanes: int = FUSED_LANES, **switches):
+    """The compiled loop of ``lanes`` lanes for the structure of ``maps``, its passes fused (generated and
+    compiled once; :func:`stewart._engine.fuse.fused_lanes_source`).
+
+    Parameters
+    ----------
+    maps : LinearMaps
+        The block's triplets, with row offsets for ``lanes`` lanes.
+    modes_per_axis : int
+        Sinusoids per wind axis of the runs it will take.
+    lanes : int
+        Lanes of a block.
+    **switches : bool
+        Values of :data:`SWITCHES` to decide in the source.
+
+    Returns
+    -------
+    callable
+        ``run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)``, the call of the
+        generic loop's ``run_linear_lanes`` (:func:`generic`) for ``lanes`` lanes, bit for bit, for the
+        blocks it was written for.
+
+    Examples
+    --------
+    >>> from stewart.model import paper_model
+    >>> from stewart.simulation import linear_maps
+    >>> from stewart.control import paper_gains
+    >>> run = fused_lanes(linear_maps(paper_model(), paper_gains(), lanes=FUSED_LANES), 1, implicit=False)
+    >>> run.__name__
+    'run'
+    """
+    return _compiled_fused(tuple(tuple(int(v) for v in a) for a in (maps.dst, maps.src, maps.scale, maps.bounds)),
+                           modes_per_axis, tuple(sorted(switches.items())), lanes)
 
 
 def ensure_compiled(dispatcher, args) -> None:
