@@ -56,6 +56,8 @@ def _lib(name: str, flags: list[str]):
         subprocess.run(["gcc", *flags, "-shared", "-fPIC", "-o", str(out), str(src), "-lm"], check=True)
     lib = ctypes.CDLL(str(out))
     lib.closed_loop.restype = ctypes.c_long
+    if hasattr(lib, "closed_loop_metrics"):
+        lib.closed_loop_metrics.restype = ctypes.c_long
     return lib
 
 
@@ -177,14 +179,24 @@ def _simd_lib():
     return lib
 
 
-def _simd_runs(lib, prm, dt, n, x0s):
+def _simd_runs(lib, prm, dt, n, x0s, metrics=None):
     """Final states (N, 6) and divergence steps (N,) of the runs from ``x0s``, ``lib.lanes`` at a time (N a
-    multiple of it)."""
+    multiple of it). ``metrics`` (klo, khi, tol): the loop that tracks simulate_ensemble's metrics too, whose
+    values (N, NMET, 6) come third."""
     xf, div, L = np.empty_like(x0s), np.zeros(len(x0s), dtype=np.int64), lib.lanes
+    M = np.empty((len(x0s) // L, 6, 6, L))
     for g in range(0, len(x0s), L):
-        lib.closed_loop(_ptr(prm), _ptr(x0s[g:g + L]), ctypes.c_double(dt), ctypes.c_long(n),
-                        div[g:].ctypes.data_as(ctypes.POINTER(ctypes.c_long)), _ptr(xf[g:g + L]))
-    return xf, div
+        args = (_ptr(prm), _ptr(x0s[g:g + L]), ctypes.c_double(dt), ctypes.c_long(n),
+                div[g:].ctypes.data_as(ctypes.POINTER(ctypes.c_long)), _ptr(xf[g:g + L]))
+        if metrics is None:
+            lib.closed_loop(*args)
+        else:
+            klo, khi, tol = metrics
+            lib.closed_loop_metrics(*args, ctypes.c_long(klo), ctypes.c_long(khi), ctypes.c_double(tol),
+                                    _ptr(M[g // L]))
+    if metrics is None:
+        return xf, div
+    return xf, div, M.transpose(0, 3, 1, 2).reshape(len(x0s), 6, 6)
 
 
 def _simd_agrees(lib, prm, dt, n) -> str:
@@ -201,9 +213,27 @@ def _simd_agrees(lib, prm, dt, n) -> str:
     return f"{same} of {len(x0s)} runs to the bit ({int(np.sum(div > 0))} diverging, at the same step)"
 
 
-def _simd_on_all_cores(lib, prm, dt, n, x0s, cores, repeat=3) -> float:
+def _simd_metrics_agree(lib, prm, m, T, dt, n) -> str:
+    """How closed_loop_metrics' metrics compare with simulate_ensemble's on 8 runs. The two loops are not
+    equal to the bit (the C is fast_paper.c's, with no fused multiply-add), and chattering amplifies the
+    difference, so the window maxima agree to a few per cent; the convergence steps agree exactly."""
+    x0 = np.ascontiguousarray(ensemble.sample_ball(0.5, 8, seed=2))
+    klo, khi = ensemble._window_steps((T / 2, T), dt, n)
+    _, div, M = _simd_runs(lib, prm, dt, n, x0, (klo, khi, 1e-2))
+    res = ensemble.simulate_ensemble(m, x0, T=T, dt=dt)
+    worst, same = 0.0, True
+    for o, name in enumerate(("second", "third")):
+        mt, q = res.metrics[name], slice(3 * o, 3 * o + 3)
+        for row, ours in ((2, mt.max_velocity_error), (3, mt.max_position_error), (4, mt.identification)):
+            worst = max(worst, float(np.max(np.abs(M[:, row, q] / ours - 1))))
+        same &= bool(np.array_equal((M[:, 0, q] + 1) * dt, mt.convergence_t))
+    return (f"against simulate_ensemble on 8 runs: convergence steps {'equal' if same else 'DIFFER'}, window maxima "
+            f"within {100 * worst:.0f} % ({int(np.sum(div > 0))} diverged)")
+
+
+def _simd_on_all_cores(lib, prm, dt, n, x0s, cores, repeat=3, metrics=None) -> float:
     """Wall seconds for the runs from ``x0s`` with ``cores`` threads each taking groups of ``lib.lanes`` (ctypes
-    drops the GIL)."""
+    drops the GIL); ``metrics`` as in :func:`_simd_runs`."""
     import concurrent.futures as cf
 
     L = lib.lanes
@@ -212,8 +242,8 @@ def _simd_on_all_cores(lib, prm, dt, n, x0s, cores, repeat=3) -> float:
     with cf.ThreadPoolExecutor(max_workers=cores) as pool:
         for _ in range(repeat + 1):  # the first is the warm-up
             t0 = time.perf_counter()
-            list(pool.map(lambda p: _simd_runs(lib, prm, dt, n, np.ascontiguousarray(x0s[p[0] * L:(p[-1] + 1) * L]))
-                          if len(p) else None, parts))
+            list(pool.map(lambda p: _simd_runs(lib, prm, dt, n, np.ascontiguousarray(x0s[p[0] * L:(p[-1] + 1) * L]),
+                                               metrics) if len(p) else None, parts))
             best = min(best, time.perf_counter() - t0)
     return best
 
@@ -416,16 +446,21 @@ def main():
         print("  SIMD C: this CPU has neither AVX-512 nor AVX2 (simd_paper.c not timed)")
     else:
         x512 = np.ascontiguousarray(ensemble.sample_ball(1.0, 512, seed=0))
+        klo, khi = ensemble._window_steps((T / 2, T), dt, n)
         t_simd = _simd_on_all_cores(simd, prm, dt, n, x512, cores)
+        t_simd_m = _simd_on_all_cores(simd, prm, dt, n, x512, cores, metrics=(klo, khi, 1e-2))
         t_ens = _race({"ens": lambda: ensemble.simulate_ensemble(m, x512, T=T, dt=dt)}, 2)["ens"]
         per = lambda s: s / (512 * steps) * 1e9 * cores  # noqa: E731
-        print(f"  SIMD C (simd_paper.c: {simd.lanes} runs per {'AVX-512' if simd.lanes == 8 else 'AVX2'} register, state in registers), 512 runs on "
-              f"{cores} threads:"
-              f" {t_simd:.2f} s, {per(t_simd):.1f} ns per lane-step per core; agrees with fast_paper.c: "
-              f"{_simd_agrees(simd, prm, dt, n)}")
-        print(f"  simulate_ensemble, the same 512 runs (its metrics on the fly too): {t_ens:.2f} s, "
-              f"{per(t_ens):.1f} ns per lane-step per core")
-        print(f"  -> ensemble / SIMD C on both cores: {t_ens / t_simd:.2f} (target <= 1.25, goal 1.0)")
+        isa = "AVX-512" if simd.lanes == 8 else "AVX2"
+        print(f"  SIMD C (simd_paper.c: {simd.lanes} runs per {isa} register, state in registers), 512 runs on "
+              f"{cores} threads: {t_simd:.2f} s, {per(t_simd):.1f} ns per lane-step per core; agrees with "
+              f"fast_paper.c: {_simd_agrees(simd, prm, dt, n)}")
+        print(f"  SIMD C with simulate_ensemble's metrics too (closed_loop_metrics): {t_simd_m:.2f} s, "
+              f"{per(t_simd_m):.1f} ns per lane-step per core; {_simd_metrics_agree(simd, prm, m, T, dt, n)}")
+        print(f"  simulate_ensemble, the same 512 runs (its metrics on the fly; blocks of {kernels.FUSED_LANES} lanes "
+              f"in the fused loop): {t_ens:.2f} s, {per(t_ens):.1f} ns per lane-step per core")
+        print(f"  -> ensemble / SIMD C on both cores, the same work (metrics in both): {t_ens / t_simd_m:.2f} "
+              f"(target <= 1.25, goal 1.0); against the C without metrics: {t_ens / t_simd:.2f}")
 
     print("\n".join(_search_lines(T, dt)))
     print("\n".join(falsification.table()[0]))

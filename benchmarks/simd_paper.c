@@ -13,6 +13,11 @@
  * The wind is Section VI's, the same for every run (one rotation, shared by the lanes). A lane that
  * diverges (|x| > 1e6 or not finite in the plant or either observer) records k + 1, as fast_paper.c
  * returns it, and is carried along; the loop ends when all have diverged or at nsteps.
+ *
+ * closed_loop_metrics is the same loop with the work simulate_ensemble does beside it: the metrics of
+ * stewart._engine.phases.track_observer for both observers and channels, at every step (the last step with
+ * |velocity error| > tol, the peak |x| or |xhat|) and in the window klo <= k <= khi (the largest velocity,
+ * position and identification errors, the sum of squared identification errors), accumulated in vectors.
  * Built by benchmarks/run.py with gcc -O3 -march=native (and -mprefer-vector-width=512 for 8 lanes). */
 #include <math.h>
 #include <stdint.h>
@@ -57,10 +62,18 @@ static inline vd vcbrt(vd x) { /* x >= 0: FreeBSD msun s_cbrt.c, lane by lane as
     return (vd)((vu)t & ~(vu)(x == 0.0));
 }
 
+static inline vd vsel(vl m, vd a, vd b) { return (vd)((m & (vl)a) | (~m & (vl)b)); }
+static inline vd vmax(vd a, vd b) { return vsel(a > b, a, b); }
+
+/* the metrics, as stewart._engine.layout orders them: MET_FIELDS x (observer, channel) x lanes */
+enum { MET_LAST_BAD, MET_PEAK, MET_VEL, MET_POS, MET_ID, MET_ID_SQ, NMET };
+
 /* p: as fast_paper.c. x0: (LANES, 6) row-major. diverged: (LANES,), 0 or the step + 1 at which the lane
  * diverged. xfinal: (LANES, 6), each lane's state at the end (garbage for a diverged lane).
  * Returns the number of lanes that diverged. */
-long closed_loop(const double *p, const double *x0, double dt, long nsteps, long *diverged, double *xfinal)
+static inline __attribute__((always_inline)) long
+loop(const double *p, const double *x0, double dt, long nsteps, long *diverged, double *xfinal,
+     const int track, long klo, long khi, double tol, double *M)
 {
     const vd a0 = bcast(p[0]), a1 = bcast(p[1]), a2 = bcast(p[2]), b0 = bcast(p[3]), b1 = bcast(p[4]), b2 = bcast(p[5]);
     const vd K01 = bcast(p[6]), K13 = bcast(p[7]), K21 = bcast(p[8]), K23 = bcast(p[9]), K25 = bcast(p[10]);
@@ -79,6 +92,10 @@ long closed_loop(const double *p, const double *x0, double dt, long nsteps, long
     long n_diverged = 0;
     double sn = 0, cs = 1;
     for (int l = 0; l < LANES; l++) diverged[l] = 0;
+    const vd vtol = bcast(tol);
+    vd acc[NMET][6];
+    for (int m = 0; m < NMET; m++)
+        for (int q = 0; q < 6; q++) acc[m][q] = bcast(m == MET_LAST_BAD ? -1.0 : 0.0);
     for (long k = 0; k <= nsteps; k++) {
         if ((k & 4095) == 0) { double ph = wom * (k * dt) + wph; sn = sin(ph); cs = cos(ph); }
         const vd w = bcast(woff + wamp * sn);
@@ -89,6 +106,26 @@ long closed_loop(const double *p, const double *x0, double dt, long nsteps, long
         const vd u2 = K21 * xt[1] + K23 * xt[3] + K25 * xt[5] - bp2 * zt[2];
         const vd g0 = (c1 * x[0]) * w, g1 = (c2 * x[4]) * w + c3 * w, g2 = (c4 * x[2]) * w;
         const vd zeq0 = ks1 * vsgn(y0 - xs[0]), zeq1 = ks1 * vsgn(y1 - xs[2]), zeq2 = ks1 * vsgn(y2 - xs[4]);
+        if (track) {  /* track_observer for observers o = 0 (second order), 1 (third), channels j */
+            const vd gv[3] = {g0, g1, g2}, vk = bcast((double)k);
+            const int inwin = klo <= k && k <= khi;
+            for (int o = 0; o < 2; o++)
+                for (int j = 0; j < 3; j++) {
+                    const vd *xh = o ? xt : xs, zh = o ? zt[j] : zs[j];
+                    const int q = 3 * o + j;
+                    const vd ev = vabs(x[2 * j + 1] - xh[2 * j + 1]);
+                    acc[MET_LAST_BAD][q] = vsel(ev <= vtol, acc[MET_LAST_BAD][q], vk);
+                    acc[MET_PEAK][q] = vmax(vmax(vmax(vmax(acc[MET_PEAK][q], vabs(x[2 * j])), vabs(x[2 * j + 1])),
+                                                 vabs(xh[2 * j])), vabs(xh[2 * j + 1]));
+                    if (inwin) {
+                        const vd ep = vabs(x[2 * j] - xh[2 * j]), ez = vabs(gv[j] - zh);
+                        acc[MET_VEL][q] = vmax(acc[MET_VEL][q], ev);
+                        acc[MET_POS][q] = vmax(acc[MET_POS][q], ep);
+                        acc[MET_ID][q] = vmax(acc[MET_ID][q], ez);
+                        acc[MET_ID_SQ][q] += ez * ez;
+                    }
+                }
+        }
         if (k == nsteps) break;
         const vd y[3] = {y0, y1, y2}, u[3] = {u0, u1, u2}, g[3] = {g0, g1, g2}, zeq[3] = {zeq0, zeq1, zeq2};
         const vd a[3] = {a0, a1, a2}, b[3] = {b0, b1, b2};
@@ -123,5 +160,21 @@ long closed_loop(const double *p, const double *x0, double dt, long nsteps, long
     }
     for (int i = 0; i < 6; i++)
         for (int l = 0; l < LANES; l++) xfinal[6 * l + i] = x[i][l];
+    if (track)
+        for (int m = 0; m < NMET; m++)
+            for (int q = 0; q < 6; q++)
+                for (int l = 0; l < LANES; l++) M[(m * 6 + q) * LANES + l] = acc[m][q][l];
     return n_diverged;
+}
+
+long closed_loop(const double *p, const double *x0, double dt, long nsteps, long *diverged, double *xfinal)
+{
+    return loop(p, x0, dt, nsteps, diverged, xfinal, 0, 0, -1, 0.0, 0);
+}
+
+/* M: (NMET, 6, LANES), the metrics of each lane (garbage for a diverged lane). */
+long closed_loop_metrics(const double *p, const double *x0, double dt, long nsteps, long *diverged, double *xfinal,
+                         long klo, long khi, double tol, double *M)
+{
+    return loop(p, x0, dt, nsteps, diverged, xfinal, 1, klo, khi, tol, M);
 }
