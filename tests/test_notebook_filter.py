@@ -6,6 +6,7 @@ saves it: run for real by a kernel, with other counts, images, widget state, cel
 metadata, even other checked numbers. There must be nothing to commit. ``make record``'s path
 (``STEWART_RECORD=1``) is the one way the checked numbers change.
 """
+import io
 import shutil
 import subprocess
 import sys
@@ -94,11 +95,18 @@ def test_recording_is_the_way_checked_numbers_change(repo, executed):
     assert "image/png" not in diff and "3.99.0" not in diff and "scrolled" not in diff
 
 
-def test_every_committed_notebook_is_a_fixed_point_of_the_filter():
-    for f in sorted(paths.NOTEBOOKS.glob("*.ipynb")):
-        out = subprocess.run([sys.executable, "-m", "stewart.pipeline", "clean-filter", str(f.relative_to(paths.ROOT))],
-                             input=f.read_text(), capture_output=True, text=True, check=True, cwd=paths.ROOT).stdout
-        assert out == f.read_text(), f.name
+def test_every_committed_notebook_is_a_fixed_point_of_the_filter(monkeypatch, capsys):
+    # the filter as git runs it (a process, the notebook on stdin) for the first notebook; the same function
+    # in this process for every notebook (a process each cost about 3 s of imports)
+    first, *_ = notebooks = sorted(paths.NOTEBOOKS.glob("*.ipynb"))
+    out = subprocess.run([sys.executable, "-m", "stewart.pipeline", "clean-filter", str(first.relative_to(paths.ROOT))],
+                         input=first.read_text(), capture_output=True, text=True, check=True, cwd=paths.ROOT).stdout
+    assert out == first.read_text(), first.name
+    monkeypatch.chdir(paths.ROOT)
+    for f in notebooks:
+        monkeypatch.setattr(sys, "stdin", io.StringIO(f.read_text()))
+        assert pipeline.main(["clean-filter", str(f.relative_to(paths.ROOT))]) == 0
+        assert capsys.readouterr().out == f.read_text(), f.name
 
 
 def test_every_checked_cell_of_a_committed_notebook_records_what_it_printed():

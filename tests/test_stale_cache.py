@@ -114,24 +114,42 @@ PROBE_KEYS = (
 ENGINE_FILES = sorted(p.name for p in (ROOT / "stewart" / "_engine").glob("*.py"))
 
 
+def _keys(pkg: Path) -> list:
+    """What a fresh process of ``pkg`` stamps its cached kernels with and names its generated modules by."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env["PYTHONPATH"] = str(pkg)
+    out = subprocess.run([sys.executable, "-c", PROBE_KEYS], env=env, cwd=pkg, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout.split()
+
+
+@pytest.fixture(scope="module")
+def keys_as_committed(tmp_path_factory):
+    """The keys of an unedited copy of the package (another folder than each test's: the revert test below
+    shows that the keys depend on the files' bytes alone, so each edit is compared with these)."""
+    pkg = tmp_path_factory.mktemp("unedited")
+    shutil.copytree(ROOT / "stewart", pkg / "stewart", ignore=shutil.ignore_patterns("__pycache__"))
+    return _keys(pkg)
+
+
 @pytest.mark.parametrize("name", ENGINE_FILES)
-def test_an_edit_of_any_engine_file_restamps_every_cached_kernel_and_renames_every_generated_module(package_copy, name):
+def test_an_edit_of_any_engine_file_restamps_every_cached_kernel_and_renames_every_generated_module(
+        package_copy, name, keys_as_committed):
     # what the two tests above show for sign and the high-gain step, for every file: any edit changes the stamp
     # of every cached kernel of the engine (Numba then recompiles them) and the names of the generated modules
     f = package_copy / "stewart" / "_engine" / name
+    f.write_text(f.read_text() + "\n# an edit\n")
+    edited = _keys(package_copy)
+    assert len(edited) == len(keys_as_committed) == 3
+    assert all(a != b for a, b in zip(keys_as_committed, edited)), (name, keys_as_committed, edited)
+
+
+def test_an_edit_and_its_revert_give_the_keys_of_the_unedited_package(package_copy, keys_as_committed):
+    # in another folder, after an edit was seen by a process and reverted: nothing but the bytes enters the keys
+    f = package_copy / "stewart" / "_engine" / "elementary.py"
     original = f.read_text()
-
-    def keys():
-        env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-        env["PYTHONPATH"] = str(package_copy)
-        out = subprocess.run([sys.executable, "-c", PROBE_KEYS], env=env, cwd=package_copy, capture_output=True,
-                             text=True, timeout=300)
-        assert out.returncode == 0, out.stderr[-2000:]
-        return out.stdout.split()
-
-    before = keys()
     f.write_text(original + "\n# an edit\n")
-    edited = keys()
+    assert _keys(package_copy) != keys_as_committed
     f.write_text(original)
-    assert all(a != b for a, b in zip(before, edited)), (name, before, edited)
-    assert keys() == before
+    assert _keys(package_copy) == keys_as_committed
