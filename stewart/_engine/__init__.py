@@ -14,9 +14,10 @@ One file per concern, bottom to top (``tests/test_layers.py`` declares the order
 * :mod:`~stewart._engine.phases`: the phases of one step;
 * :mod:`~stewart._engine.loop`: :func:`closed_loop`, the one body of the loop;
 * :mod:`~stewart._engine.high_gain`: an added observer's kernels (the extended high-gain observer);
-* :mod:`~stewart._engine.weave`, :mod:`~stewart._engine.specialize`,
+* :mod:`~stewart._engine.weave`, :mod:`~stewart._engine.specialize`, :mod:`~stewart._engine.fuse`,
   :mod:`~stewart._engine.generate`: the added observers woven in and the phases substituted, the
-  one-lane loop by partial evaluation, and the generated modules that are what runs.
+  one-lane loop by partial evaluation, the loop of a block of lanes with its passes fused, and the
+  generated modules that are what runs.
 
 This package's namespace is the kernels' one namespace (every public name of the files from
 ``sources`` to ``loop``): what a generated module imports, and the names the specializer reads

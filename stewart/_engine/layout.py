@@ -16,14 +16,15 @@ import numpy as np
 __all__ = ["ABS_BITS", "ADDED_OBSERVERS", "AddedObserver", "BLOWUP", "BLOWUP_BITS", "CHANNELS", "DIVERGENCE_ROWS", "FUSED_LANES", "LANES", "LinearMaps", "LoopConfig", "MAP_CONTROL", "MAP_KNOWN", "MAP_OWN", "MAP_PLANT", "MAP_WIND", "MET_FIELDS", "MET_ID", "MET_ID_SQ", "MET_LAST_BAD", "MET_PEAK", "MET_POS", "MET_VEL", "Metrics", "NMET", "NOBS", "NPAPER", "NQ", "NSTATE", "NV", "NX", "NoiseSpec", "OBSERVERS", "PAPER_OBSERVERS", "PLANT_FAILED", "RECORD_FIELDS", "RESYNC", "ROW_DEP", "ROW_DX", "ROW_FS", "ROW_FT", "ROW_G", "ROW_ONE", "ROW_U", "ROW_W", "ROW_X", "ROW_XS", "ROW_XT", "ROW_Y", "ROW_YNEW", "ROW_ZEQ", "ROW_ZS", "ROW_ZT", "Records", "SCRATCH_ROWS", "STATE_ROWS", "STATUS", "STATUS_OF", "WIND_AMP", "WIND_CD", "WIND_COS", "WIND_OMEGA", "WIND_PHASE", "WIND_SD", "WIND_SIN", "WindState", "Work", "work"]
 
 
-#: Runs advanced in lock-step by the ensemble kernel. The innermost loops run over them in AVX-512
-#: vectors; what is not vectorized (the triplets' index loads, loop control, the step's branches)
+#: Runs advanced in lock-step by the generic ensemble loop (short runs). The innermost loops run over them
+#: in vectors; what is not vectorized (the triplets' index loads, loop control, the step's branches)
 #: is paid once per step for all lanes, so more lanes are cheaper per run: measured per run-step
-#: on this machine's kind, 16 lanes 50 ns, 32 43 ns, 64 33 ns, 128 28 ns; 64 keeps a block's
+#: on an Intel machine with AVX-512, 16 lanes 50 ns, 32 43 ns, 64 33 ns, 128 28 ns; 64 keeps a block's
 #: arrays within L1/L2 and wastes little on ensembles of a few hundred runs.
 LANES = 64
-#: Lanes of a block of the fused loop (:mod:`stewart._engine.fuse`), which a long ensemble takes: with a few
-#: passes over the lanes per step, a narrow block's rows stay in L1 (measured below in docs/performance.md).
+#: Lanes of a block of the fused loop (:mod:`stewart._engine.fuse`), which long runs of an ensemble take: with
+#: four passes over the lanes per step, a narrow block's rows stay in L1. Measured on eq. (31), 128 runs of
+#: T = 35, one core of an AMD EPYC (AVX2), ns per lane-step: 8 lanes 50, 16 28, 32 30, 64 33.
 FUSED_LANES = 16
 
 # --- the counts, in one table: every other file takes them from here --------------------------------
