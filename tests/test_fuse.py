@@ -222,3 +222,14 @@ def test_the_paper_step_is_a_few_passes_where_unfused_it_is_over_a_hundred():
     assert passes(fused) <= 8
     recorded = eval(next(line for line in fused.splitlines() if line.startswith("FUSION = ")).split(" = ", 1)[1])
     assert recorded[0] == passes(fused)
+
+
+def test_an_added_observers_step_is_known_pure_and_fuses_with_the_paper_observers():
+    # its equations live in its own kernels module (stewart._engine.high_gain), which the fusion resolves too
+    spec = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-3, observers={"hg": ExtendedHighGainObserver(eps=0.1)})
+    switches = dict(implicit=False, high_gain=True, recording=False, tracking=True, sampled_wind=False,
+                    sampled_noise=False, uniform=False)
+    text = fused_lanes_source(spec.maps(lanes=kernels.FUSED_LANES), 1, switches, kernels.FUSED_LANES)
+    passes, reasons = eval(next(line for line in text.splitlines() if line.startswith("FUSION = ")).split(" = ", 1)[1])
+    assert not any("high_gain_step" in r for r in reasons), reasons
+    assert passes <= 10

@@ -19,6 +19,10 @@ lane:
   an integer ``max`` reduction, and every function called is pure (:func:`_pure`);
 * the state stays in ``V``: a call that takes it (the divergence bookkeeping) reads it current.
 
+Two array names are taken to be two arrays (the ensemble allocates each of a block's arrays on its own);
+the compiler does not assume it, and checks at run time before it vectorizes a pass that writes one and
+reads another.
+
 Within a lane the operations and their order are those of ``closed_loop``, so the result is the
 generic loop's to the last bit (``tests/test_fuse.py``). What breaks a rule is not fused, and
 what the rewrite cannot handle at all it refuses by name (:class:`SpecializationRefused`).
@@ -37,7 +41,8 @@ from .. import _engine as kernels
 from .. import _validate as check
 from .layout import LANES, LinearMaps
 from .specialize import _Specializer, _constant_locals
-from .weave import ARGS, SWITCHES, SpecializationRefused, _expanded_loop, _free_names, _imports, _woven_phases
+from .weave import (ARGS, SWITCHES, SpecializationRefused, _expanded_loop, _free_names, _imports,
+                    _observer_modules, _woven_phases)
 
 __all__ = ["fuse", "fuse_passes", "fused_lanes_source"]
 
@@ -110,7 +115,11 @@ def _resolve(func):
             return getattr(builtins, func.id)
         if func.id in _woven_phases():
             return _woven_phases()[func.id][1]
-        return getattr(kernels, func.id, None)
+        if hasattr(kernels, func.id):
+            return getattr(kernels, func.id)
+        # an added observer's equations, imported by the generated module from its kernels module
+        return next((getattr(m, func.id) for m, _ in _observer_modules().values()
+                     if func.id in getattr(m, "__all__", ())), None)
     if isinstance(func, ast.Attribute) and isinstance(func.value, ast.Name) and func.value.id in _PURE_MODULES:
         return func
     return None
