@@ -104,6 +104,14 @@ APART = {
             t = A[l] * 2.0
         B[0] = t
     """, "is read after the passes"),
+    "a condition on a reduction of the pass before": ("""
+        w = 0
+        for l in range(4):
+            w = max(w, int(abs(A[l]) * 1000) & 4095)
+        if w > 100:
+            for l in range(4):
+                B[l] = A[l]
+    """, "a pass assigns what the condition reads"),
     "a call that may write memory": ("""
         for l in range(4):
             A[l] = B[l]

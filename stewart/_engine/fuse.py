@@ -313,28 +313,32 @@ def _private(loop) -> set:
     return {name for name in stored if _assigned_first(loop.body, name)}
 
 
+def _plain_assignment(st):
+    """``(name, dump of e, names e reads)`` for ``name = e`` with ``e`` plain (no call, subscript or
+    attribute) and not reading ``name``, else None."""
+    if not (isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name)):
+        return None
+    if any(isinstance(n, (ast.Call, ast.Subscript, ast.Attribute)) for n in ast.walk(st.value)):
+        return None
+    name, reads = st.targets[0].id, _names(st.value, ast.Load)
+    return None if name in reads else (name, ast.dump(st.value), reads)
+
+
 def _drop_repeated(stmts):
     """``stmts`` without an assignment ``x = e`` that repeats the one before it in the same block, nothing
-    between them having assigned ``x`` or a name ``e`` reads (and ``e`` plain: no call, no subscript), recursively."""
-    out, last = [], {}
+    between them having assigned ``x`` or a name ``e`` reads (``e`` plain), recursively."""
+    out, last = [], {}  # name -> (dump of its plain expression, the names it reads), while it holds
     for st in stmts:
         for field in ("body", "orelse"):
             if isinstance(st, (ast.If, ast.For, ast.While)):
                 setattr(st, field, _drop_repeated(getattr(st, field)))
-        if (isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name)
-                and not any(isinstance(n, (ast.Call, ast.Subscript, ast.Attribute)) for n in ast.walk(st.value))):
-            name = st.targets[0].id
-            if last.get(name) == ast.dump(st.value):
-                continue
-            stored = {name}
-        else:
-            stored = _names(st, ast.Store)
-        last = {k: v for k, v in last.items() if k not in stored
-                and not any(f"id='{m}'" in v for m in stored)}
-        if isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name) \
-                and not any(isinstance(n, (ast.Call, ast.Subscript, ast.Attribute)) for n in ast.walk(st.value)) \
-                and st.targets[0].id not in _names(st.value, ast.Load):
-            last[st.targets[0].id] = ast.dump(st.value)
+        plain = _plain_assignment(st)
+        if plain is not None and last.get(plain[0], (None,))[0] == plain[1]:
+            continue
+        stored = _names(st, ast.Store)
+        last = {k: v for k, v in last.items() if k not in stored and not v[1] & stored}
+        if plain is not None:
+            last[plain[0]] = plain[1:]
         out.append(st)
     return out
 
@@ -436,6 +440,10 @@ def fuse(stmts, lanes, outside_reads, log):
         if run and len(guards) <= 1:
             loops = [lp for _, lp in run + [member]]
             why = _why_not(loops, lanes, outside_reads(loops))
+            guard = next((x for x, _ in run + [member] if x is not None), None)
+            stored = {n.id for lp in loops for n in ast.walk(lp) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+            if why is None and guard is not None and _names(guard, ast.Load) & stored:
+                why = "a pass assigns what the condition reads"  # unswitched, it is read before them all
             if why is None:
                 run.append(member)
                 continue
