@@ -35,7 +35,7 @@ from . import pipeline
 from .results import schema_errors
 
 __all__ = ["notebook_sources", "stale", "check_inputs", "ReportInputError", "math_to_mathml", "figures_of", "build",
-           "main"]
+           "with_current_prose", "main"]
 
 TEMPLATES = Path(__file__).parent / "templates"
 OUT = paths.BUILD / "report"
@@ -226,6 +226,47 @@ def figures_of(nb) -> list[tuple[str, str]]:
     return out
 
 
+def with_current_prose(executed, source):
+    """The page of a notebook: ``source``'s cells, each code cell with ``executed``'s outputs.
+
+    A notebook's execution key holds its code, not its markdown, so a run is reused after an edit of its
+    prose alone; its page then shows the prose as it is now, and the outputs of the run. That holds only
+    while the code cells are the run's, in the same order (the run's injected parameters aside, which
+    stay after the parameters cell); otherwise the executed notebook is the page, as it ran.
+
+    Parameters
+    ----------
+    executed, source : nbformat.NotebookNode
+        The executed copy (``build/notebooks/``) and the notebook as it is in ``notebooks/``.
+
+    Returns
+    -------
+    nbformat.NotebookNode
+        The page's notebook (``executed`` itself when the code cells differ).
+    """
+    import copy
+
+    ran = [c for c in executed.cells if c.cell_type == "code"
+           and "injected-parameters" not in c.get("metadata", {}).get("tags", [])]
+    code = [c for c in source.cells if c.cell_type == "code"]
+    if [c.source for c in ran] != [c.source for c in code]:
+        return executed
+    injected = [c for c in executed.cells if "injected-parameters" in c.get("metadata", {}).get("tags", [])]
+    page = copy.deepcopy(executed)
+    page.cells = []
+    outputs = iter(ran)
+    for cell in source.cells:
+        if cell.cell_type != "code":
+            page.cells.append(copy.deepcopy(cell))
+            continue
+        page.cells.append(copy.deepcopy(next(outputs)))
+        if "parameters" in cell.get("metadata", {}).get("tags", []):
+            page.cells.extend(copy.deepcopy(injected))
+            injected = []
+    page.cells[:0] = copy.deepcopy(injected)  # no parameters cell: papermill put them first
+    return page
+
+
 def _prepare(nb, root: Path = paths.ROOT) -> None:
     """Math to MathML; the saved figures shown where they are saved; a widget becomes a note.
 
@@ -375,7 +416,8 @@ def build(out: Path = OUT, root: Path = paths.ROOT, made_by: str = "`make reprod
         exporter = _exporter()
         (stage / "figures").mkdir()
         for src in sources:
-            nb = nbformat.read(root / "build" / "notebooks" / src.name, as_version=4)
+            nb = with_current_prose(nbformat.read(root / "build" / "notebooks" / src.name, as_version=4),
+                                    nbformat.read(src, as_version=4))
             _prepare(nb, root)
             body, _ = exporter.from_notebook_node(nb, resources={"metadata": {"name": src.stem},
                                                                  "stewart_notebook": src.stem})

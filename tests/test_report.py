@@ -49,3 +49,30 @@ def test_stale_is_decided_by_the_execution_key_and_the_bytes_never_by_modificati
     assert report.stale(tmp_path) == ["01_a", "02_b", "03_c", "04_d"]
     (tmp_path / "environment.lock").unlink()
     assert report.stale(tmp_path) == ["02_b", "03_c"]
+
+
+def test_a_page_shows_the_prose_as_it_is_now_and_the_outputs_of_the_run():
+    # a markdown-only edit keeps the run (its key holds the code): the page takes the prose from the source
+    def notebook(prose, code, outputs=False):
+        params = nbformat.v4.new_code_cell("n = 10")
+        params.metadata["tags"] = ["parameters"]
+        cells = [nbformat.v4.new_markdown_cell(prose), params, nbformat.v4.new_code_cell(code)]
+        if outputs:
+            injected = nbformat.v4.new_code_cell("n = 3")
+            injected.metadata["tags"] = ["injected-parameters"]
+            cells.insert(2, injected)
+            cells[-1].outputs = [nbformat.v4.new_output("stream", name="stdout", text="9\n")]
+        return nbformat.v4.new_notebook(cells=cells)
+
+    executed = notebook("# Old prose", "print(n * n)", outputs=True)
+    source = notebook("# New prose, and a typo mended", "print(n * n)")
+    source.cells.append(nbformat.v4.new_markdown_cell("A paragraph added at the end."))
+    page = report.with_current_prose(executed, source)
+    assert [c.cell_type for c in page.cells] == ["markdown", "code", "code", "code", "markdown"]
+    assert page.cells[0].source == "# New prose, and a typo mended" and page.cells[-1].source.startswith("A paragraph")
+    assert page.cells[2].metadata["tags"] == ["injected-parameters"]  # after the parameters cell, as it ran
+    assert page.cells[3].outputs[0]["text"] == "9\n"
+    assert executed.cells[0].source == "# Old prose"  # the executed copy itself is left as it is
+    # code that is not the run's: the page is the run as it was
+    other = notebook("# New prose", "print(n + n)")
+    assert report.with_current_prose(executed, other) is executed
