@@ -25,7 +25,8 @@ reads another.
 
 Within a lane the operations and their order are those of ``closed_loop``, so the result is the
 generic loop's to the last bit (``tests/test_fuse.py``). What breaks a rule is not fused, and
-what the rewrite cannot handle at all it refuses by name (:class:`SpecializationRefused`).
+what the rewrite cannot handle at all it refuses by name
+(:class:`~stewart._engine.weave.SpecializationRefused`).
 """
 from __future__ import annotations
 
@@ -41,8 +42,7 @@ from .. import _engine as kernels
 from .. import _validate as check
 from .layout import LANES, LinearMaps
 from .specialize import _Specializer, _constant_locals
-from .weave import (ARGS, SWITCHES, SpecializationRefused, _expanded_loop, _free_names, _imports,
-                    _observer_modules, _woven_phases)
+from .weave import ARGS, SWITCHES, _expanded_loop, _free_names, _imports, _observer_modules, _woven_phases
 
 __all__ = ["fuse", "fuse_passes", "fused_lanes_source"]
 
@@ -89,22 +89,12 @@ class _LaneSpecializer(_Specializer):
             return node
         return super().visit_For(node)
 
-    def _triplets(self, call):
-        lo, hi, scaled = (self.visit(a) for a in call.args[5:8])
-        index = [a.slice.value if isinstance(a, ast.Subscript) and isinstance(a.slice, ast.Constant) else None
-                 for a in (lo, hi)]
-        if None in index or not isinstance(scaled, ast.Constant):
-            raise SpecializationRefused("apply_maps bounds", f"{ast.unparse(call)}: bounds not of the form bnd[constant]")
-        out = []
-        for n in range(self.bounds[index[0]], self.bounds[index[1]]):
-            d, s, c = int(self.dst[n]), int(self.src[n]), int(self.scale[n])
-            self.vals.add(n)
-            # apply_maps' line for lane l, each row a literal
-            term = f"val{n} * V[{s} + l], V[{c} + l]" if scaled.value else f"val{n}, V[{s} + l]"
-            loop = ast.parse(f"for l in range({self.lanes}):\n    V[{d} + l] = fma({term}, V[{d} + l])").body[0]
-            loop.lane = True
-            out.append(loop)
-        return out
+    def _triplet(self, n, d, s, c, scaled):
+        """Triplet n's pass: apply_maps' line for lane l, each row a literal."""
+        term = f"val{n} * V[{s} + l], V[{c} + l]" if scaled else f"val{n}, V[{s} + l]"
+        loop = ast.parse(f"for l in range({self.lanes}):\n    V[{d} + l] = fma({term}, V[{d} + l])").body[0]
+        loop.lane = True
+        return loop
 
 
 # --- what a pass may call ----------------------------------------------------------------------------------

@@ -264,6 +264,7 @@ class _Specializer(ast.NodeTransformer):
         return node
 
     def _triplets(self, call):
+        """The statements of an ``apply_maps`` call: :meth:`_triplet` of each of its triplets, in order."""
         if call.keywords or len(call.args) != 10:
             raise SpecializationRefused("apply_maps called in another form",
                                         f"line {call.lineno}: {ast.unparse(call)}; the specializer reads its bounds and "
@@ -275,13 +276,15 @@ class _Specializer(ast.NodeTransformer):
             raise SpecializationRefused("apply_maps bounds", f"{ast.unparse(call)}: bounds not of the form bnd[constant]")
         out = []
         for n in range(self.bounds[index[0]], self.bounds[index[1]]):
-            d, s, c = int(self.dst[n]), int(self.src[n]), int(self.scale[n])
-            self.used["V"].update((d, s, c) if scaled.value else (d, s))
             self.vals.add(n)
-            # apply_maps' one-lane line, V[d] = fma(v * V[s], V[c], V[d]) or fma(v, V[s], V[d])
-            term = f"val{n} * V{s}, V{c}" if scaled.value else f"val{n}, V{s}"
-            out.append(ast.parse(f"V{d} = fma({term}, V{d})").body[0])
+            out.append(self._triplet(n, int(self.dst[n]), int(self.src[n]), int(self.scale[n]), scaled.value))
         return out
+
+    def _triplet(self, n, d, s, c, scaled):
+        """Triplet n's statement: apply_maps' one-lane line, V[d] = fma(v * V[s], V[c], V[d]) or fma(v, V[s], V[d])."""
+        self.used["V"].update((d, s, c) if scaled else (d, s))
+        term = f"val{n} * V{s}, V{c}" if scaled else f"val{n}, V{s}"
+        return ast.parse(f"V{d} = fma({term}, V{d})").body[0]
 
     def visit_If(self, node):
         test = self.visit(node.test)
