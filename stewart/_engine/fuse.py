@@ -276,9 +276,11 @@ def _rename_lane(loop):
 
 
 def _assigned_first(stmts, name, assigned=False):
-    """Is ``name`` assigned before every read of it in ``stmts``, on every path? Returns False, or
-    whether it is assigned at the end (True or False, both truthy answers to the first question are
-    given as ``(True, assigned)``)."""
+    """Is ``name`` assigned before every read of it in ``stmts``, on every path?
+
+    Returns False when some path reads it first; otherwise ``(True, assigned)``, ``assigned`` saying
+    whether every path has assigned it by the end (what the statements after ``stmts`` may rely on).
+    """
     for st in stmts:
         if isinstance(st, ast.If):
             if _mentions(st.test, name) and not assigned:
