@@ -25,15 +25,14 @@ reproduce: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline reproduce $(if $(FORCE),--force) $(NOTEBOOKS)
 
 ## make test: unit tests, notebooks under nbval, one non-default run of each, the browser tests
-## (stages in order, a time table at the end; the Lab stage runs beside the suite, its output printed after
-## the suite's; the report the browser tests read is built from nbval's run).
+## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run).
 ## The non-default runs: where a browser is here, the Lab stage runs each notebook with its test set and
 ## checks what a papermill parameter run checks, so the suite does not run them twice (LAB_RUNS_TEST_SETS)
 CHROMIUM     := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 HAVE_BROWSER := $(and $(wildcard $(CHROMIUM)),$(wildcard $(CHROMEDRIVER)))
 test:
-	@$(PYTHON_BOOT) tools/stages.py kernel "suite $(if $(HAVE_BROWSER),LAB_RUNS_TEST_SETS=1)" + test-lab \
+	@$(PYTHON_BOOT) tools/stages.py kernel "suite $(if $(HAVE_BROWSER),LAB_RUNS_TEST_SETS=1)" test-lab \
 	    "test-report REPORT_FROM=build/nbval"
 
 # unit tests, doctests, nbval and the parameter runs (tests/test_parameter_runs.py: make params) in one
