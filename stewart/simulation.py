@@ -832,7 +832,9 @@ def _sample(signal, name, k0, k1, spec, width):
             raise ValueError(f"{name}(t) must return finite values of shape (len(t), {width}); "
                              f"got shape {out.shape} for t = k dt, k = {k0}..{k1 - 1}")
         return out
-    return np.ascontiguousarray(signal[k0:k1])
+    # a copy, not the read-only view: Numba types a read-only array apart, and the loop compiled for the
+    # callable's (writable) samples would be compiled a second time, cold, for the same run with an array
+    return np.array(signal[k0:k1], dtype=float, order="C")
 
 
 def wind_state(winds, dt) -> kernels.WindState:

@@ -36,3 +36,23 @@ def test_two_processes_at_once_compile_the_loop_once(tmp_path):
     assert all(p.returncode == 0 for p in procs), [err[-2000:] for _, err in outs]
     misses, hits = zip(*(tuple(int(v) for v in out.split()) for out, _ in outs))
     assert sum(misses) == 1 and sum(hits) == 1, (misses, hits)
+
+
+def test_a_sampled_wind_or_noise_reuses_the_loop_compiled_for_a_callable_one():
+    # an array signal is stored read-only, and Numba types a read-only array apart: its chunks once reached the
+    # loop as read-only views, and the same loop was compiled a second and a third time, cold, for them
+    import numpy as np
+
+    from stewart import model, simulation
+    from stewart._engine import generate
+
+    T, dt = 0.05, 1e-3
+    t = np.arange(round(T / dt) + 1) * dt
+    wind = np.column_stack([0.1 + 0.5 * np.sin(t), 0.1 + 0.5 * np.sin(t)])
+    noise = 1e-4 * np.column_stack([np.sin(3 * t), np.cos(5 * t), np.sin(7 * t)])
+    as_arrays = simulation.simulate(model.paper_model(), T=T, dt=dt, wind=wind, noise=noise)
+    as_callables = simulation.simulate(model.paper_model(), T=T, dt=dt, wind=lambda s: np.interp(
+        s, t, wind[:, 0])[:, None].repeat(2, axis=1), noise=lambda s: noise[np.rint(s / dt).astype(int)])
+    assert np.array_equal(as_arrays.x, as_callables.x)  # the same samples either way
+    run = generate.generic().run_linear
+    assert run.signatures and not [s for s in run.signatures if "readonly" in str(s)], run.signatures
