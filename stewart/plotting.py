@@ -15,8 +15,6 @@ import matplotlib.ticker
 import matplotlib.pyplot as plt
 import numpy as np
 
-from .studies import LABELS
-
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
            "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
            "explore_figure", "nonlinear_validity", "margin_slices", "margin_profiles", "wind_rate_bound", "high_gain_matching",
@@ -376,7 +374,7 @@ def error_vs_dt(points, theory):
             c = f"C{i}"
             e = np.array([getattr(p.errors, q) for p in pts])
             # a marker per quantity too: two that coincide (the implicit scheme's raw and (17)) stay visible
-            ax.loglog(dts, e, "-", marker="osDv^"[i % 5], mfc="none" if i % 2 else c, color=c, label=LABELS[q])
+            ax.loglog(dts, e, "-", marker="osDv^"[i % 5], mfc="none" if i % 2 else c, color=c, label=pts[0].errors.LABELS[q])
             ax.loglog(dts, e[-1] * (dts / dts[-1]) ** order, ":", color=c, lw=0.8)
         ax.set_title(f"{scheme}: steady errors (dotted: dt^order)")
         ax.set_xlabel("dt (normalized)")
@@ -424,7 +422,7 @@ def noise_scaling(points, theory):
     fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)
     for k, (q, order) in enumerate(theory.items()):
         e = np.array([getattr(p.errors, q) for p in points])
-        ax.loglog(eps, e, "o-", color=f"C{k}", label=LABELS[q])
+        ax.loglog(eps, e, "o-", color=f"C{k}", label=points[0].errors.LABELS[q])
         ax.loglog(eps, e[-1] * (eps / eps[-1]) ** order, ":", color=f"C{k}", lw=0.8)
     ax.set_xlabel("noise amplitude eps on y")
     ax.set_ylabel("steady error (max over window)")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -48,12 +49,16 @@ class Errors(Record):
     identification_third: float
     identification_raw: float
 
+    #: How tables and figures name each field (a class attribute, not a field: figures read it off the
+    #: records they draw, so that stewart.plotting need not import this module and the engine with it).
+    LABELS: ClassVar[dict] = {"velocity_second": "velocity, 2nd order", "velocity_third": "velocity, 3rd order",
+                              "identification_filtered": "identification, filtered (12)",
+                              "identification_third": "identification, 3rd order (17)",
+                              "identification_raw": "identification, raw injection"}
+
 
 #: The fields of :class:`Errors` and how tables and figures name them.
-LABELS = {"velocity_second": "velocity, 2nd order", "velocity_third": "velocity, 3rd order",
-          "identification_filtered": "identification, filtered (12)",
-          "identification_third": "identification, 3rd order (17)",
-          "identification_raw": "identification, raw injection"}
+LABELS = Errors.LABELS
 ERRORS = tuple(LABELS)
 
 #: Expected orders in dt of the steady errors, by scheme and quantity (see notebook 04).
