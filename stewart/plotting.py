@@ -373,8 +373,9 @@ def error_vs_dt(points, theory):
             i = quantities.index(q)
             c = f"C{i}"
             e = np.array([getattr(p.errors, q) for p in pts])
+            label = pts[0].errors.LABELS[q]
             # a marker per quantity too: two that coincide (the implicit scheme's raw and (17)) stay visible
-            ax.loglog(dts, e, "-", marker="osDv^"[i % 5], mfc="none" if i % 2 else c, color=c, label=pts[0].errors.LABELS[q])
+            ax.loglog(dts, e, "-", marker="osDv^"[i % 5], mfc="none" if i % 2 else c, color=c, label=label)
             ax.loglog(dts, e[-1] * (dts / dts[-1]) ** order, ":", color=c, lw=0.8)
         ax.set_title(f"{scheme}: steady errors (dotted: dt^order)")
         ax.set_xlabel("dt (normalized)")

@@ -69,7 +69,7 @@ def build(venv: Path, installer: str) -> float:
         env = dict(os.environ, VIRTUAL_ENV=str(venv))
         _run([uv, "venv", "--quiet", "--python", sys.executable, venv])
         # --compile-bytecode: pip writes every module's .pyc at install, uv does not by default; where
-        # PYTHONDONTWRITEBYTECODE is set (as on the CI machine), no process would ever write them, and each
+        # PYTHONDONTWRITEBYTECODE is set (as in this workplace's shells), no process would ever write them, and each
         # would compile what it imports again (a kernel's imports: 6.2 s of CPU instead of 1.9 s)
         _run([uv, "pip", "install", "--quiet", "--compile-bytecode", "--python", py, "--require-hashes", "-r", LOCK],
              env=env)
