@@ -23,8 +23,8 @@ from . import _engine as kernels
 from .disturbances import SinusoidalWind, UniformNoise
 from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
-from .simulation import (SPECIALIZE_MIN_STEPS, Estimate, KernelInputs, RunSpec, gone_message, initial_state,
-                         memory_budget, noise_spec, one_run_kernel, run_settings, run_switches, wind_state)
+from .simulation import (Estimate, KernelInputs, RunSpec, gone_message, initial_state, memory_budget, noise_spec,
+                         one_run_kernel, run_settings, run_switches, wind_state, written_for_structure)
 from ._engine.generate import ensure_compiled, fused_lanes, generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
@@ -184,22 +184,17 @@ SMALL_BLOCK = 32
 SMALL_FUSED_BLOCK = 5
 
 
-def _long(spec: RunSpec) -> bool:
-    """Do the runs of ``spec`` take the loops written for their structure? (As :func:`simulate`'s run does.)"""
-    return os.environ.get("STEWART_SPECIALIZE", "1") != "0" and spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS
-
-
 def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     """Run one block of <= LANES runs; returns its raw outputs (rows x runs).
 
-    Long runs (:func:`_long`) go FUSED_LANES at a time through the fused loop written for their
+    Long runs (:func:`~stewart.simulation.written_for_structure`) go FUSED_LANES at a time through the fused loop written for their
     structure (:func:`stewart._engine.generate.fused_lanes`), the others LANES at a time through the
     generic loop; a few runs go one lane at a time (:data:`SMALL_BLOCK`, :data:`SMALL_FUSED_BLOCK`).
     Every lane performs the same floating-point operations whichever loop runs it.
     """
     def one(xs, ws, ns):  # a run at a time, each in the loop simulate() takes for it
         return [_lanes(spec, [x], [w], tol, klo, khi, every, [nz], 1, None) for x, w, nz in zip(xs, ws, ns)]
-    if not _long(spec):
+    if not written_for_structure(spec):
         if len(x0s) <= SMALL_BLOCK:
             return _joined(one(x0s, winds, noises))
         return _lanes(spec, x0s, winds, tol, klo, khi, every, noises, kernels.LANES, _generic)

@@ -726,9 +726,26 @@ def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
         added observers woven in and its phases substituted) or :func:`stewart._engine.generate.one_lane` of those inputs;
         always the former when the environment sets ``STEWART_SPECIALIZE=0``.
     """
-    if os.environ.get("STEWART_SPECIALIZE", "1") == "0":  # the generic loop only: the specializer out of the way
-        return generic().run_linear
-    return _one_lane_kernel(spec, inputs) if spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS else generic().run_linear
+    return _one_lane_kernel(spec, inputs) if written_for_structure(spec) else generic().run_linear
+
+
+def written_for_structure(spec: RunSpec) -> bool:
+    """Do the runs of ``spec`` take the loops written for their structure (one lane, or fused lanes)?
+
+    They do when they are long (:data:`SPECIALIZE_MIN_STEPS`), unless ``STEWART_SPECIALIZE=0`` keeps
+    the specializer out of the way (the generic loop only). :func:`simulate` and
+    :func:`stewart.ensemble.simulate_ensemble` decide by this one rule.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run, or a block's runs (what they share).
+
+    Returns
+    -------
+    bool
+    """
+    return os.environ.get("STEWART_SPECIALIZE", "1") != "0" and spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS
 
 
 def _one_lane_kernel(spec: RunSpec, inputs: "KernelInputs"):
