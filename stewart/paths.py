@@ -19,6 +19,8 @@
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import os
@@ -28,7 +30,7 @@ from pathlib import Path
 __all__ = ["ROOT", "INSTALLED", "check_root", "NOTEBOOKS", "BUILD", "CACHE", "RUNS", "STAGING", "FIGURES", "RESULTS", "REPORT",
            "SCREENSHOTS", "output_dir_from_env", "resolve", "notebook_defaults", "parameters_hash", "run_dir",
            "is_default", "destination", "check_writable", "check_destination", "staging_root", "summary_file",
-           "incomplete_file", "timings_file", "TIMINGS", "atomic_write"]
+           "incomplete_file", "timings_file", "TIMINGS", "atomic_write", "exclusive"]
 
 #: The checkout this package lies in, when it does (its notebooks beside it): an editable install.
 _CHECKOUT = Path(__file__).resolve().parent.parent
@@ -348,6 +350,39 @@ def _umask() -> int:
     except OSError:
         pass
     return 0o022
+
+
+@contextlib.contextmanager
+def exclusive(lock: Path):
+    """Hold an exclusive lock on the file ``lock`` for the ``with`` block: work done once per machine.
+
+    Pytest's workers and the notebooks' kernels start at once and would each do the same cold work
+    (compile a generated loop, derive the model in SymPy). The first process takes the lock and does
+    it; every other waits, then finds the result written and reads it. The lock is released when the
+    block ends, also on an error. Where the lock file cannot be created (a read-only cache), the
+    block runs unlocked, each process doing the work, as it would without this.
+
+    Parameters
+    ----------
+    lock : Path
+        The lock file, beside what it guards (created, with its directory, when missing).
+
+    Yields
+    ------
+    bool
+        Whether the lock is held.
+    """
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        f = open(lock, "a")
+    except OSError:
+        f = None
+    if f is None:
+        yield False
+        return
+    with f:
+        fcntl.flock(f, fcntl.LOCK_EX)  # released when the file closes
+        yield True
 
 
 def atomic_write(path: Path, text: str) -> Path:

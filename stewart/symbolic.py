@@ -264,22 +264,24 @@ def _module_key() -> str:
 def linear_coefficients():
     """Closed-form linear model in deviations, normalized by eq. (1) (cached derivation).
 
-    The derivation (:func:`derive_linear`) takes ~20 s; its result is cached in ``build/cache``
+    The derivation (:func:`derive_linear`) takes ~20-30 s; its result is cached in ``build/cache``
     keyed by the hash of this file and the SymPy version, so a change to the derivation or to
-    SymPy re-derives. See :func:`derive_linear` for the returned fields.
+    SymPy re-derives. It is derived once per machine: processes that start at once (pytest's
+    workers, the notebooks' kernels) wait for the first one's file (:func:`stewart.paths.exclusive`). See :func:`derive_linear` for the returned fields.
     """
 
     f = paths.CACHE / f"linear-{_cache_key()}.txt"
-    if f.exists():
-        ns: dict = {}
-        exec("from sympy import *", ns)
-        try:
-            return eval(f.read_text(), ns)  # our own srepr, written whole by atomic_write
-        except Exception as exc:  # damaged by hand or a crash of an older writer: derive again
-            print(f"{f} is unreadable ({type(exc).__name__}): deriving again", file=sys.stderr)
-    out = derive_linear()
-    paths.atomic_write(f, sp.srepr(out))  # a unique temporary name: two processes deriving at once both succeed
-    return out
+    with paths.exclusive(f.with_suffix(".lock")):  # once per machine: a second process waits, then reads the file
+        if f.exists():
+            ns: dict = {}
+            exec("from sympy import *", ns)
+            try:
+                return eval(f.read_text(), ns)  # our own srepr, written whole by atomic_write
+            except Exception as exc:  # damaged by hand or a crash of an older writer: derive again
+                print(f"{f} is unreadable ({type(exc).__name__}): deriving again", file=sys.stderr)
+        out = derive_linear()
+        paths.atomic_write(f, sp.srepr(out))  # whole or not at all, also where two unlocked processes write it
+        return out
 
 
 def printed_coefficients():

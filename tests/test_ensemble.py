@@ -8,7 +8,6 @@ from stewart.disturbances import SinusoidalWind
 from stewart.observers import ExtendedHighGainObserver
 
 PAPER = model.paper_model()
-DERIVED = model.derived_model()
 
 
 def _reference(mdl, x0, wind, window, tol=1e-2, **kw):
@@ -45,20 +44,25 @@ def test_every_run_equals_simulate_then_observer_report(scheme, feedback, compen
 
 
 @pytest.fixture(scope="module")
-def derived_gains():
+def derived():
+    return model.derived_model()  # in the test that needs it, not at collection (SymPy, cold, in every worker)
+
+
+@pytest.fixture(scope="module")
+def derived_gains(derived):
     from stewart import control
 
-    return control.optimize_gains(DERIVED, "Q_tilde", seed=0, n_starts=1).K
+    return control.optimize_gains(derived, "Q_tilde", seed=0, n_starts=1).K
 
 
-def test_a_lane_is_bit_identical_to_a_single_run_and_blocks_are_padded(derived_gains):
+def test_a_lane_is_bit_identical_to_a_single_run_and_blocks_are_padded(derived, derived_gains):
     n = kernels.LANES + 3  # two blocks, the second padded
     x0 = ensemble.sample_ball(0.5, n, seed=0)
-    res = ensemble.simulate_ensemble(DERIVED, x0, T=2.0, dt=1e-3, K=derived_gains, workers=2)
+    res = ensemble.simulate_ensemble(derived, x0, T=2.0, dt=1e-3, K=derived_gains, workers=2)
     for i in (0, kernels.LANES - 1, kernels.LANES, n - 1):
-        tr = simulation.simulate(DERIVED, T=2.0, dt=1e-3, x0=x0[i], K=derived_gains)
+        tr = simulation.simulate(derived, T=2.0, dt=1e-3, x0=x0[i], K=derived_gains)
         np.testing.assert_array_equal(res.x_final[i], tr.x[-1])
-    serial = ensemble.simulate_ensemble(DERIVED, x0, T=2.0, dt=1e-3, K=derived_gains, workers=1)
+    serial = ensemble.simulate_ensemble(derived, x0, T=2.0, dt=1e-3, K=derived_gains, workers=1)
     np.testing.assert_array_equal(serial.x_final, res.x_final)
     np.testing.assert_array_equal(serial.metrics["third"].identification, res.metrics["third"].identification)
 

@@ -21,7 +21,6 @@ from stewart.model import derived_model, paper_model
 from stewart.observers import ExtendedHighGainObserver
 
 PAPER = paper_model()
-DERIVED = derived_model()
 L = 4
 
 
@@ -163,22 +162,25 @@ def _block(model, x0, *, fused: bool, T=2.0, dt=1e-3, **kw):
     return ensemble._lanes(spec, list(x0), winds, 1e-2, klo, khi, every, noises, kernels.LANES, ensemble._generic)
 
 
+# each with its model's maker: the derived model is built when its test runs, not at collection (a cold
+# SymPy derivation in every pytest worker before any test starts)
 SCENARIOS = {
     # eq. (31), Section VI's wind, metrics on the fly, two lanes diverging at different steps
-    "paper, diverging lanes": (PAPER, {}),
+    "paper, diverging lanes": (paper_model, {}),
     # records, a wind in V per run (4 modes per axis), measurement noise per run, the third observer fed back
-    "records, winds in V, noise, high-gain": (PAPER, dict(
+    "records, winds in V, noise, high-gain": (paper_model, dict(
         every=7, wind=ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(kernels.FUSED_LANES)),
         noise=[simulation.UniformNoise(1e-3, seed=i) for i in range(kernels.FUSED_LANES)],
         observers={"hg": ExtendedHighGainObserver(eps=0.1)}, feedback="hg")),
     # the implicit scheme (its steps take work arrays: those passes stay apart) on the coupled derived model
-    "implicit, derived model": (DERIVED, dict(scheme="implicit")),
+    "implicit, derived model": (derived_model, dict(scheme="implicit")),
 }
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_the_fused_loop_equals_the_generic_loop_to_the_bit(name):
-    model, kw = SCENARIOS[name]
+    make_model, kw = SCENARIOS[name]
+    model = make_model()
     x0 = ensemble.sample_ball(0.5, kernels.FUSED_LANES, seed=5)
     if name == "paper, diverging lanes":
         x0[3, 1], x0[9, 1] = 2e5, 9e5  # diverge, at two steps

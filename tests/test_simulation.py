@@ -9,7 +9,6 @@ from stewart.control import paper_gains
 from stewart.observers import ExtendedHighGainObserver, second_order_gains, third_order_gains
 
 PAPER = model.paper_model()
-DERIVED = model.derived_model()
 
 
 def _reference(mdl, T, dt, x0, L, compensate, feedback="third", K=None, eps=0.1, alpha=(3.0, 3.0, 1.0)):
@@ -70,10 +69,12 @@ def _reference(mdl, T, dt, x0, L, compensate, feedback="third", K=None, eps=0.1,
     return {k: np.array(v) for k, v in out.items()}
 
 
-@pytest.mark.parametrize("mdl", [PAPER, DERIVED], ids=["paper", "derived"])
+# the models' makers: the derived one is built when its test runs, not in every pytest worker's collection
+@pytest.mark.parametrize("make_model", [model.paper_model, model.derived_model], ids=["paper", "derived"])
 @pytest.mark.parametrize("compensate, feedback", [(True, "third"), (False, "third"), (True, "second"),
                                                  (True, "ehgo")])
-def test_engine_equals_pure_python_reference(mdl, compensate, feedback):
+def test_engine_equals_pure_python_reference(make_model, compensate, feedback):
+    mdl = make_model()
     T, dt, L = 0.3, 1e-3, 2.0
     x0 = (0.05, -0.1, 0.02, 0.1, 0.03, -0.05)  # small: the derived model with the printed K is unstable
     tr = sim.simulate(mdl, T=T, dt=dt, x0=x0, L=L, compensate=compensate, feedback=feedback,

@@ -9,7 +9,6 @@ file itself; each is written whole, under a checksum, and never imported half-wr
 from __future__ import annotations
 
 import ast
-import fcntl
 import copy
 import functools
 import hashlib
@@ -285,7 +284,7 @@ def ensure_compiled(dispatcher, args) -> None:
 
     Pytest's workers and the notebooks' kernels start at once and would each compile the same
     generated loop cold (6 to 36 s). The first process to need an overload takes a lock on a file
-    beside the generated module, compiles it and writes Numba's cache; every other waits for the lock,
+    beside the generated module (:func:`stewart.paths.exclusive`), compiles it and writes Numba's cache; every other waits for the lock,
     then loads what was written instead of compiling again. Without a writable cache directory the
     lock is skipped (each process compiles, as Numba would).
 
@@ -301,13 +300,8 @@ def ensure_compiled(dispatcher, args) -> None:
         return
     module = sys.modules.get(dispatcher.py_func.__module__)
     where = Path(getattr(module, "__file__", "") or "")
-    try:
-        lock = open(where.with_suffix(".lock"), "a") if where.name else None
-    except OSError:
-        lock = None
-    if lock is None:
+    if not where.name:
         dispatcher.compile(sig)
         return
-    with lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+    with paths.exclusive(where.with_suffix(".lock")):
         dispatcher.compile(sig)
