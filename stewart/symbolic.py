@@ -190,13 +190,15 @@ def derive_linear():
     to_sym = dict(zip(qdd, [0, 0, 0]))
     to_sym.update(dict(zip(qd, sym[3:])))
     to_sym.update(dict(zip(q, sym[:3])))
-    Mm = lm.mass_matrix.subs(to_sym)
-    F = lm.forcing.subs(to_sym)
+    # xreplace, not subs: every key is a symbol or a whole derivative, replaced where it stands; subs' matching
+    # machinery took 17 of the derivation's 27 s, for the same expressions (their srepr equal byte for byte)
+    Mm = lm.mass_matrix.xreplace(to_sym)
+    F = lm.forcing.xreplace(to_sym)
     zero = {s: 0 for s in sym}
     zero.update({d: 0 for d in df})
     zero.update({wx: 0, wy: 0})
-    M0 = sp.simplify(Mm.subs(zero))
-    residual = sp.simplify(F.subs(zero))
+    M0 = sp.simplify(Mm.xreplace(zero))
+    residual = sp.simplify(F.xreplace(zero))
     M0inv = M0.inv()
     Fq = F.jacobian(sym[:3])
     Fqd = F.jacobian(sym[3:])
@@ -210,13 +212,13 @@ def derive_linear():
     def simp(Mx):
         return Mx.applyfunc(lambda e: sp.simplify(sp.factor(e)))
 
-    Kpos = simp(scale * S * M0inv * Fq.subs(zero) * Sinv)
-    Dpos = simp(S * M0inv * Fqd.subs(zero) * Sinv * sp.sqrt(h0 / g))
-    Bpos = simp(scale * S * M0inv * Ff.subs(zero) * f0)
-    Wpos = simp(scale * S * M0inv * Fw.subs(zero))
+    Kpos = simp(scale * S * M0inv * Fq.xreplace(zero) * Sinv)
+    Dpos = simp(S * M0inv * Fqd.xreplace(zero) * Sinv * sp.sqrt(h0 / g))
+    Bpos = simp(scale * S * M0inv * Ff.xreplace(zero) * f0)
+    Wpos = simp(scale * S * M0inv * Fw.xreplace(zero))
     bil = []
     for k, wk in enumerate((wx, wy)):
-        dF = Fq.diff(wk).subs(zero)
+        dF = Fq.diff(wk).xreplace(zero)
         bil.append(simp(scale * S * M0inv * dF * Sinv))
 
     A6 = sp.zeros(6, 6)
@@ -264,7 +266,7 @@ def _module_key() -> str:
 def linear_coefficients():
     """Closed-form linear model in deviations, normalized by eq. (1) (cached derivation).
 
-    The derivation (:func:`derive_linear`) takes ~20-30 s; its result is cached in ``build/cache``
+    The derivation (:func:`derive_linear`) takes ~10 s; its result is cached in ``build/cache``
     keyed by the hash of this file and the SymPy version, so a change to the derivation or to
     SymPy re-derives. It is derived once per machine: processes that start at once (pytest's
     workers, the notebooks' kernels) wait for the first one's file (:func:`stewart.paths.exclusive`). See :func:`derive_linear` for the returned fields.

@@ -4,7 +4,7 @@ once between them.
 Each generated loop costs 6 to 36 s to compile cold. Two fresh processes on an empty cache (a copy of
 the package, so the repository's caches are untouched) run the same simulation at once; Numba's own
 statistics say which of them compiled the loop (a cache miss) and which loaded it (a hit): one miss
-between them, where each would otherwise have compiled it. The SymPy derivation (20-30 s cold) is
+between them, where each would otherwise have compiled it. The SymPy derivation (about 10 s cold) is
 counted the same way, with a slow stand-in for it that logs each call.
 """
 import os

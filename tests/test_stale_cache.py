@@ -32,9 +32,16 @@ PROBE = (
 )
 
 
-def _run(pkg: Path, probe: str = PROBE):
+def _env(pkg: Path) -> dict:
+    """A fresh process's environment for the copy ``pkg``: its own cache (a copy outside a checkout keeps its
+    generated code in the user's cache directory, which the tests must neither fill nor read from)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-    env["PYTHONPATH"] = str(pkg)
+    env.update(PYTHONPATH=str(pkg), XDG_CACHE_HOME=str(pkg / "cache"))
+    return env
+
+
+def _run(pkg: Path, probe: str = PROBE):
+    env = _env(pkg)
     out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=pkg, capture_output=True, text=True,
                          timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -116,9 +123,7 @@ ENGINE_FILES = sorted(p.name for p in (ROOT / "stewart" / "_engine").glob("*.py"
 
 def _keys(pkg: Path) -> list:
     """What a fresh process of ``pkg`` stamps its cached kernels with and names its generated modules by."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-    env["PYTHONPATH"] = str(pkg)
-    out = subprocess.run([sys.executable, "-c", PROBE_KEYS], env=env, cwd=pkg, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", PROBE_KEYS], env=_env(pkg), cwd=pkg, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     return out.stdout.split()
