@@ -7,6 +7,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
+import check_lock  # noqa: E402
 import setup_venv  # noqa: E402
 
 
@@ -16,17 +17,25 @@ def _git_filter() -> str:
 
 
 def test_two_setups_at_once_both_succeed_and_build_once(tmp_path):
+    # the part of the lock the set-up itself needs (the kernel's registration, the editable install): the
+    # serialization is the same for 31 packages as for 162, and the whole lock is what CI's own set-up installs
+    # (and tests/test_wheel.py into a scratch venv); the whole of it here cost 27 s of a worker
+    lock = tmp_path / "environment.lock"
+    lock.write_text(check_lock.closure((ROOT / "environment.lock").read_text(), ["ipykernel", "setuptools", "wheel"]))
     venv = tmp_path / ".venv"
     filter_before = _git_filter()
-    cmd = [sys.executable, str(ROOT / "tools" / "setup_venv.py"), "--venv", str(venv)]
+    cmd = [sys.executable, str(ROOT / "tools" / "setup_venv.py"), "--venv", str(venv), "--lock", str(lock)]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
     outs = [p.communicate(timeout=900) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     built = [o[0] for o in outs if "built from environment.lock" in o[0]]
     assert len(built) == 1  # the second waited on the lock and found the environment fresh
-    check = subprocess.run([str(venv / "bin" / "python"), "-c", "import numba, papermill, stewart; print('ok')"],
-                           capture_output=True, text=True)
-    assert check.stdout.strip() == "ok", check.stderr
+    check = subprocess.run([str(venv / "bin" / "python"), "-c", "import importlib.metadata as m, importlib.util as u;"
+                            "print(u.find_spec('stewart').origin, m.version('ipykernel'))"],  # found, not imported
+                           capture_output=True, text=True, cwd=tmp_path)
+    assert check.stdout.split() == [str(ROOT / "stewart" / "__init__.py"),  # the editable install of this clone
+                                    str(check_lock.pins(lock.read_text())["ipykernel"][0])], check.stderr
+    assert (venv / "share" / "jupyter" / "kernels" / "stewart" / "kernel.json").is_file()  # the kernel registered
     assert _git_filter() == filter_before  # a venv outside the clone leaves the clone's notebook filter alone
 
 
@@ -38,8 +47,6 @@ def test_uv_that_cannot_install_falls_back_to_pip_with_a_message(tmp_path, monke
     assert setup_venv._uv() is None
     assert "installing with pip instead" in capsys.readouterr().err
 
-
-import check_lock  # noqa: E402
 
 
 def test_the_lock_resolves_against_its_own_pins_as_pip_requires():

@@ -42,6 +42,48 @@ def pins(text: str) -> dict[str, tuple[Version, frozenset]]:
     return out
 
 
+def _needs(dist, extras, env):
+    """The requirements of an installed ``dist`` that apply here, its ``extras`` asked for."""
+    for line in dist.requires or []:
+        req = Requirement(line)
+        if not req.marker or any(req.marker.evaluate(dict(env, extra=e)) for e in {"", *extras}):
+            yield req
+
+
+def entries(text: str) -> dict[str, str]:
+    """``{canonical name: its whole entry}`` of a lock: the pin line with its hash and comment lines."""
+    out, name = {}, None
+    for line in text.splitlines(keepends=True):
+        m = _PIN.match(line)
+        if m:
+            name = canonicalize_name(m.group(1))
+            out[name] = line
+        elif name and line[:1].isspace():
+            out[name] += line
+        else:
+            name = None
+    return out
+
+
+def closure(lock_text: str, roots) -> str:
+    """The part of a lock that installs ``roots`` and what they need here: a smaller lock, same pins and hashes.
+
+    Read from the environment installed from the lock (as :func:`problems` is), so the result is only as
+    right as that environment is the lock's; installing it with ``--require-hashes`` checks it whole.
+    """
+    locked, blocks = pins(lock_text), entries(lock_text)
+    installed = {canonicalize_name(d.metadata["Name"]): d for d in md.distributions()}
+    env = default_environment()
+    todo, seen = [canonicalize_name(r) for r in roots], set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        todo += [canonicalize_name(r.name) for r in _needs(installed[name], locked[name][1], env)]
+    return "".join(blocks[n] for n in sorted(seen))
+
+
 def problems(lock_text: str) -> list[str]:
     """Every way the lock fails to resolve against itself in this environment (empty: it resolves)."""
     locked = pins(lock_text)
@@ -55,10 +97,7 @@ def problems(lock_text: str) -> list[str]:
             continue
         if Version(dist.version) != version:
             out.append(f"{name} is locked at {version} but {dist.version} is installed")
-        for line in dist.requires or []:
-            req = Requirement(line)
-            if req.marker and not any(req.marker.evaluate(dict(env, extra=e)) for e in {"", *extras}):
-                continue
+        for req in _needs(dist, extras, env):
             dep = canonicalize_name(req.name)
             if dep not in locked:
                 out.append(f"{name} needs {req}, which the lock does not pin")
