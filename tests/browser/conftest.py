@@ -47,7 +47,30 @@ def _with_test_parameters(notebook: Path) -> None:
     nbformat.write(nb, notebook)
 
 
+#: Tests that take long whatever the notebook (the explorer's slider test: 25-33 s), started first with the heavy
+#: notebooks' runs.
+LONG = ("test_the_explorer_redraws_in_place",)
+
+
+def _longest_first(item) -> int:
+    """0 for a heavy notebook's run (notebook 09: 60-66 s), 1 for a long test, 2 for the rest (12-25 s each)."""
+    import nbformat
+
+    name = getattr(item, "callspec", None) and item.callspec.params.get("name")
+    if name and nbformat.read(paths.NOTEBOOKS / name, as_version=4).metadata.get("stewart", {}).get("heavy"):
+        return 0
+    return 1 if item.originalname in LONG else 2
+
+
 def pytest_collection_modifyitems(config, items):
+    # the longest first, one on each worker, so that none starts last while the other worker idles (it was 19 s
+    # of the Lab stage). pytest-xdist hands each worker its first two items as one chunk (at least 2: its load
+    # scheduler's rule), so the long ones go to even places, each followed by a short one
+    rank = [_longest_first(i) for i in items]
+    long = [i for i, r in sorted(zip(items, rank), key=lambda p: p[1]) if r < 2]
+    short = [i for i, r in zip(items, rank) if r == 2]  # in their order
+    n = min(len(long), len(short))
+    items[:] = [x for pair in zip(long, short) for x in pair] + long[n:] + short[n:]
     if CHROMIUM.exists() and CHROMEDRIVER.exists():
         return
     if os.environ.get("STEWART_REQUIRE_BROWSER") == "1":
