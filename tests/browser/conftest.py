@@ -63,14 +63,11 @@ def _longest_first(item) -> int:
 
 
 def pytest_collection_modifyitems(config, items):
-    # the longest first, one on each worker, so that none starts last while the other worker idles (it was 19 s
-    # of the Lab stage). pytest-xdist hands each worker its first two items as one chunk (at least 2: its load
-    # scheduler's rule), so the long ones go to even places, each followed by a short one
-    rank = [_longest_first(i) for i in items]
-    long = [i for i, r in sorted(zip(items, rank), key=lambda p: p[1]) if r < 2]
-    short = [i for i, r in zip(items, rank) if r == 2]  # in their order
-    n = min(len(long), len(short))
-    items[:] = [x for pair in zip(long, short) for x in pair] + long[n:] + short[n:]
+    # the longest first, so that none starts last while the other worker idles (it was 19 s of the Lab stage).
+    # pytest-xdist hands each worker its first two items as one chunk: notebook 09's run and then the explorer's
+    # slider test on one worker, one after the other, so the explorer's latency is measured beside light
+    # notebooks, not beside notebook 09's cluster on both cores (median 0.51 s then, against 0.33-0.40 s)
+    items.sort(key=_longest_first)  # stable: the rest keep their order
     if CHROMIUM.exists() and CHROMEDRIVER.exists():
         return
     if os.environ.get("STEWART_REQUIRE_BROWSER") == "1":
