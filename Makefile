@@ -25,8 +25,7 @@ reproduce: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline reproduce $(if $(FORCE),--force) $(NOTEBOOKS)
 
 ## make test: unit tests, notebooks under nbval, one non-default run of each, the browser tests
-## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run,
-## a heavy notebook's page from the Lab stage's run of it: with a browser the suite leaves it to that stage).
+## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run).
 ## The non-default runs: where a browser is here, the Lab stage runs each notebook with its test set and
 ## checks what a papermill parameter run checks, so the suite does not run them twice (LAB_RUNS_TEST_SETS)
 CHROMIUM     := /usr/bin/chromium

@@ -37,17 +37,6 @@ TEST_PARAMETERS_FILE = paths.NOTEBOOKS / "test_parameters.json"
 LAB_AT_DEFAULTS = frozenset({"explore.ipynb"})
 
 
-def heavy(src: Path) -> bool:
-    """Whether notebook ``src``'s default run is heavy (``"heavy": true`` in its ``stewart`` metadata).
-
-    ``make test`` runs a heavy notebook at its test set only; ``make reproduce`` runs it at its defaults
-    and compares its checked cells with the committed ones.
-    """
-    import nbformat
-
-    return bool(nbformat.read(src, as_version=4).metadata.get("stewart", {}).get("heavy"))
-
-
 def test_parameters(src: Path, table: dict) -> dict:
     """The non-default set of notebook ``src``: its own metadata's, else ``table``'s entry."""
     import nbformat

@@ -7,14 +7,10 @@ one worker, and their executed copies kept for the report.
   in order: nbval keeps one kernel per notebook), and the notebooks and the slowest test modules
   start first, so that no long item is left for the end while the other worker idles.
 * A notebook whose default run is heavy (``"heavy": true`` in its ``stewart`` metadata: notebook 09's
-  paper-horizon searches) runs at its test set (``stewart.test_parameters``), injected after its
+  paper-horizon searches) runs here at its test set (``stewart.test_parameters``), injected after its
   parameters cell as papermill injects it, and its checked cells are not compared: their recorded
   numbers are the paper-scale run's, which ``make reproduce`` compares cell by cell
-  (:func:`stewart.pipeline.checked_differences`). Where the Lab stage runs the test sets
-  (``STEWART_LAB_RUNS_TEST_SETS=1``: ``make test`` with a browser), it is left to that stage, which runs
-  the same test set once (Restart Kernel and Run All) and hands its executed copy and outputs to
-  ``build/nbval`` for the report; here it would have run twice, cold once (60 s of a worker). Every
-  notebook still runs in ``make test``.
+  (:func:`stewart.pipeline.checked_differences`). Every notebook still runs in ``make test``.
 * nbval keeps what the cells printed and drew only to compare it; here each notebook whose every
   cell passed is written with those outputs to ``build/nbval/build/notebooks/<name>.ipynb``, and
   ``results/summary.md`` is collected there, so ``python -m stewart.report --from build/nbval``
@@ -102,16 +98,6 @@ def _gate(nb):
 
 def pytest_collection_modifyitems(config, items):
     from nbval.plugin import IPyNbCell
-
-    if os.environ.get("STEWART_LAB_RUNS_TEST_SETS") == "1":  # the Lab stage runs the heavy ones (see above)
-        from stewart import pipeline
-
-        cells = [i for i in items if isinstance(i, IPyNbCell)]
-        heavy = {f for f in {str(i.fspath) for i in cells} if pipeline.heavy(Path(f))}  # each notebook read once
-        lab = {i for i in cells if str(i.fspath) in heavy}
-        if lab:
-            config.hook.pytest_deselected(items=[i for i in items if i in lab])
-            items[:] = [i for i in items if i not in lab]
 
     def rank(item):
         if isinstance(item, IPyNbCell):

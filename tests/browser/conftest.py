@@ -5,8 +5,8 @@ and work directory. Nothing here downloads a browser: the driver is ``/usr/bin/c
 browser ``/usr/bin/chromium``. The Lab server serves a copy of the notebooks (Lab saves what it runs),
 each with its non-default test parameter set injected after its parameters cell as papermill injects
 it (the explorer keeps its defaults, which its slider test starts from): nbval has just run every
-notebook with its defaults (but a heavy one, whose test set runs here only), and what Lab adds (every
-cell run, every picture shown, no error on screen) does not depend on the parameters. Their outputs go under ``build/browser/``; server and
+notebook with its defaults, and what Lab adds (every cell run, every picture shown, no error on
+screen) does not depend on the parameters. Their outputs go under ``build/browser/``; server and
 browser are stopped at the end, also on failure. Screenshots go to ``build/screenshots/``.
 """
 from __future__ import annotations
@@ -54,8 +54,10 @@ LONG = ("test_the_explorer_redraws_in_place",)
 
 def _longest_first(item) -> int:
     """0 for a heavy notebook's run (notebook 09: 60-66 s), 1 for a long test, 2 for the rest (12-25 s each)."""
+    import nbformat
+
     name = getattr(item, "callspec", None) and item.callspec.params.get("name")
-    if name and pipeline.heavy(paths.NOTEBOOKS / name):
+    if name and nbformat.read(paths.NOTEBOOKS / name, as_version=4).metadata.get("stewart", {}).get("heavy"):
         return 0
     return 1 if item.originalname in LONG else 2
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import io
 import json
 import re
-import shutil
 import statistics
 import time
 import urllib.request
@@ -80,55 +79,6 @@ def restart_and_run_all(driver, lab, name, timeout=600):
                 and prompts)
     prompts = _wait(driver, done, timeout, f"{name} to run (prompts still [*] or [ ])")
     return prompts, time.monotonic() - t0
-
-
-def save(driver, lab, name):
-    """File > Save Notebook, as a person saves it; returns the notebook as Lab wrote it, every code cell run."""
-    from selenium.webdriver.common.by import By
-
-    path = lab["root"] / name
-    before = path.stat().st_mtime_ns
-    menu = _wait(driver, lambda: [m for m in driver.find_elements(By.CSS_SELECTOR, ".lm-MenuBar-item")
-                                  if m.text.strip() == "File"], 30, "the File menu")
-    menu[0].click()
-    item = _wait(driver, lambda: driver.find_elements(
-        By.CSS_SELECTOR, '.lm-Menu-item[data-command="docmanager:save"]'), 10, "Save Notebook")
-    item[0].click()
-
-    def saved():
-        if path.stat().st_mtime_ns == before:
-            return None
-        try:
-            nb = nbformat.read(path, as_version=4)
-        except Exception:  # noqa: BLE001 - read while Lab writes it: try again
-            return None
-        return nb if all(c.execution_count for c in nb.cells if c.cell_type == "code") else None
-    return _wait(driver, saved, 60, f"{name} saved with its outputs")
-
-
-#: Where ``make test``'s report reads the notebooks as the suite executed them (``REPORT_FROM``).
-NBVAL = paths.BUILD / "nbval"
-
-
-def hand_over(name, lab, executed):
-    """A heavy notebook's run here is the one ``make test``'s report shows: the suite left it to this stage.
-
-    Its executed copy, results file and figures go to ``build/nbval`` as nbval would have written them,
-    and the summary is collected again with its claims.
-    """
-    from stewart import report, results
-
-    stem = name.removesuffix(".ipynb")
-    figures = [f for f, _ in report.figures_of(nbformat.read(paths.NOTEBOOKS / name, as_version=4))]
-    moves = [(lab["out"] / "results" / f"{stem}.json", NBVAL / "results" / f"{stem}.json")]
-    moves += [(lab["out"] / "figures" / f"{f}{ext}", NBVAL / "figures" / f"{f}{ext}") for f in figures
-              for ext in (".png", ".pdf")]
-    for src, dst in moves:
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(src, dst)
-    results.atomic_write(NBVAL / "build" / "notebooks" / name, nbformat.writes(executed) + "\n")
-    results.write_summary(NBVAL, made_by="`make test` (nbval at the notebooks' defaults; the heavy ones at "
-                                         "their test sets in JupyterLab)")
 
 
 def shut_down(lab, name):
@@ -211,24 +161,19 @@ def _parameters_not_honoured(name, out) -> list:
 def test_restart_and_run_all_shows_every_figure_and_no_error(name, lab_server, driver, screenshots):
     """Also the non-default run of each notebook Lab runs with its test set (make test's suite leaves it here).
 
-    Its results record exactly the test set, and ``figures/``, ``results/`` stay as they were. A heavy
-    notebook (09), which the suite leaves to this stage whole, is saved as Lab ran it and handed to
-    ``build/nbval`` for the report (:func:`hand_over`).
+    Its results record exactly the test set, and ``figures/``, ``results/`` stay as they were.
     """
     open_notebook(driver, lab_server, name)
     prompts, seconds = restart_and_run_all(driver, lab_server, name)
     errors, images = scroll_through(driver, screenshots / f"lab-{name.removesuffix('.ipynb')}")
     loaded = [k for k, width in images.items() if width > 0]
     print(f"{name}: {len(prompts)} cells run in {seconds:.1f} s, {len(loaded)} pictures")
-    executed = save(driver, lab_server, name) if pipeline.heavy(paths.NOTEBOOKS / name) else None
     shut_down(lab_server, name)
     assert not errors, errors
     assert len(loaded) == len(images) == _expected_figures(name), images
     if name not in pipeline.LAB_AT_DEFAULTS:
         assert not _parameters_not_honoured(name, lab_server["out"]), _parameters_not_honoured(name, lab_server["out"])
     assert pipeline.reproduction_snapshot() == lab_server["before"], "a Lab run changed figures/ or results/"
-    if executed is not None:
-        hand_over(name, lab_server, executed)
 
 
 INSTRUMENT = """
