@@ -269,7 +269,8 @@ def linear_coefficients():
     The derivation (:func:`derive_linear`) takes ~10 s; its result is cached in ``build/cache``
     keyed by the hash of this file and the SymPy version, so a change to the derivation or to
     SymPy re-derives. It is derived once per machine: processes that start at once (pytest's
-    workers, the notebooks' kernels) wait for the first one's file (:func:`stewart.paths.exclusive`). See :func:`derive_linear` for the returned fields.
+    workers, the notebooks' kernels) wait for the first one's file (:func:`stewart.paths.exclusive`).
+    See :func:`derive_linear` for the returned fields.
     """
 
     f = paths.CACHE / f"linear-{_cache_key()}.txt"

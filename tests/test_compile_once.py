@@ -43,8 +43,7 @@ print(sp.srepr(symbolic.linear_coefficients()))
 
 def _two_at_once(tmp_path, code, *args):
     """Two fresh processes on a copy of the package with an empty cache, released together; their stdout."""
-    if not (tmp_path / "stewart").exists():
-        shutil.copytree(ROOT / "stewart", tmp_path / "stewart", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "stewart", tmp_path / "stewart", ignore=shutil.ignore_patterns("__pycache__"))
     env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "STEWART_"))}
     env["PYTHONPATH"] = str(tmp_path)
     env["XDG_CACHE_HOME"] = str(tmp_path / "cache")  # a copy outside a checkout caches its generated code there

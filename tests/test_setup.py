@@ -48,7 +48,6 @@ def test_uv_that_cannot_install_falls_back_to_pip_with_a_message(tmp_path, monke
     assert "installing with pip instead" in capsys.readouterr().err
 
 
-
 def test_the_lock_resolves_against_its_own_pins_as_pip_requires():
     # pip --require-hashes (the fallback) installs only what is pinned, extras included: nothing may be missing
     assert check_lock.problems((ROOT / "environment.lock").read_text()) == []

@@ -284,9 +284,9 @@ def ensure_compiled(dispatcher, args) -> None:
 
     Pytest's workers and the notebooks' kernels start at once and would each compile the same
     generated loop cold (6 to 36 s). The first process to need an overload takes a lock on a file
-    beside the generated module (:func:`stewart.paths.exclusive`), compiles it and writes Numba's cache; every other waits for the lock,
-    then loads what was written instead of compiling again. Without a writable cache directory the
-    lock is skipped (each process compiles, as Numba would).
+    beside the generated module (:func:`stewart.paths.exclusive`), compiles it and writes Numba's cache;
+    every other waits for the lock, then loads what was written instead of compiling again. Without a
+    writable cache directory the lock is skipped (each process compiles, as Numba would).
 
     Parameters
     ----------
