@@ -187,9 +187,9 @@ SMALL_FUSED_BLOCK = 5
 def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     """Run one block of <= LANES runs; returns its raw outputs (rows x runs).
 
-    Long runs (:func:`~stewart.simulation.written_for_structure`) go FUSED_LANES at a time through the fused loop written for their
-    structure (:func:`stewart._engine.generate.fused_lanes`), the others LANES at a time through the
-    generic loop; a few runs go one lane at a time (:data:`SMALL_BLOCK`, :data:`SMALL_FUSED_BLOCK`).
+    Long runs (:func:`~stewart.simulation.written_for_structure`) go FUSED_LANES at a time through the
+    fused loop written for their structure (:func:`stewart._engine.generate.fused_lanes`), the others
+    LANES at a time through the generic loop; a few runs go one lane at a time (:data:`SMALL_BLOCK`, :data:`SMALL_FUSED_BLOCK`).
     Every lane performs the same floating-point operations whichever loop runs it.
     """
     def one(xs, ws, ns):  # a run at a time, each in the loop simulate() takes for it
