@@ -47,17 +47,18 @@ def _with_test_parameters(notebook: Path) -> None:
     nbformat.write(nb, notebook)
 
 
-#: Tests that take long whatever the notebook (the explorer's slider test: 25-33 s), started first with the heavy
-#: notebooks' runs.
+#: Tests that take long whatever the notebook (the explorer's slider test: 25-33 s), started first after the
+#: longest notebook's run.
 LONG = ("test_the_explorer_redraws_in_place",)
+#: The notebook whose test set takes longest in Lab (notebook 09's searches on a LocalCluster: 60-87 s; the
+#: others 12-28 s). Not "heavy" as such: notebook 05 is heavy at its defaults, light at its test set.
+LONGEST_NOTEBOOK = "09_worst_case.ipynb"
 
 
 def _longest_first(item) -> int:
-    """0 for a heavy notebook's run (notebook 09: 60-66 s), 1 for a long test, 2 for the rest (12-25 s each)."""
-    import nbformat
-
+    """0 for the longest notebook's run, 1 for a long test, 2 for the rest (12-28 s each)."""
     name = getattr(item, "callspec", None) and item.callspec.params.get("name")
-    if name and nbformat.read(paths.NOTEBOOKS / name, as_version=4).metadata.get("stewart", {}).get("heavy"):
+    if name == LONGEST_NOTEBOOK:
         return 0
     return 1 if item.originalname in LONG else 2
 
