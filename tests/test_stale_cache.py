@@ -55,27 +55,52 @@ def package_copy(tmp_path):
     return tmp_path
 
 
-def test_an_edited_kernel_helper_and_its_revert_reach_the_next_process(package_copy):
-    kernels = package_copy / "stewart" / "_engine" / "elementary.py"
+@pytest.fixture(scope="module")
+def edited_copy(tmp_path_factory):
+    """One copy, and its cache, for the two edit tests: each edits a file and puts it back, so the second
+    finds the unedited package's generic loop compiled by the first (15 s of a cold compile fewer) and
+    compiles only what it is about (its observer's loops). A test that fails midway still restores its file."""
+    pkg = tmp_path_factory.mktemp("edited")
+    shutil.copytree(ROOT / "stewart", pkg / "stewart", ignore=shutil.ignore_patterns("__pycache__"))
+    return pkg
+
+
+@pytest.fixture()
+def restored():
+    """``keep(path)``: the file's bytes now, written back when the test ends, however it ends."""
+    kept = {}
+    yield lambda f: kept.setdefault(f, f.read_bytes())
+    for f, data in kept.items():
+        f.write_bytes(data)
+
+
+#: The two edit tests share :func:`edited_copy`, so they run on one worker, one after the other.
+edit_test = pytest.mark.xdist_group("stale-cache-edits")
+
+
+@edit_test
+def test_an_edited_kernel_helper_and_its_revert_reach_the_next_process(edited_copy, restored):
+    kernels = edited_copy / "stewart" / "_engine" / "elementary.py"
+    restored(kernels)
     original = kernels.read_text()
     edited = original.replace("return 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)",
                               "return 0.5 if e > 0.0 else (-0.5 if e < 0.0 else 0.0)")
     assert edited != original, "the probe edit no longer matches kernels.sign"
 
-    before, d_before, key_before = _run(package_copy)  # compiles and fills the copy's cache
+    before, d_before, key_before = _run(edited_copy)  # compiles and fills the copy's cache
     assert before == pytest.approx(1.1)  # the injection (11) is alpha_1 sign(e), alpha_1 = 1.1
     # one Euler step of the 2-level differentiator from z = (0, 0) at e = 1: z1 = k1 sign(e) dt = 0.1
     assert d_before == pytest.approx(0.1)
-    assert list((package_copy / "stewart" / "_engine" / "__pycache__").glob("signals.*.nbi")), "nothing was cached"
+    assert list((edited_copy / "stewart" / "_engine" / "__pycache__").glob("signals.*.nbi")), "nothing was cached"
 
     kernels.write_text(edited)
-    after_edit, d_edit, key_edit = _run(package_copy)
+    after_edit, d_edit, key_edit = _run(edited_copy)
     assert after_edit == pytest.approx(0.55)  # the edited sign is served, not the cached one
     assert d_edit == pytest.approx(0.05)  # in signals.py's cached kernel too, though its own file is unchanged
     assert key_edit != key_before  # and the nonlinear module is regenerated
 
     kernels.write_text(original)
-    after_revert, d_revert, key_revert = _run(package_copy)
+    after_revert, d_revert, key_revert = _run(edited_copy)
     assert (after_revert, d_revert) == (pytest.approx(1.1), pytest.approx(0.1))  # the revert is served, not the edited cache
     assert key_revert == key_before
 
@@ -94,20 +119,22 @@ PROBE_OBSERVER = (
 )
 
 
-def test_an_edited_observer_equation_in_its_own_file_and_its_revert_reach_the_next_process(package_copy):
+@edit_test
+def test_an_edited_observer_equation_in_its_own_file_and_its_revert_reach_the_next_process(edited_copy, restored):
     # the added observer's equations live in their own file (stewart/_engine/high_gain.py): the loops that inline
     # them are generated modules named by a hash of that file too, so Numba's per-file cache cannot serve them stale
-    own = package_copy / "stewart" / "_engine" / "high_gain.py"
+    own = edited_copy / "stewart" / "_engine" / "high_gain.py"
+    restored(own)
     original = own.read_text()
     edited = original.replace("fma(dt * l3, e, x3)", "fma(dt * (2.0 * l3), e, x3)")
     assert edited != original, "the probe edit no longer matches high_gain.high_gain_step"
 
-    before, module_before = _run(package_copy, PROBE_OBSERVER)
+    before, module_before = _run(edited_copy, PROBE_OBSERVER)
     own.write_text(edited)
-    after_edit, module_edit = _run(package_copy, PROBE_OBSERVER)
+    after_edit, module_edit = _run(edited_copy, PROBE_OBSERVER)
     assert after_edit != before and module_edit != module_before  # the edited equation is served, in a new module
     own.write_text(original)
-    after_revert, module_revert = _run(package_copy, PROBE_OBSERVER)
+    after_revert, module_revert = _run(edited_copy, PROBE_OBSERVER)
     assert after_revert == before and module_revert == module_before
 
 
