@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import math
 import sys
 from pathlib import Path
 from typing import NamedTuple

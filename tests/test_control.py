@@ -1,7 +1,5 @@
 """Section V against independent truths: the Gramian integral, finite differences, the worst-case
 identity by ODE integration, hand closed forms, and the printed numbers."""
-import math
-
 import numpy as np
 import pytest
 from scipy import integrate, linalg

@@ -6,7 +6,7 @@ import pytest
 
 from stewart import model, simulation as sim
 from stewart.control import paper_gains
-from stewart.observers import ExtendedHighGainObserver, second_order_gains, third_order_gains
+from stewart.observers import ExtendedHighGainObserver
 
 PAPER = model.paper_model()
 

@@ -111,8 +111,6 @@ def scroll_through(driver, shot):
     Returns the error outputs seen and ``{cell:image: natural width}`` of every picture, and saves
     a screenshot of each picture in the middle of the screen (``<shot>-N.png``).
     """
-    from selenium.webdriver.common.by import By
-
     outer = driver.execute_script("""
       const panel = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden)');
       let best = null;
