@@ -140,5 +140,16 @@ def pytest_sessionfinish(session, exitstatus):
             item.cell.execution_count = count
         results.atomic_write(target, nbformat.writes(nbfile.nb) + "\n")
     if not hasattr(session.config, "workerinput") and (root / "results").is_dir():  # the controller, once
-        results.write_summary(root, made_by="nbval in `make test` (the notebooks at their defaults)")
+        heavy = [r.stem for r in sorted((root / "results").glob("*.json")) if _heavy(r.stem)]
+        at = f"; at their test sets: {', '.join(heavy)}" if heavy else ""
+        results.write_summary(root, made_by=f"nbval in `make test` (the notebooks at their defaults{at})")
+
+
+def _heavy(stem: str) -> bool:
+    """Is source notebook ``stem`` flagged heavy (run here at its test set)?"""
+    import nbformat
+    from stewart import paths
+
+    src = paths.NOTEBOOKS / f"{stem}.ipynb"
+    return src.is_file() and bool(nbformat.read(src, as_version=4).metadata.get("stewart", {}).get("heavy"))
 
