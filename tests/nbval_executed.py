@@ -7,9 +7,10 @@ one worker, and their executed copies kept for the report.
   in order: nbval keeps one kernel per notebook), and the notebooks and the slowest test modules
   start first, so that no long item is left for the end while the other worker idles.
 * A notebook whose default run is heavy (``"heavy": true`` in its ``stewart`` metadata: notebook 09's
-  paper-horizon searches, notebook 05's Monte Carlo of 12,000 runs) runs here at its test set (``stewart.test_parameters``), injected after its
-  parameters cell as papermill injects it, and its checked cells are not compared: their recorded
-  numbers are the paper-scale run's, which ``make reproduce`` compares cell by cell
+  paper-horizon searches, notebook 05's Monte Carlo of 12,000 runs) runs here at its test set
+  (``stewart.test_parameters``), injected after its parameters cell as papermill injects it, and its
+  checked cells are not compared (the summary names the notebooks that ran so): their recorded numbers
+  are the paper-scale run's, which ``make reproduce`` compares cell by cell
   (:func:`stewart.pipeline.checked_differences`). Every notebook still runs in ``make test``.
 * nbval keeps what the cells printed and drew only to compare it; here each notebook whose every
   cell passed is written with those outputs to ``build/nbval/build/notebooks/<name>.ipynb``, and

@@ -58,7 +58,7 @@ def package_copy(tmp_path):
 @pytest.fixture(scope="module")
 def edited_copy(tmp_path_factory):
     """One copy, and its cache, for the two edit tests: each edits a file and puts it back, so the second
-    finds the unedited package's generic loop compiled by the first (15 s of a cold compile fewer) and
+    finds the unedited package's loops compiled by the first (about 20 s of cold compiles fewer) and
     compiles only what it is about (its observer's loops). A test that fails midway still restores its file."""
     pkg = tmp_path_factory.mktemp("edited")
     shutil.copytree(ROOT / "stewart", pkg / "stewart", ignore=shutil.ignore_patterns("__pycache__"))
@@ -67,7 +67,7 @@ def edited_copy(tmp_path_factory):
 
 @pytest.fixture()
 def restored():
-    """``keep(path)``: the file's bytes now, written back when the test ends, however it ends."""
+    """Yields ``keep(path)``: the file's bytes are kept now and written back when the test ends, however it ends."""
     kept = {}
     yield lambda f: kept.setdefault(f, f.read_bytes())
     for f, data in kept.items():
