@@ -83,9 +83,9 @@ def _gate(nb):
     """A heavy notebook as ``make test`` runs it: its test set injected, its checked cells unchecked."""
     import nbformat
 
-    own = nb.metadata.get("stewart", {})
-    if not own.get("heavy"):
+    if not _heavy(nb):
         return nb
+    own = nb.metadata["stewart"]
     at = next(i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", []))
     lines = ["# Parameters (make test: this heavy notebook at its test set; make reproduce checks its defaults)"]
     lines += [f"{k} = {v!r}" for k, v in own["test_parameters"].items()]
@@ -120,7 +120,7 @@ def pytest_sessionfinish(session, exitstatus):
     import nbformat
     from nbval.plugin import IPyNbCell
 
-    from stewart import results
+    from stewart import paths, results
 
     root = _root()
     cells: dict = {}
@@ -141,16 +141,13 @@ def pytest_sessionfinish(session, exitstatus):
             item.cell.execution_count = count
         results.atomic_write(target, nbformat.writes(nbfile.nb) + "\n")
     if not hasattr(session.config, "workerinput") and (root / "results").is_dir():  # the controller, once
-        heavy = [r.stem for r in sorted((root / "results").glob("*.json")) if _heavy(r.stem)]
+        sources = (paths.NOTEBOOKS / f"{r.stem}.ipynb" for r in sorted((root / "results").glob("*.json")))
+        heavy = [src.stem for src in sources if src.is_file() and _heavy(nbformat.read(src, as_version=4))]
         at = f"; at their test sets: {', '.join(heavy)}" if heavy else ""
         results.write_summary(root, made_by=f"nbval in `make test` (the notebooks at their defaults{at})")
 
 
-def _heavy(stem: str) -> bool:
-    """Is source notebook ``stem`` flagged heavy (run here at its test set)?"""
-    import nbformat
-    from stewart import paths
-
-    src = paths.NOTEBOOKS / f"{stem}.ipynb"
-    return src.is_file() and bool(nbformat.read(src, as_version=4).metadata.get("stewart", {}).get("heavy"))
+def _heavy(nb) -> bool:
+    """Is notebook ``nb`` flagged heavy (``"heavy": true`` in its ``stewart`` metadata: run here at its test set)?"""
+    return bool(nb.metadata.get("stewart", {}).get("heavy"))
 
