@@ -1,6 +1,6 @@
 """The elementary functions of the compiled engine: fused multiply-add, cube root, sign, root.
 
-:func:`fma` rounds once (an LLVM intrinsic), so each path that calls it rounds alike; :func:`cbrt`
+:func:`fma` rounds once (``llvm.fma`` at each call), so each path that calls it rounds alike; :func:`cbrt`
 is a vectorizable cube root within 1 ulp; :func:`sign` and :func:`root` are the sign and the
 signed power of the sliding-mode terms; :func:`constant` turns a literal argument back into a
 compile-time constant. Every kernel uses ``error_model="numpy"`` (:data:`stewart._engine.sources._JIT`):
@@ -13,7 +13,7 @@ import math
 import numba
 from llvmlite import ir
 from numba import types
-from numba.extending import intrinsic, overload
+from numba.extending import intrinsic, lower_builtin, overload, type_callable
 
 from .sources import _JIT
 
@@ -63,14 +63,6 @@ def _u2f(typingctx, x):
     return types.float64(types.uint64), codegen
 
 
-@intrinsic
-def _fma(typingctx, a, b, c):
-    def codegen(context, builder, sig, args):
-        return builder.fma(*args)  # llvm.fma.f64: one instruction where the CPU has FMA, else libm's fma
-    return types.float64(types.float64, types.float64, types.float64), codegen
-
-
-@numba.njit(inline="always", **_JIT)
 def fma(a, b, c):
     """a * b + c with one rounding (IEEE 754 fusedMultiplyAdd), in compiled code.
 
@@ -79,16 +71,44 @@ def fma(a, b, c):
     loop fuses explicitly, in the order written, rather than letting the compiler contract
     (which would make the result depend on how each path was compiled).
 
+    In compiled code a call is lowered to ``llvm.fma.f64`` where it stands (:func:`_lower_fma`):
+    no function to inline. The loops call it hundreds of times, and an ``njit(inline="always")``
+    wrapper cost Numba an inlining of its IR at every call: 10-15 % of a generic loop's cold compile,
+    20 % of a one-lane loop's, 25-35 % of a fused one's (docs/performance.md). From Python it runs
+    the same lowering, compiled.
+
     Parameters
     ----------
-    a, b, c : float
+    a, b, c : float or int
 
     Examples
     --------
     >>> float(fma(0.1, 10.0, -1.0))  # a * b + c rounds 1.0000000000000000555 to 1.0 first
     5.551115123125783e-17
     """
-    return _fma(float(a), float(b), float(c))
+    return _fma_called_from_python(a, b, c)
+
+
+@type_callable(fma)
+def _type_fma(context):
+    def typer(a, b, c):  # a float64 of any three real numbers; anything else is not typed (a TypingError)
+        if all(isinstance(t, (types.Float, types.Integer, types.Boolean)) for t in (a, b, c)):
+            return types.float64
+    return typer
+
+
+@lower_builtin(fma, types.Any, types.Any, types.Any)
+def _lower_fma(context, builder, sig, args):
+    """``fma(a, b, c)`` where it is called: each argument converted to float64 as ``float()`` does, then
+    ``llvm.fma.f64`` (one instruction where the CPU has FMA, else libm's ``fma``)."""
+    a, b, c = (context.cast(builder, v, t, types.float64) for v, t in zip(args, sig.args))
+    return builder.fma(a, b, c)
+
+
+@numba.njit(**_JIT)
+def _fma_called_from_python(a, b, c):
+    """:func:`fma` for a caller in Python: the compiled lowering, so both round alike."""
+    return fma(a, b, c)
 
 
 _P0, _P1, _P2 = 1.87595182427177009643, -1.88497979543377169875, 1.621429720105354466140

@@ -40,6 +40,7 @@ import numba
 
 from .. import _engine as kernels
 from .. import _validate as check
+from .elementary import fma
 from .layout import LANES, LinearMaps
 from .specialize import _Specializer, _constant_locals
 from .weave import ARGS, SWITCHES, _expanded_loop, _free_names, _imports, _observer_modules, _woven_phases
@@ -117,13 +118,15 @@ def _resolve(func):
 
 def _pure(f, seen=None) -> bool:
     """Does calling ``f`` write no memory? (builtins of :data:`_PURE_BUILTINS`, ``math.*``, ``numba.*``
-    conversions, the engine's elementary intrinsics, and njit functions whose source subscripts nothing,
-    touches no attribute but ``math.*``/``numba.*`` and calls only such functions.)"""
+    conversions, the engine's elementary intrinsics and its lowered ``fma``, and njit functions whose source
+    subscripts nothing, touches no attribute but ``math.*``/``numba.*`` and calls only such functions.)"""
     seen = set() if seen is None else seen
     if isinstance(f, ast.Attribute) or f in (getattr(builtins, b) for b in _PURE_BUILTINS):
         return True
+    if f is fma:  # lowered to llvm.fma where it is called: values in, a value out
+        return True
     if isinstance(f, numba.core.extending._Intrinsic):
-        return f.__module__ == "stewart._engine.elementary"  # bit casts and fma: values in, a value out
+        return f.__module__ == "stewart._engine.elementary"  # bit casts: a value in, a value out
     if not isinstance(f, numba.core.registry.CPUDispatcher):
         return False
     if f in seen:
