@@ -95,12 +95,6 @@ def _load_generated(stem, source):
     return mod
 
 
-
-
-
-
-
-
 def _inlined_loop(substitute: bool = True) -> ast.FunctionDef:
     if substitute:
         fn = _expanded_loop()

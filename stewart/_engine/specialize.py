@@ -62,8 +62,6 @@ def _literal(node):
     return ast.copy_location(ast.Constant(eval(compile(ast.Expression(node), "<fold>", "eval"), {})), node)
 
 
-
-
 def _constant_locals(fn, constants) -> set:
     """Locals that are a constant wherever they are assigned, once the constant loops are unrolled.
 
