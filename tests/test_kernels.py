@@ -41,6 +41,20 @@ def test_fma_examples_and_special_values():
     assert kernels.fma(2.0, 3.0, 4.0) == 10.0
 
 
+@numba.njit(cache=False, error_model="numpy")
+def _fma_of_ints(i, j, flag):
+    return kernels.fma(i, j, flag)
+
+
+def test_fma_converts_its_arguments_as_float_does_and_refuses_a_non_number():
+    # the lowering converts each argument to float64 where it is called (elementary._lower_fma)
+    big = 2**53 + 1  # float() rounds it to 2**53: converted first, then one rounding of the fused result
+    assert _fma_of_ints(big, 3, True) == float(Fraction(float(big)) * 3 + 1)
+    assert _fma_of_ints(-7, 5, False) == kernels.fma(-7, 5, False) == -35.0
+    with pytest.raises(numba.core.errors.TypingError):
+        _fma_of_ints(1.0, 2.0, (1.0, 2.0))
+
+
 def _ulp(y):
     return Fraction(np.spacing(y))
 
