@@ -1,0 +1,46 @@
+"""``make test``'s stage table (tools/stages.py): each stage's wall and CPU seconds, and a stop at the first failure."""
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+STAGE = """import sys, time
+what, seconds = sys.argv[1], float(sys.argv[2])
+t = time.process_time()
+if what == "burn":
+    while time.process_time() - t < seconds:
+        pass
+elif what == "sleep":
+    time.sleep(seconds)
+else:
+    sys.exit(3)
+"""
+
+
+def _stages():
+    spec = importlib.util.spec_from_file_location("stages", ROOT / "tools" / "stages.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_each_stage_counts_the_cpu_of_its_processes_and_the_first_failure_ends_the_table(tmp_path, capsys):
+    script = tmp_path / "stage.py"
+    script.write_text(STAGE)
+    out = tmp_path / "test.json"
+    # a stage here is this script, not a make target: its process burns or sleeps a known time, or fails
+    rc = _stages().main(["burn 0.4", "sleep 0.4", "fail 0", "burn 5"], make=(sys.executable, str(script)), out=out)
+    assert rc == 3
+    table = json.loads(out.read_text())
+    burn, sleep, fail = table["stages"]  # the stage after the failure never ran
+    assert [s["stage"] for s in table["stages"]] == ["burn", "sleep", "fail"]
+    assert [s["result"] for s in table["stages"]] == ["ok", "ok", "failed (exit 3)"]
+    # the burning process used at least its 0.4 s of CPU; the sleeping one waited 0.4 s and used little of it
+    assert burn["cpu_seconds"] >= 0.4 and sleep["wall_seconds"] >= 0.4
+    assert burn["cpu_seconds"] - sleep["cpu_seconds"] > 0.25
+    assert table["total_cpu_seconds"] >= burn["cpu_seconds"] + sleep["cpu_seconds"] + fail["cpu_seconds"] - 0.15
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[-5].split() == ["stage", "wall", "[s]", "CPU", "[s]", "result"]
+    assert printed[-1].startswith("total") and "cores busy" in printed[-1]
