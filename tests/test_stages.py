@@ -40,7 +40,8 @@ def test_each_stage_counts_the_cpu_of_its_processes_and_the_first_failure_ends_t
     # the burning process used at least its 0.4 s of CPU; the sleeping one waited 0.4 s and used little of it
     assert burn["cpu_seconds"] >= 0.4 and sleep["wall_seconds"] >= 0.4
     assert burn["cpu_seconds"] - sleep["cpu_seconds"] > 0.25
-    assert table["total_cpu_seconds"] >= burn["cpu_seconds"] + sleep["cpu_seconds"] + fail["cpu_seconds"] - 0.15
+    # the total holds its stages' CPU; each of the four numbers is rounded to 0.1 s in the file (0.05 each at most)
+    assert table["total_cpu_seconds"] >= burn["cpu_seconds"] + sleep["cpu_seconds"] + fail["cpu_seconds"] - 0.2 - 1e-9
     printed = capsys.readouterr().out.splitlines()
     assert printed[-5].split() == ["stage", "wall", "[s]", "CPU", "[s]", "result"]
     assert printed[-1].startswith("total") and "cores busy" in printed[-1]
