@@ -246,25 +246,25 @@ def with_current_prose(executed, source):
     """
     import copy
 
+    import nbformat
+
     ran = [c for c in executed.cells if c.cell_type == "code"
            and "injected-parameters" not in c.get("metadata", {}).get("tags", [])]
     code = [c for c in source.cells if c.cell_type == "code"]
     if [c.source for c in ran] != [c.source for c in code]:
         return executed
     injected = [c for c in executed.cells if "injected-parameters" in c.get("metadata", {}).get("tags", [])]
-    page = copy.deepcopy(executed)
-    page.cells = []
-    outputs = iter(ran)
+    cells, outputs = [], iter(ran)
     for cell in source.cells:
         if cell.cell_type != "code":
-            page.cells.append(copy.deepcopy(cell))
+            cells.append(cell)
             continue
-        page.cells.append(copy.deepcopy(next(outputs)))
+        cells.append(next(outputs))
         if "parameters" in cell.get("metadata", {}).get("tags", []):
-            page.cells.extend(copy.deepcopy(injected))
+            cells += injected
             injected = []
-    page.cells[:0] = copy.deepcopy(injected)  # no parameters cell: papermill put them first
-    return page
+    # injected still held: no parameters cell, and papermill put them first; each cell is copied once
+    return copy.deepcopy(nbformat.from_dict({**executed, "cells": injected + cells}))
 
 
 def _prepare(nb, root: Path = paths.ROOT) -> None:

@@ -73,6 +73,13 @@ def test_a_page_shows_the_prose_as_it_is_now_and_the_outputs_of_the_run():
     assert page.cells[2].metadata["tags"] == ["injected-parameters"]  # after the parameters cell, as it ran
     assert page.cells[3].outputs[0]["text"] == "9\n"
     assert executed.cells[0].source == "# Old prose"  # the executed copy itself is left as it is
+    # no parameters cell: papermill put its injected cell first, and there it stays, a copy
+    bare = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell("# Prose"), nbformat.v4.new_code_cell("print(n)")])
+    ran = nbformat.v4.new_notebook(cells=[executed.cells[2], nbformat.v4.new_markdown_cell("# Old"), bare.cells[1]])
+    page = report.with_current_prose(ran, bare)
+    assert [c.source for c in page.cells] == ["n = 3", "# Prose", "print(n)"]
+    page.cells[0].source = "n = 4"
+    assert ran.cells[0].source == "n = 3"
     # code that is not the run's: the page is the run as it was
     other = notebook("# New prose", "print(n + n)")
     assert report.with_current_prose(executed, other) is executed
