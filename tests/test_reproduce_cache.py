@@ -164,3 +164,40 @@ def test_checked_differences_compares_the_sanitized_text_cell_by_cell(tmp_path):
     diff = pipeline.checked_differences(tmp_path / "src.ipynb", tmp_path / "other.ipynb")
     assert [(d[0], d[1], d[2]) for d in diff] == [("src", 2, "print(x)")]
     assert json.dumps(diff)  # plain data: said on the terminal and in INCOMPLETE
+
+
+def _flag_heavy(f):
+    nb = nbformat.read(f, as_version=4)
+    nb.metadata.setdefault("stewart", {})["heavy"] = True
+    nbformat.write(nb, f)
+
+
+def test_a_batch_starts_the_heavy_notebooks_then_the_longest_last_time_first(tmp_path):
+    from test_outputs import _toy_notebook
+
+    (tmp_path / "notebooks").mkdir()
+    srcs = []
+    for name in ("a", "b", "c", "d"):
+        _toy_notebook(tmp_path / "notebooks" / f"{name}.ipynb", name)
+        srcs.append(tmp_path / "notebooks" / f"{name}.ipynb")
+    stems = lambda order: [s.stem for s in order]  # noqa: E731
+    assert stems(pipeline.longest_first(srcs, tmp_path)) == ["a", "b", "c", "d"]  # nothing known: as given
+    _flag_heavy(srcs[2])
+    assert stems(pipeline.longest_first(srcs, tmp_path)) == ["c", "a", "b", "d"]
+    timings = tmp_path / "build" / "timings" / "reproduce.json"
+    timings.parent.mkdir(parents=True)
+    timings.write_text(json.dumps({"wall_seconds": {"a": 1.0, "b": 5.0, "c": 0.5, "x": 99.0}}))
+    # the heavy one still first (its last time may be a test set's), then b (5 s), a (1 s), d (never timed)
+    assert stems(pipeline.longest_first(srcs, tmp_path)) == ["c", "b", "a", "d"]
+    timings.write_text("{not json")
+    assert stems(pipeline.longest_first(srcs, tmp_path)) == ["c", "a", "b", "d"]  # unreadable: the flag alone
+    timings.write_text(json.dumps({"wall_seconds": ["a"]}))
+    assert stems(pipeline.longest_first(srcs, tmp_path)) == ["c", "a", "b", "d"]
+
+
+def test_a_reproduction_at_one_job_runs_the_heavy_notebook_first(project):  # noqa: F811
+    _flag_heavy(project / "notebooks" / "toy_b.ipynb")
+    rc, out, err = _pipeline(project, "reproduce", *NBS, STEWART_JOBS="1")
+    assert rc == 0, err
+    done = [line.split()[0] for line in err.splitlines() if line.endswith("s (wall)")]  # the board's lines
+    assert done == ["toy_b.ipynb", "toy_a.ipynb"], err  # one at a time: finished in the order they started
