@@ -432,6 +432,16 @@ def is_heavy(nb) -> bool:
 
     A heavy notebook's default run is the paper-scale computation (notebook 09's basin and searches):
     ``make test`` runs it at its test set, and ``make reproduce`` starts it first.
+
+    Parameters
+    ----------
+    nb : Path, str or nbformat.NotebookNode
+        The notebook.
+
+    Returns
+    -------
+    bool
+        Its flag (False where it has none).
     """
     import nbformat
 
