@@ -293,8 +293,7 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     """Run every notebook with its defaults; move the outputs into place only if all succeed.
 
     Notebooks are independent, so ``jobs`` of them (the machine's cores by default, or
-    ``STEWART_JOBS``) run at once, each in its own kernel, the heavy and the longest first
-    (:func:`longest_first`). The executed copies move into
+    ``STEWART_JOBS``) run at once, each in its own kernel. The executed copies move into
     ``build/notebooks/`` with the outputs, so they always describe what ``figures/`` and
     ``results/`` hold; a failed notebook's copy is ``<name>.failed.ipynb``.
 
@@ -326,7 +325,6 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     staging = paths.staging_root(root)
     pending = staging / PENDING
     reused, adopted, todo = _plan(srcs, keys, force, root, pending)
-    todo = longest_first(todo, root)
     if not todo and not adopted:
         return _all_reused(reused, root)
     staging.mkdir(parents=True, exist_ok=True)
@@ -425,58 +423,6 @@ def _plan(srcs: list[Path], keys: dict, force: bool, root: Path, pending: Path) 
     rest = [src for src in srcs if src not in reused]
     adopted = [] if force else [src for src in rest if _adoptable(src, keys[src.stem], pending)]
     return reused, adopted, [src for src in rest if src not in adopted]
-
-
-def is_heavy(nb) -> bool:
-    """Is the notebook ``nb`` (a path, or a read notebook) flagged heavy (``"heavy": true`` in its ``stewart`` metadata)?
-
-    A heavy notebook's default run is the paper-scale computation (notebook 09's basin and searches):
-    ``make test`` runs it at its test set, and ``make reproduce`` starts it first.
-
-    Parameters
-    ----------
-    nb : Path, str or nbformat.NotebookNode
-        The notebook.
-
-    Returns
-    -------
-    bool
-        Its flag (False where it has none).
-    """
-    import nbformat
-
-    if isinstance(nb, (str, Path)):
-        nb = nbformat.read(nb, as_version=4)
-    return bool(nb.metadata.get("stewart", {}).get("heavy"))
-
-
-def longest_first(srcs: list[Path], root: Path = paths.ROOT) -> list[Path]:
-    """``srcs`` in the order a batch should start them: the heavy ones, then by their last wall time, longest first.
-
-    With ``jobs`` notebooks at a time, one that starts last while the others have finished leaves cores
-    idle for its whole run: notebook 09 took 490 s of a 611-s batch whose other notebooks took 277 s in all,
-    because it started ninth. Started first, it runs beside all of them. The last wall times are those of
-    ``build/timings/reproduce.json`` under ``root``, where a batch has run before; a fresh clone has none,
-    and then the heavy flag alone decides. The order changes no output: each notebook runs in its own kernel.
-
-    Parameters
-    ----------
-    srcs : list of Path
-        The notebooks to run.
-    root : Path
-        The reproduction's root (its ``build/timings``).
-
-    Returns
-    -------
-    list of Path
-        The same notebooks, heavy ones first, then the longest last time first; ties keep their order.
-    """
-    try:
-        walls = json.loads(paths.timings_file("reproduce", root).read_text()).get("wall_seconds", {})
-    except (OSError, ValueError, AttributeError):
-        walls = {}
-    last = {k: float(v) for k, v in walls.items() if isinstance(v, (int, float))} if isinstance(walls, dict) else {}
-    return sorted(srcs, key=lambda src: (not is_heavy(src), -last.get(src.stem, 0.0)))  # sorted is stable
 
 
 def _adopt(adopted: list[Path], pending: Path, stage: Path) -> dict:

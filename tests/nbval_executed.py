@@ -148,7 +148,6 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def _heavy(nb) -> bool:
-    """Is notebook ``nb`` flagged heavy (run here at its test set)? :func:`stewart.pipeline.is_heavy`."""
-    from stewart.pipeline import is_heavy
+    """Is notebook ``nb`` flagged heavy (``"heavy": true`` in its ``stewart`` metadata: run here at its test set)?"""
+    return bool(nb.metadata.get("stewart", {}).get("heavy"))
 
-    return is_heavy(nb)
