@@ -67,8 +67,10 @@ params: $(VENV)/.stamp
 report: $(VENV)/.stamp
 	$(PY) -m stewart.report
 
+## make bench [PARTS="ensemble ..."]: the engine against C and the searches against PSY-TaLiRo (all parts: about
+## half an hour on 2 cores, most of it the falsification race; parts: paper derived ensemble search falsification startup)
 bench: $(VENV)/.stamp
-	$(PY) -m benchmarks.run
+	$(PY) -m benchmarks.run $(PARTS)
 
 ## make lab [PORT=8888]: JupyterLab on 127.0.0.1, token printed, repo-local settings (lab/overrides.json)
 lab: $(VENV)/.stamp

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import hashlib
 import math
 import os
 import subprocess
@@ -48,12 +49,27 @@ HG = {"ehgo": ExtendedHighGainObserver(eps=0.075)}
 P = ctypes.POINTER(ctypes.c_double)
 
 
+@functools.lru_cache(maxsize=None)
+def _toolchain() -> bytes:
+    """What a -march=native build depends on beside its source and flags: the compiler's version and this CPU."""
+    gcc = subprocess.run(["gcc", "--version"], capture_output=True, check=True).stdout.splitlines()[0]
+    cpu = sorted({line for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith(("model name", "flags"))})
+    return b"\0".join([gcc, *(line.encode() for line in cpu)])
+
+
 def _lib(name: str, flags: list[str]):
-    out = paths.BUILD / "bench" / f"{name}{'_'.join(f.strip('-') for f in flags)}.so"
+    """``<name>.c`` built with ``flags``, once: the library is named by a hash of its source, the flags, the
+    compiler and the CPU (an mtime alone served a build for another CPU, or by another gcc), and written
+    under another name first, so a build interrupted or racing another is never loaded half written."""
     src = HERE / f"{name}.c"
+    key = hashlib.sha256(b"\0".join([src.read_bytes(), " ".join(flags).encode(), _toolchain()])).hexdigest()[:16]
+    out = paths.BUILD / "bench" / f"{name}-{key}.so"
     out.parent.mkdir(parents=True, exist_ok=True)
-    if not out.exists() or out.stat().st_mtime < src.stat().st_mtime:
-        subprocess.run(["gcc", *flags, "-shared", "-fPIC", "-o", str(out), str(src), "-lm"], check=True)
+    if not out.exists():
+        part = out.with_name(f"{out.stem}.{os.getpid()}.part.so")
+        subprocess.run(["gcc", *flags, "-shared", "-fPIC", "-o", str(part), str(src), "-lm"], check=True)
+        os.replace(part, out)
     lib = ctypes.CDLL(str(out))
     lib.closed_loop.restype = ctypes.c_long
     if hasattr(lib, "closed_loop_metrics"):
@@ -365,20 +381,32 @@ def _search_lines(T: float = 35.0, dt: float = 1e-4, mu: float = 0.67) -> list[s
             f"  -> search overhead: {t_search / t_raw - 1:+.1%} (target <= +10%)"]
 
 
-def main():
-    T, dt = 35.0, 1e-4
-    n = int(round(T / dt))
-    steps = n + 1
-    ns = lambda s: s / steps * 1e9  # noqa: E731
-    m, D = paper_model(), derived_model()
-    Kp = control.paper_gains()
-    KD = control.optimize_gains(D, "Q_tilde", seed=0, n_starts=2).K
-    prm = _fast_params(m, Kp, dt)
-    fast = {f: _lib("fast_paper", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
-    unfused = _lib("fast_paper", ["-O3", "-march=native", "-ffp-contract=off"])
-    dense = {f: _lib("dense", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
-    literal = _lib("closed_loop", ["-O2"])
+T_BENCH, DT_BENCH = 35.0, 1e-4  # Section VI's horizon and step
 
+
+def _steps() -> tuple[int, int]:
+    n = int(round(T_BENCH / DT_BENCH))
+    return n, n + 1
+
+
+@functools.lru_cache(maxsize=None)
+def _fast_libs() -> dict:
+    """The fastest C (``fast_paper.c``) at -O2 and -O3, built once per run and shared by the parts that use it."""
+    return {f: _lib("fast_paper", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
+
+
+def _paper_params():
+    return _fast_params(paper_model(), control.paper_gains(), DT_BENCH)
+
+
+def part_paper() -> None:
+    """eq. (31)'s closed loop per step: simulate(), the generic loop, against the C loops."""
+    T, dt = T_BENCH, DT_BENCH
+    n, steps = _steps()
+    ns = lambda s: s / steps * 1e9  # noqa: E731
+    m, prm, fast = paper_model(), _paper_params(), _fast_libs()
+    unfused = _lib("fast_paper", ["-O3", "-march=native", "-ffp-contract=off"])
+    literal = _lib("closed_loop", ["-O2"])
     print(f"closed loop of Section VI, {steps} steps (T = {T}, dt = {dt}), plant + both observers + filter + control;")
     print("end to end = fresh record arrays, every step recorded, as simulate() does by default")
     cands = {
@@ -410,7 +438,17 @@ def main():
     xs = simulate(m, T=T, dt=dt, record_every=n).x[-1]
     print(f"  max |x(T) C - x(T) simulate()|: {np.abs(xc - xs).max():.1e} (gcc may contract to FMA; chattering "
           "amplifies ulps)")
+    ivp = _ivp_ns_per_step(0.05, dt)
+    print(f"solve_ivp (RK45, max_step=dt): {ivp:.0f} ns/step, {ivp / ns(c_best):.0f}x the fastest C (horizon 0.05)")
 
+
+def part_derived() -> None:
+    """The derived (coupled) model per step against dense C."""
+    T, dt = T_BENCH, DT_BENCH
+    n, steps = _steps()
+    D = derived_model()
+    KD = control.optimize_gains(D, "Q_tilde", seed=0, n_starts=2).K
+    dense = {f: _lib("dense", ["-O2" if f == "O2" else "-O3", "-march=native"]) for f in ("O2", "O3")}
     cands = {
         "C dense -O2 -march=native": _dense_call(dense["O2"], D, KD, dt, n, 1),
         "C dense -O3 -march=native": _dense_call(dense["O3"], D, KD, dt, n, 1),
@@ -421,9 +459,15 @@ def main():
     c_dense = min(t["C dense -O2 -march=native"], t["C dense -O3 -march=native"])
     print("derived (coupled) model, optimal Q~ gains:")
     for k, v in t.items():
-        print(f"  {k:36s} {ns(v):7.1f} ns/step   {v / c_dense:.2f}x dense C")
+        print(f"  {k:36s} {v / steps * 1e9:7.1f} ns/step   {v / c_dense:.2f}x dense C")
     print(f"  -> simulate() / dense C: {t['simulate() end to end'] / c_dense:.2f} (target <= 1.1)")
 
+
+def part_ensemble() -> None:
+    """simulate_ensemble against the scalar C loop on all cores, then against the SIMD C (simd_paper.c)."""
+    T, dt = T_BENCH, DT_BENCH
+    n, steps = _steps()
+    m, prm, fast = paper_model(), _paper_params(), _fast_libs()
     N = 1000
     cores = os.cpu_count() or 1
     x0 = ensemble.sample_ball(1.0, N, seed=0)
@@ -462,16 +506,47 @@ def main():
         print(f"  -> ensemble / SIMD C on both cores, the same work (metrics in both): {t_ens / t_simd_m:.2f} "
               f"(target <= 1.25, goal 1.0); against the C without metrics: {t_ens / t_simd:.2f}")
 
-    print("\n".join(_search_lines(T, dt)))
+
+def part_search() -> None:
+    """The worst-case search's runs per second against simulate_ensemble on the same populations."""
+    print("\n".join(_search_lines(T_BENCH, DT_BENCH)))
+
+
+def part_falsification() -> None:
+    """The falsification race (benchmarks.falsification): ours, random sampling, PSY-TaLiRo; most of the bench's time."""
     print("\n".join(falsification.table()[0]))
 
-    ivp = _ivp_ns_per_step(0.05, dt)
-    print(f"solve_ivp (RK45, max_step=dt): {ivp:.0f} ns/step, {ivp / ns(c_best):.0f}x the fastest C (horizon 0.05)")
+
+def part_startup() -> None:
+    """Levant's differentiator against per-sample Python loops, and a fresh process's first call."""
     print(_differentiator_line())
     cold, warm = _compile_time()
     print(f"first call in a fresh process: import {cold[0]:.2f} s, compile + run {cold[1]:.2f} s (empty Numba cache); "
           f"with the cache warm: {warm[1]:.3f} s")
 
 
+#: The parts of the bench, in the order a whole run prints them (``make bench PARTS="ensemble"``: some of them).
+PARTS = {"paper": part_paper, "derived": part_derived, "ensemble": part_ensemble, "search": part_search,
+         "falsification": part_falsification, "startup": part_startup}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__.splitlines()[0].replace("``", ""))
+    ap.add_argument("parts", nargs="*", metavar="PART",
+                    help=f"parts to run, in their order ({', '.join(PARTS)}); all by default. Each part measures "
+                         "its own baselines, so its ratios stand alone. The falsification race takes most of a "
+                         "whole run (about half an hour on 2 cores); the ensemble part about a minute")
+    args = ap.parse_args(argv)
+    unknown = [p for p in args.parts if p not in PARTS]
+    if unknown:
+        ap.error(f"unknown part {', '.join(map(repr, unknown))}: choose from {', '.join(PARTS)}")
+    for name, part in PARTS.items():
+        if not args.parts or name in args.parts:
+            part()
+    return 0
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
