@@ -9,7 +9,7 @@ export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
 
 .DEFAULT_GOAL := reproduce
-.PHONY: reproduce test suite unit unit-generic nbval params bench lab lock strip record clean kernel test-browser test-lab test-report report
+.PHONY: reproduce run-notebooks test suite unit unit-generic nbval params bench lab lock strip record clean kernel test-browser test-lab test-report report
 
 # The environment is a stamp: rebuilt only when the lock (or the package metadata) changes. uv (pinned
 # with its hash in requirements-bootstrap.txt) installs the hashed lock; a lock file serializes
@@ -21,7 +21,11 @@ kernel: $(VENV)/.stamp
 
 ## make reproduce [FORCE=1]: run every notebook whose inputs changed (FORCE=1: all), write figures/, results/
 ## and results/summary.md, and compare every checked cell with the committed notebook
-reproduce: $(VENV)/.stamp
+## (stages: the set-up, then the notebooks; a time table at the end, also in build/timings/reproduce-stages.json)
+reproduce:
+	@$(PYTHON_BOOT) tools/stages.py --timings reproduce-stages kernel "run-notebooks $(if $(FORCE),FORCE=1)"
+
+run-notebooks: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline reproduce $(if $(FORCE),--force) $(NOTEBOOKS)
 
 ## make test: unit tests, notebooks under nbval, one non-default run of each, the browser tests

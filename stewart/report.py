@@ -6,8 +6,8 @@ environment (Python, key packages, the lock's sha256, the CPU) and when and how 
 ran. Each executed notebook (``build/notebooks/``, written by ``make reproduce``) becomes one page
 with its figures embedded. Pages are nbconvert's JupyterLab template with its scripts removed
 (``stewart/templates/report``); the math is converted to MathML by latex2mathml, which browsers
-render natively, so there is no MathJax to fetch. When an executed notebook or its results are
-missing or older than the source notebook, ``make reproduce`` runs first.
+render natively, so there is no MathJax to fetch. When a notebook's outputs are missing or are not
+those of a run of its current execution key (:func:`stale`), ``make reproduce``'s batch runs first.
 
 The report is built in a staging directory and moved into place whole: a failed build leaves the
 previous report as it was.

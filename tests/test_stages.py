@@ -45,3 +45,48 @@ def test_each_stage_counts_the_cpu_of_its_processes_and_the_first_failure_ends_t
     printed = capsys.readouterr().out.splitlines()
     assert printed[-5].split() == ["stage", "wall", "[s]", "CPU", "[s]", "result"]
     assert printed[-1].startswith("total") and "cores busy" in printed[-1]
+
+
+def test_a_named_table_goes_to_its_own_file_under_the_output_dir(tmp_path, monkeypatch):
+    script = tmp_path / "stage.py"
+    script.write_text(STAGE)
+    monkeypatch.setenv("STEWART_OUTPUT_DIR", str(tmp_path / "elsewhere"))
+    assert _stages().main(["--timings", "reproduce-stages", "sleep 0.1"], make=(sys.executable, str(script))) == 0
+    table = json.loads((tmp_path / "elsewhere" / "build" / "timings" / "reproduce-stages.json").read_text())
+    assert [s["stage"] for s in table["stages"]] == ["sleep"]
+    assert not list((tmp_path / "elsewhere" / "build" / "timings").glob(".*"))  # written whole, then moved
+
+
+INTERRUPTIBLE = """import os, signal, sys, time
+def cleanup(signum, frame):  # a stage's own clean-up after Ctrl-C (make reproduce's: put nothing in place)
+    time.sleep(1.0)
+    open(sys.argv[2], "w").write("cleaned up")
+    sys.exit(130)
+signal.signal(signal.SIGINT, cleanup)
+open(sys.argv[1], "w").close()
+time.sleep(60)
+"""
+
+
+def test_a_ctrl_c_waits_for_the_stage_to_clean_up_then_prints_the_table(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    script, started, done = tmp_path / "stage.py", tmp_path / "started", tmp_path / "done"
+    script.write_text(INTERRUPTIBLE)
+    driver = ("import importlib.util, sys; spec = importlib.util.spec_from_file_location('stages', sys.argv[1]); "
+              "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m); "
+              "sys.exit(m.main([sys.argv[2]], make=(sys.executable, sys.argv[3]), out=__import__('pathlib').Path(sys.argv[4])))")
+    p = subprocess.Popen([sys.executable, "-c", driver, str(ROOT / "tools" / "stages.py"), f"{started} {done}",
+                          str(script), str(tmp_path / "t.json")], stdout=subprocess.PIPE, text=True,
+                         start_new_session=True)  # its own process group, as a terminal's foreground job is
+    deadline = time.monotonic() + 60
+    while not started.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGINT)  # what Ctrl-C does: the driver and its stage get it at once
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 130
+    assert done.read_text() == "cleaned up"  # the stage was not killed before its clean-up ended
+    assert "interrupted" in out.splitlines()[-2] and out.splitlines()[-1].startswith("total")
