@@ -76,7 +76,10 @@ def test_a_ctrl_c_waits_for_the_stage_to_clean_up_then_prints_the_table(tmp_path
 
     script, started, done = tmp_path / "stage.py", tmp_path / "started", tmp_path / "done"
     script.write_text(INTERRUPTIBLE)
-    driver = ("import importlib.util, sys; spec = importlib.util.spec_from_file_location('stages', sys.argv[1]); "
+    # Python's own Ctrl-C handler, as in a terminal's foreground job (an xdist worker ignores SIGINT, and its
+    # children would inherit that)
+    driver = ("import importlib.util, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+              "spec = importlib.util.spec_from_file_location('stages', sys.argv[1]); "
               "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m); "
               "sys.exit(m.main([sys.argv[2]], make=(sys.executable, sys.argv[3]), out=__import__('pathlib').Path(sys.argv[4])))")
     p = subprocess.Popen([sys.executable, "-c", driver, str(ROOT / "tools" / "stages.py"), f"{started} {done}",
