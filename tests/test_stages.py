@@ -76,8 +76,8 @@ def test_a_ctrl_c_waits_for_the_stage_to_clean_up_then_prints_the_table(tmp_path
 
     script, started, done = tmp_path / "stage.py", tmp_path / "started", tmp_path / "done"
     script.write_text(INTERRUPTIBLE)
-    # Python's own Ctrl-C handler, as in a terminal's foreground job (an xdist worker ignores SIGINT, and its
-    # children would inherit that)
+    # Python's own Ctrl-C handler, as in a terminal's foreground job: a process whose parent ignores SIGINT keeps
+    # it ignored (under a fresh clone's CI the driver got no KeyboardInterrupt; not reproduced outside that tree)
     driver = ("import importlib.util, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
               "spec = importlib.util.spec_from_file_location('stages', sys.argv[1]); "
               "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m); "
