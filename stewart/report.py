@@ -244,8 +244,6 @@ def with_current_prose(executed, source):
     nbformat.NotebookNode
         The page's notebook (``executed`` itself when the code cells differ).
     """
-    import copy
-
     import nbformat
 
     ran = [c for c in executed.cells if c.cell_type == "code"
@@ -263,8 +261,9 @@ def with_current_prose(executed, source):
         if "parameters" in cell.get("metadata", {}).get("tags", []):
             cells += injected
             injected = []
-    # injected still held: no parameters cell, and papermill put them first; each cell is copied once
-    return copy.deepcopy(nbformat.from_dict({**executed, "cells": injected + cells}))
+    # injected still held: no parameters cell, and papermill put them first. from_dict copies every dict and
+    # list on its way (the leaves are immutable), so the page shares nothing mutable with either notebook
+    return nbformat.from_dict({**executed, "cells": injected + cells})
 
 
 def _prepare(nb, root: Path = paths.ROOT) -> None:

@@ -35,7 +35,10 @@ def _children_cpu() -> float:
 
 
 def _output_root() -> Path:
-    """``$STEWART_OUTPUT_DIR`` (relative to the repository, ``~`` expanded, as ``stewart.paths`` reads it) or the repository."""
+    """``$STEWART_OUTPUT_DIR`` (relative to the repository, ``~`` expanded) or the repository.
+
+    ``stewart.paths.output_dir_from_env``'s rule, written again: this driver runs before ``.venv`` exists, where
+    ``stewart`` cannot be imported."""
     env = os.environ.get("STEWART_OUTPUT_DIR")
     if not env:
         return ROOT
