@@ -8,7 +8,7 @@ When ``make reproduce`` runs a notebook it records, beside the executed copy, a 
 (``results/<notebook>.json``, its figures, the executed copy). A later ``make reproduce`` reuses a
 notebook whose key is the same and whose files are still those bytes (:func:`reusable`), and
 ``make report`` calls a notebook stale by the same test, so neither is ever fooled by a file's
-modification time: an edit of ``stewart/falsify.py`` or of the lock changes every key, a notebook
+modification time: an edit of ``stewart/falsify/claims.py`` or of the lock changes every key, a notebook
 edited and saved back unchanged changes none.
 """
 from __future__ import annotations

@@ -8,6 +8,7 @@ import pytest
 
 from stewart import falsify
 from stewart import observers as ob
+from stewart.ensemble import simulate_ensemble
 from stewart.model import paper_model
 from stewart.simulation import simulate
 
@@ -29,7 +30,7 @@ def test_at_the_ends_of_its_range_its_gains_are_finite_and_nonzero(eps):
 
 def test_a_search_whose_horizon_is_not_a_whole_number_of_steps_says_so_before_any_run(monkeypatch):
     calls = []
-    monkeypatch.setattr(falsify, "simulate_ensemble", lambda *a, **k: calls.append(1))
+    monkeypatch.setattr(falsify.claims, "simulate_ensemble", lambda *a, **k: calls.append(1))
     for search in (falsify.worst_initial_condition, falsify.basin):
         args = (PAPER, 0.1) if search is falsify.worst_initial_condition else (PAPER, 0.1, 10)
         with pytest.raises(ValueError, match=r"T must be a whole number of steps dt: T/dt = 166\.667"):
@@ -71,7 +72,7 @@ def test_ball_point_and_wind_in_V_check_their_arguments():
 
 
 def test_the_other_public_functions_of_falsify_check_their_arguments():
-    res = falsify.simulate_ensemble(PAPER, np.zeros((1, 6)), T=1.0, dt=1e-2)
+    res = simulate_ensemble(PAPER, np.zeros((1, 6)), T=1.0, dt=1e-2)
     with pytest.raises(TypeError, match="res must be an EnsembleResult"):
         falsify.margins(object(), 1.0)
     with pytest.raises(TypeError, match="wind must be None"):

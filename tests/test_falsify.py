@@ -249,18 +249,18 @@ def test_perturbation_rate_of_a_single_sine_is_its_amplitude_times_its_frequency
 
 
 def test_a_search_cut_short_keeps_its_best_so_far(monkeypatch):
-    real, calls = falsify.simulate_ensemble, []
+    real, calls = falsify.claims.simulate_ensemble, []
 
     def ctrl_c_on_the_third_population(*args, **kwargs):
         calls.append(1)
         if len(calls) == 3:
             raise KeyboardInterrupt
         return real(*args, **kwargs)
-    monkeypatch.setattr(falsify, "simulate_ensemble", ctrl_c_on_the_third_population)
+    monkeypatch.setattr(falsify.claims, "simulate_ensemble", ctrl_c_on_the_third_population)
     s = falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=96, popsize=2, seed=3)
     assert s.interrupted and s.runs == 48 + 2 and len(s.history) == 2  # the first population (36 + 12), one generation
     assert s.margin == min(s.history) and np.linalg.norm(s.x0) <= 1.2 + 1e-12
-    monkeypatch.setattr(falsify, "simulate_ensemble", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    monkeypatch.setattr(falsify.claims, "simulate_ensemble", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
     with pytest.raises(KeyboardInterrupt, match="before its first population"):
         falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=96, popsize=2)
 

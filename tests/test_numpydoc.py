@@ -40,7 +40,10 @@ def _public():
         mod = importlib.import_module(f"stewart.{name}")
         for attr in getattr(mod, "__all__", ()):
             obj = getattr(mod, attr)
-            if not (inspect.isfunction(obj) or inspect.isclass(obj)) or getattr(obj, "__module__", "") != mod.__name__:
+            home = getattr(obj, "__module__", "")
+            # a package (falsify/) defines its names in its files and gives them at its face
+            own = home == mod.__name__ or (hasattr(mod, "__path__") and home.startswith(mod.__name__ + "."))
+            if not (inspect.isfunction(obj) or inspect.isclass(obj)) or not own:
                 continue  # a constant, or a name the module re-exports from another
             out.append(f"stewart.{name}.{attr}")
             if inspect.isclass(obj):

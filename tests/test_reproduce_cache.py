@@ -51,7 +51,7 @@ def test_an_edit_under_stewart_reruns_the_notebooks_and_makes_the_report_stale(p
     stale = lambda: subprocess.run([sys.executable, "-c", check], cwd=project, env=env, capture_output=True,  # noqa: E731
                                    text=True, check=True).stdout.strip()
     assert stale() == "[]"
-    f = project / "stewart" / "falsify.py"
+    f = project / "stewart" / "falsify" / "claims.py"
     f.write_text(f.read_text() + "\n# an edit\n")
     assert stale() == "['01_toy', '02_toy']"  # was: built from the old results, as their mtimes were newer
     rc, out, err = _pipeline(project, "reproduce", *nbs)

@@ -1,0 +1,270 @@
+"""The claims as signed margins, and the maps a search runs over (the ball, the set V).
+
+A claim of the paper becomes a signed *margin* of one run (:func:`margins`): positive when it holds,
+with room; negative when it fails. :func:`ball_point` maps a search's box into the ball of initial
+conditions, :func:`wind_in_V` a search's parameters into the set V of eq. (2), and
+:func:`structure_directions` gives the plant's own structure as first guesses.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import _validate as check
+from ..disturbances import SinusoidalWind
+from ..ensemble import simulate_ensemble
+from .._engine import BLOWUP
+from ..model import LinearModel
+from ..simulation import whole_steps
+
+
+#: The claims a margin can be computed for.
+CLAIMS = ("stabilization", "identification")
+
+
+#: Identification tolerance (notebook 05's).
+ID_TOL = 1e-2
+
+
+#: Offset of a diverged run's identification margin: below any run that did not diverge.
+DIVERGED_ID = -20.0
+
+
+def _check_model(model):
+    if not isinstance(model, LinearModel):
+        raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
+    return model
+
+
+def _check_run(model, T, dt, compensate, wind=None):
+    """The arguments every search shares, checked before any run (T a whole number of steps: runs go to 2T)."""
+    _check_model(model)
+    T = check.positive("T", T)
+    dt = check.in_range("dt", dt, 0.0, T)
+    whole_steps(T, dt)
+    _check_wind(wind)
+    return model, T, dt, check.boolean("compensate", compensate)
+
+
+def _check_wind(wind):
+    if wind is not None and not isinstance(wind, SinusoidalWind):
+        raise TypeError(f"wind must be None (Section VI's) or a SinusoidalWind, got {type(wind).__name__}")
+    return wind
+
+
+#: What a surviving run's stabilization margin measures (:func:`margins`).
+MARGIN_KINDS = ("peak", "final")
+
+
+def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL, kind: str = "peak") -> np.ndarray:
+    """The signed margin of each run of an ensemble run to 2T (module docstring).
+
+    The stabilization claim is the falsification tools' "always |x| < B" with B = ``BLOWUP``:
+
+    * ``kind="peak"`` (what every search uses): ``log10(BLOWUP / peak)`` for a run that survives,
+      with ``peak`` the largest |x_i| or |xhat_i| over the run (:attr:`EnsembleResult.peak
+      <stewart.ensemble.EnsembleResult.peak>`, the very quantity the divergence test bounds), so it
+      orders the survivors by how near they came to the bound; ``-(1 - t_d / 2T)`` for a run that
+      diverges at t_d. Both sides meet at 0: a survivor's peak tends to BLOWUP as its divergence time
+      tends to 2T. Near the basin's boundary (a separatrix) the two sides meet only within a sliver
+      of x0 that shrinks exponentially with the time a run lingers there, so along a ray the margin
+      falls from about log10(BLOWUP / 2) to below 0 in one step of any grid (notebook 09, section 3);
+      away from it the margin descends toward the failing set where the final one is flat.
+    * ``kind="final"`` (the margin before): ``log10(BLOWUP / |x(2T)|_inf)`` for a survivor, the same
+      for a diverged run. A converging run's final size says nothing of how near it came to failing:
+      most of the ball sits on a plateau at its top (log10(BLOWUP / 1e-300) is capped by the decay).
+
+    The identification claim's margin is ``log10(id_tol / e)``, e the largest identification error of
+    observer (14) over the window (T/2, T); a diverged run gets ``DIVERGED_ID`` plus its
+    stabilization margin, below any run that did not.
+
+    Parameters
+    ----------
+    res : EnsembleResult
+        From :func:`~stewart.ensemble.simulate_ensemble` with horizon ``2 T`` (and, for
+        identification, ``window=(T / 2, T)``).
+    T : float
+        The claim's horizon.
+    claim : {"stabilization", "identification"}
+        The claim judged.
+    id_tol : float
+        The identification tolerance.
+    kind : {"peak", "final"}
+        What a surviving run's stabilization margin measures (above).
+
+    Returns
+    -------
+    ndarray (N,)
+        Positive where the claim holds, negative where it fails.
+    """
+    check.choice("claim", claim, CLAIMS)
+    kind = check.choice("kind", kind, MARGIN_KINDS)
+    T, id_tol = check.positive("T", T), check.positive("id_tol", id_tol)
+    if not all(hasattr(res, a) for a in ("diverged", "t_diverged", "x_final", "peak", "metrics")):
+        raise TypeError(f"res must be an EnsembleResult of simulate_ensemble, got {type(res).__name__}")
+    # a run that diverged at its very last step fails too: its margin is the negative number nearest 0
+    late = np.minimum(-(1.0 - np.nan_to_num(res.t_diverged, nan=2 * T) / (2 * T)), -np.nextafter(0.0, 1.0))
+    if kind == "peak":
+        size = np.nan_to_num(np.asarray(res.peak, dtype=float), nan=BLOWUP, posinf=BLOWUP)
+    else:
+        size = np.max(np.abs(np.nan_to_num(res.x_final, nan=BLOWUP)), axis=1)
+    stab = np.where(res.diverged, late, math.log10(BLOWUP) - np.log10(np.maximum(size, 1e-300)))
+    if claim == "stabilization":
+        return stab
+    err = np.max(np.nan_to_num(res.metrics["third"].identification, nan=np.inf), axis=1)
+    with np.errstate(divide="ignore"):  # a diverged run's infinite error: replaced just below
+        ident = np.log10(id_tol / np.maximum(err, 1e-300))
+    return np.where(res.diverged, DIVERGED_ID + late, ident)
+
+
+def ball_point(u, mu: float) -> np.ndarray:
+    """Points of the box [-1, 1]^6 mapped into the ball |x0| <= mu: u mu / max(1, |u|).
+
+    Inside the unit ball a point is kept as it is; outside it is projected onto the sphere, where
+    the worst cases of a growing instability lie, so the optimizer's box covers the ball.
+
+    Parameters
+    ----------
+    u : array_like (..., 6)
+        Finite.
+    mu : float
+        The ball's radius, > 0.
+
+    Returns
+    -------
+    ndarray (..., 6)
+        The points, each of norm at most ``mu``.
+    """
+    mu = check.positive("mu", mu)
+    u = check.array("u", u, (None,) * max(np.ndim(u), 1))
+    if u.shape[-1] != 6:
+        raise ValueError(f"u must have shape (..., 6), got shape {u.shape}")
+    return mu * u / np.maximum(1.0, np.linalg.norm(u, axis=-1, keepdims=True))
+
+
+def wind_in_V(p, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
+    """The wind of parameters ``p`` in [0, 1]^(6 M) mapped onto the set V of eq. (2), by construction.
+
+    Per axis, v(t) = s sum_m a_m sin(Omega_m t + phi_m) with a_m in [-1, 1], Omega_m in
+    [0, omega_max] and phi_m in [0, 2 pi]; the scale s = min(v0 / sum|a|, w0 / sum |a| Omega)
+    makes |v| <= v0 and |w| = |dv/dt| <= w0 hold at every instant. V bounds v and w but not
+    dw/dt: Omega up to ``omega_max`` lets the search find what that admits.
+
+    Parameters
+    ----------
+    p : array_like (6 M,)
+        (a, Omega, phi) of the x modes, then of the y modes, each scaled to [0, 1].
+    v0, w0 : float
+        The bounds of V.
+    omega_max : float
+        Largest angular frequency (per unit of normalized time).
+
+    Returns
+    -------
+    SinusoidalWind
+        M sinusoids per axis, no constant part: its v and w = dv/dt stay within v0 and w0.
+    """
+    v0, w0, omega_max = check.positive("v0", v0), check.positive("w0", w0), check.positive("omega_max", omega_max)
+    p = check.array("p", p, (None,))
+    if p.size == 0 or p.size % 6 or np.any((p < 0) | (p > 1)):
+        raise ValueError(f"p must hold 6 M numbers in [0, 1] (M modes per axis), got {p.size} numbers "
+                         f"in [{p.min(initial=np.nan):g}, {p.max(initial=np.nan):g}]")
+    p = p.reshape(2, 3, -1)
+    a = 2.0 * p[:, 0] - 1.0
+    om = omega_max * p[:, 1]
+    ph = 2.0 * np.pi * p[:, 2]
+    s1 = np.abs(a).sum(axis=1, keepdims=True)
+    s2 = (np.abs(a) * om).sum(axis=1, keepdims=True)
+    s = np.minimum(v0 / np.maximum(s1, 1e-300), w0 / np.maximum(s2, 1e-300))
+    c = s * a  # v = sum c sin(Om t + phi), so w = sum (c Om) sin(Om t + phi + pi/2)
+    return SinusoidalWind(offset=np.zeros(2), amplitude=c * om, omega=om, phase=ph + np.pi / 2)
+
+
+def _axis_points() -> np.ndarray:
+    """The system's own structure as first guesses: each state axis, both signs, on the sphere."""
+    eye = np.eye(6)
+    return np.vstack([eye, -eye])
+
+
+def structure_directions(model: LinearModel, n_angles: int = 12) -> np.ndarray:
+    """Unit directions that follow the plant's own structure: each decoupled channel's plane, all round.
+
+    The channels are the blocks of A's coupling graph (states i and j in one block when A_ij or
+    A_ji is nonzero; SciPy's ``connected_components``). In the paper's model (eq. (31)) they are
+    the three (position, rate) pairs (x1, x2), (x3, x4), (x5, x6). A growing instability starts
+    in one channel before the wind's bilinear terms (``Gwx``) carry it to the others, so its worst
+    initial conditions lie near one channel's plane. Each two-state channel gets ``n_angles``
+    directions evenly round its circle (the axes among them). Any other block gets its axes with
+    both signs.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The plant.
+    n_angles : int
+        Directions round each two-state channel's circle, a multiple of 4 (so the axes are
+        among them), at least 4.
+
+    Returns
+    -------
+    ndarray (k, 6)
+        Unit vectors, channel by channel, angle 2 pi j / n_angles from the channel's first state
+        toward its second.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    model = _check_model(model)
+    n_angles = check.integer("n_angles", n_angles, minimum=4)
+    if n_angles % 4:
+        raise ValueError(f"n_angles must be a multiple of 4 (the axes among the directions), got {n_angles}")
+    A = np.asarray(model.A)
+    _, label = connected_components((A != 0) | (A.T != 0), directed=False)
+    rows = []
+    for block in (np.flatnonzero(label == b) for b in np.unique(label)):
+        if len(block) == 2:
+            angle = 2.0 * np.pi * np.arange(n_angles) / n_angles
+            d = np.zeros((n_angles, len(A)))
+            d[:, block[0]], d[:, block[1]] = np.cos(angle), np.sin(angle)
+        else:
+            d = np.vstack([np.eye(len(A))[block], -np.eye(len(A))[block]])
+        rows.append(d)
+    return np.vstack(rows)
+
+
+#: The lowest frequency a searched wind's mode takes: the searches place frequencies on a log scale from
+#: here to omega_max, so that a resonance's few per cent of width is as easy to hit at 2 as at 20.
+OMEGA_MIN = 0.05
+
+
+def _searched_wind(q, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
+    """The wind of search point ``q`` in [0, 1]^(6 M): :func:`wind_in_V` with each frequency on a log scale.
+
+    ``q`` has :func:`wind_in_V`'s layout; its frequency entries q_f give Omega = OMEGA_MIN (omega_max /
+    OMEGA_MIN)^q_f (the mode's frequency fraction p_f = Omega / omega_max), the others pass as they are.
+    """
+    p = np.clip(np.asarray(q, dtype=float), 0.0, 1.0).reshape(2, 3, -1).copy()
+    lo = min(OMEGA_MIN, omega_max) / omega_max
+    p[:, 1] = lo ** (1.0 - p[:, 1])
+    return wind_in_V(p.ravel(), v0, w0, omega_max)
+
+
+def _claim_runs(model, x0s, wind, T, dt, compensate, horizon: float = 2.0, **kw):
+    """The runs a claim of horizon T is judged on: to ``horizon`` T, steady window (T/2, T)."""
+    return simulate_ensemble(model, x0s, T=horizon * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T),
+                             **kw)
+
+
+def _fails(model, x0s, wind, T, dt, compensate, claim="stabilization", executor=None) -> np.ndarray:
+    """Which runs from ``x0s`` fail ``claim`` (a negative margin: for stabilization, divergence by 2T)."""
+    return margins(_claim_runs(model, x0s, wind, T, dt, compensate, executor=executor), T, claim) < 0
+
+
+def _check_seeds(seeds):
+    """Seed directions as unit vectors (k, 6), or None."""
+    if seeds is None:
+        return None
+    d = check.array("seeds", seeds, (None, 6))
+    if np.any(np.linalg.norm(d, axis=1) == 0):
+        raise ValueError("seeds must be non-zero directions")
+    return d / np.linalg.norm(d, axis=1)[:, None]
