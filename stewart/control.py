@@ -5,6 +5,7 @@ J(K) = max_{|x0| <= mu} int_0^inf x'Gx dt = mu^2 nu_max(P), with A1' P + P A1 = 
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -13,11 +14,13 @@ import numpy as np
 from scipy import linalg, optimize
 
 from . import _validate as check
-from .model import LinearModel
+from .model import LinearModel, derived_model
 
 __all__ = [
     "paper_gains",
     "VIRTUAL_INPUTS",
+    "printed_leg_gains",
+    "corrected_gains",
     "lyapunov_P",
     "nu_max",
     "cost",
@@ -60,6 +63,46 @@ def paper_gains() -> np.ndarray:
     K[1, 3] = 4.6767
     K[2, 1], K[2, 3], K[2, 5] = 1.368, 7.0149, 3.36
     return K
+
+
+def printed_leg_gains() -> np.ndarray:
+    """The printed gains mapped to the leg inputs of eq. (2), T^-1 K (notebook 03's mapping).
+
+    Eq. (31) is eq. (2) in the virtual inputs v = T u (:data:`VIRTUAL_INPUTS`), so the printed
+    u0 = K x, a law for v, asks the legs for u = T^-1 K x.
+
+    Returns
+    -------
+    ndarray (3, 6)
+        T^-1 K of the printed K.
+    """
+    return np.linalg.solve(VIRTUAL_INPUTS, paper_gains())
+
+
+@functools.lru_cache(maxsize=8)
+def _corrected(params) -> np.ndarray:
+    K = optimize_gains(derived_model(params), "Q_tilde", seed=0, n_starts=4).K
+    K.setflags(write=False)
+    return K
+
+
+def corrected_gains(params=None) -> np.ndarray:
+    """The corrected design: the paper's own min-max (eq. (29)) over Q~, applied to the derived model.
+
+    ``optimize_gains(derived_model(params), "Q_tilde", seed=0, n_starts=4).K``, notebook 06's gains
+    on the leg inputs; computed once per platform.
+
+    Parameters
+    ----------
+    params : PlatformParameters, optional
+        Section VI's platform by default.
+
+    Returns
+    -------
+    ndarray (3, 6)
+        A copy of the gains.
+    """
+    return np.array(_corrected(params))
 
 
 def _check_G(G, n=6):

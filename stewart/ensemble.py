@@ -24,7 +24,8 @@ from .disturbances import SinusoidalWind, UniformNoise
 from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
 from .simulation import (Estimate, KernelInputs, RunSpec, gone_message, initial_state, memory_budget, noise_spec,
-                         one_run_kernel, run_settings, run_switches, wind_state, written_for_structure)
+                         nonlinear_kernels, one_run_kernel, run_settings, run_switches, wind_state,
+                         written_for_structure)
 from ._engine.generate import ensure_compiled, fused_lanes, generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
@@ -141,6 +142,14 @@ class EnsembleResult:
         (N, n, 6) and ``z`` (N, n, 3) (views of :attr:`records`); empty without records.
     settings : dict
         The shared run settings (T, dt, L, scheme, window, tol, ...) and the wall time.
+    physical_slack : ndarray (N,)
+        The nonlinear plant's least physical slack over the run (:func:`stewart._engine.physical_slack`:
+        1 at rest, <= 0 past a limit of :class:`~stewart.parameters.PhysicalLimits`), up to its
+        divergence; NaN for the linear plant.
+    t_physical : ndarray (N,)
+        When the slack first fell to 0 or below (normalized time; NaN: never, or the linear plant).
+    physical_limit : list of str
+        The limit it broke then ("tilt", "vertex", "force"; "" for none).
     """
 
     x_final: np.ndarray
@@ -153,6 +162,9 @@ class EnsembleResult:
     metrics: dict = field(default_factory=dict, repr=False)
     estimates: dict = field(default_factory=dict, repr=False)
     settings: dict = field(default_factory=dict)
+    physical_slack: np.ndarray = field(default=None, repr=False)
+    t_physical: np.ndarray = field(default=None, repr=False)
+    physical_limit: list = field(default=None, repr=False)
 
     @property
     def n(self) -> int:
@@ -182,6 +194,8 @@ SMALL_BLOCK = 32
 #: The same crossover for long runs' blocks of FUSED_LANES lanes in the fused loop (:func:`_block`). Measured
 #: the same way, 2026-12-22 (AMD EPYC, AVX2): a block of 16 lanes 0.32 s whatever it holds, one run 0.057 s.
 SMALL_FUSED_BLOCK = 5
+#: The same for the nonlinear plant's blocks of NONLINEAR_LANES lanes.
+SMALL_NONLINEAR_BLOCK = 1
 
 
 def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
@@ -194,6 +208,13 @@ def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     """
     def one(xs, ws, ns):  # a run at a time, each in the loop simulate() takes for it
         return [_lanes(spec, [x], [w], tol, klo, khi, every, [nz], 1, None) for x, w, nz in zip(xs, ws, ns)]
+    if spec.plant == "nonlinear":  # blocks of NONLINEAR_LANES lanes: the mechanism's arithmetic vectorizes over them
+        F, parts = kernels.NONLINEAR_LANES, []
+        for i in range(0, len(x0s), F):
+            xs, ws, ns = x0s[i:i + F], winds[i:i + F], noises[i:i + F]
+            parts += one(xs, ws, ns) if len(xs) <= SMALL_NONLINEAR_BLOCK else [
+                _lanes(spec, xs, ws, tol, klo, khi, every, ns, F, _nonlinear)]
+        return _joined(parts)
     if not written_for_structure(spec):
         if len(x0s) <= SMALL_BLOCK:
             return _joined(one(x0s, winds, noises))
@@ -223,6 +244,11 @@ def _fused(spec: RunSpec, inputs: KernelInputs):
     return fused_lanes(inputs.maps, inputs.wind.modes_per_axis, kernels.FUSED_LANES, **run_switches(spec, inputs))
 
 
+def _nonlinear(spec: RunSpec, inputs: KernelInputs):
+    """The nonlinear plant's loop of NONLINEAR_LANES lanes (:func:`stewart.symbolic.compiled_nonlinear`)."""
+    return nonlinear_kernels(spec).run_lanes
+
+
 def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, kernel):
     """Run <= L runs through a loop of L lanes, ``kernel(spec, inputs)``; returns its raw outputs.
 
@@ -243,11 +269,11 @@ def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, kernel):
     rec = kernels.Records(*(np.empty(n_rec * w * L) for w in widths))
     cfg = spec.config()._replace(every=every or spec.nsteps + 1)
     status = np.zeros((3, L), dtype=np.int64)
-    inputs = KernelInputs(V=Vv, config=cfg, maps=spec.maps(lanes=L), wind=wind_state(winds, spec.dt),
+    inputs = KernelInputs(V=Vv, config=cfg, maps=spec.maps(spec.plant, lanes=L), wind=wind_state(winds, spec.dt),
                           noise=noise_spec(noises), records=rec, metrics=met, status=status, work=kernels.work(L))
     run = (one_run_kernel if kernel is None else kernel)(spec, inputs)
     args = (inputs.V, 0, spec.nsteps + 1, inputs.config, inputs.maps, inputs.wind, inputs.noise, rec, met, status,
-            inputs.work, 0)
+            inputs.work, spec.plant_data())
     ensure_compiled(run, args)  # once per machine: the first process compiles, the others load it
     run(*args)
     keep = slice(0, n)
@@ -360,6 +386,8 @@ def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_e
             chunk = max(LN, math.ceil(N / (4 * LN)) * LN)
         else:  # fewer runs than the threads' blocks: shared out, so that no core idles on a search's population
             chunk = LN if N > LN * workers else math.ceil(N / workers)
+            if spec.plant == "nonlinear":  # a block of NONLINEAR_LANES costs the same half-filled: never split one
+                chunk = max(chunk, kernels.NONLINEAR_LANES)
     else:
         chunk = math.ceil(check.integer("chunk_runs", chunk_runs, minimum=1) / LN) * LN
     generic()  # the loop generated and imported here, before any worker thread asks for it
@@ -524,8 +552,14 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
     estimates = {} if records is None else {
         name: Estimate(xhat=records[f"xhat_{kind}"], z=records[f"z_{kind}"], zeq=records.get(f"zeq_{kind}"))
         for name, kind in spec.estimate_names().items()}
+    least, first, which = Vall[R["physical"]:R["physical"] + 3]  # kept when a lane diverges
+    if spec.plant == "nonlinear":
+        physical = dict(physical_slack=least.copy(), t_physical=np.where(first >= 0, first * dt, np.nan),
+                        physical_limit=[kernels.LIMITS[int(c)] for c in which])
+    else:  # the linear plant keeps no physical record
+        physical = dict(physical_slack=np.full(N, np.nan), t_physical=np.full(N, np.nan), physical_limit=[""] * N)
     return EnsembleResult(
         x_final=x_final, peak=peak, diverged=diverged, t_diverged=t_div,
         diverged_state=[kernels.STATUS[int(c)] if c else "" for c in status[0]], x0=x0.copy(), records=records,
-        metrics=metrics, estimates=estimates, settings=settings)
+        metrics=metrics, estimates=estimates, settings=settings, **physical)
 

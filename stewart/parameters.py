@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from . import _validate as check
 
-__all__ = ["PlatformParameters", "R_Y_SQUARED_INFERRED", "R_X_SQUARED_INFERRED"]
+__all__ = ["PlatformParameters", "PhysicalLimits", "R_Y_SQUARED_INFERRED", "R_X_SQUARED_INFERRED"]
 
 #: r_y**2 [m**2] inferred from eq. (31): the printed a_1 = -1.875 with the printed a_1 formula
 #: gives r_y**2 = 0.0375 / (6 * 1.875) = 1/300; the printed g_1 coefficient 5.196 gives the same
@@ -129,3 +129,46 @@ class PlatformParameters:
             The sides a, b, h0, gamma0, m, g_r and the radii of inertia.
         """
         return {k: getattr(self, k) for k in ("a", "b", "h0", "gamma0", "m", "g_r", "r_x", "r_y", "r_z")}
+
+
+@dataclass(frozen=True)
+class PhysicalLimits:
+    """What the mechanism cannot survive: the limits of the physical claim (:func:`stewart.falsify.margins`).
+
+    The paper states no limit of its platform; these are this project's, each read off its geometry:
+
+    * **tilt**: the platform turns over past ``tilt_max_deg`` about either axis. 90 degrees by default:
+      the platform's plane is then vertical, the camera it carries no longer looks down, and the
+      mechanism's yaw closure tan psi = sin(alpha) sin(beta) / (cos(alpha) + cos(beta))
+      (:func:`stewart.symbolic.dependent_coordinates`) is singular where cos(alpha) + cos(beta) = 0,
+      which needs a tilt of 90 degrees about both axes at once;
+    * **vertex**: a vertex B_i reaches the base plane (the platform hangs below it): its leg would
+      lie in the base, and the hinge at A_i would have to swing it through the base;
+    * **force**: a leg must give less than f0 (1 + ``u_min``) (``u_min = -1`` by default: the legs hold
+      the hanging platform in tension and a leg that would have to push goes slack; ``-inf`` for legs
+      that push as well as pull).
+
+    Parameters
+    ----------
+    tilt_max_deg : float
+        The largest tilt about x' or y' [deg], in (0, 180).
+    u_min : float
+        The least normalized leg input u_i = df_i / f0, < 0 (``-inf``: no force limit).
+    """
+
+    tilt_max_deg: float = 90.0
+    u_min: float = -1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tilt_max_deg", check.in_range("tilt_max_deg", self.tilt_max_deg, 0.0, 180.0))
+        u = self.u_min
+        if isinstance(u, bool) or not isinstance(u, (int, float)):
+            raise TypeError(f"u_min must be a number < 0 (-inf: no force limit), got {type(u).__name__}")
+        if math.isnan(u) or not u < 0:
+            raise ValueError(f"u_min must be a number < 0 (-inf: no force limit), got {u!r}")
+        object.__setattr__(self, "u_min", float(u))
+
+    @property
+    def tilt_max(self) -> float:
+        """The largest tilt [rad]."""
+        return math.radians(self.tilt_max_deg)

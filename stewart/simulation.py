@@ -13,6 +13,7 @@ would exceed the memory budget is refused before it starts.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import inspect
@@ -29,14 +30,16 @@ from . import _validate as check
 from . import _engine as kernels
 from .control import paper_gains
 from .disturbances import SinusoidalWind, UniformNoise, paper_wind
+from .docfill import fill_parameters
 from .model import LinearModel, derived_model, to_seconds
 from .observers import deadbeat_weights, second_order_gains, third_order_gains
-from .parameters import PlatformParameters
+from .parameters import PhysicalLimits, PlatformParameters
 from ._engine.generate import ensure_compiled, generic, one_lane
 
 __all__ = ["simulate", "simulate_nonlinear", "Trajectory", "Estimate", "RunSpec", "SimulationDiverged", "paper_wind",
            "run_settings", "SETTING_DOCS", "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "EXTRA_OBSERVERS", "BLOWUP",
-           "RECORD_BYTES", "memory_budget", "whole_steps", "GONE", "gone_message"]
+           "RECORD_BYTES", "memory_budget", "whole_steps", "GONE", "gone_message", "PLANTS", "check_stabilizes",
+           "spectral_abscissa"]
 
 #: Initial condition of Section VI.
 X0_PAPER = (0.15, -0.4, 0.2, 0.5, 0.35, 0.55)
@@ -362,12 +365,26 @@ SETTING_DOCS = {
     ``{"ehgo": ExtendedHighGainObserver(eps=0.05)}``; each watches the same plant with the
     same known term F_j (its own velocity estimates), and its records (in an ensemble, its
     metrics) are under that name.""",
+    "plant": """plant : {"linear", "nonlinear"}
+    What the loop runs on: ``"linear"``, the model's own eq. (2); ``"nonlinear"``, the mechanism
+    of Section II-A in its minimal coordinates (:func:`stewart.symbolic.compiled_nonlinear`), the
+    observers and the control designed on ``model`` (its gains ``K`` must then be given).""",
+    "params": """params : PlatformParameters, optional
+    The mechanism's platform (``plant="nonlinear"``): ``model.params``, else Section VI's.""",
+    "limits": """limits : PhysicalLimits, optional
+    What the mechanism cannot survive (``plant="nonlinear"``; the physical claim of
+    :func:`stewart.falsify.margins`): :class:`~stewart.parameters.PhysicalLimits` by default.""",
+    "allow_unstable": """allow_unstable : bool
+    Run gains that do not stabilize the model's own linear loop (max Re eig(A + B K) >= 0), on
+    purpose (a figure of the instability); refused otherwise, before any work.""",
     "memory_budget_bytes": """memory_budget_bytes : int, optional
     Refuse, before any work, what would need more memory (the records; in an ensemble also
     each run's state); :func:`memory_budget` by default.""",
 }
 #: Keywords of :meth:`RunSpec.build` that are the entry points' business, not a user's setting.
-_BUILD_ONLY = ("require_K",)
+_BUILD_ONLY = ()
+#: The plants a run may step (:meth:`RunSpec.build`'s ``plant``).
+PLANTS = ("linear", "nonlinear")
 
 
 def whole_steps(T: float, dt: float, name: str = "T") -> int:
@@ -398,6 +415,55 @@ def whole_steps(T: float, dt: float, name: str = "T") -> int:
         raise ValueError(f"{name} must be a whole number of steps dt: {name}/dt = {T / dt:.6g}; "
                          f"use {name} = {lo:.10g} or {name} = {hi:.10g} (or another dt)")
     return nsteps
+
+
+def spectral_abscissa(model: LinearModel, K) -> float:
+    """The spectral abscissa max Re eig(A + B K) of the model's own linear loop u = K x (eqs. (18), (20)).
+
+    Parameters
+    ----------
+    model : LinearModel
+        The model.
+    K : array_like (3, 6)
+        The gains.
+
+    Returns
+    -------
+    float
+        Negative when the gains stabilize the model.
+    """
+    return float(np.linalg.eigvals(np.asarray(model.A) + np.asarray(model.B) @ np.asarray(K, dtype=float)).real.max())
+
+
+def check_stabilizes(model: LinearModel, K, allow_unstable: bool = False) -> float:
+    """Refuse, before any run, gains that do not stabilize the model's own linear loop (eq. (20)).
+
+    Parameters
+    ----------
+    model : LinearModel
+        The observers' and controller's model.
+    K : array_like (3, 6)
+        The gains of u0 = K xhat.
+    allow_unstable : bool
+        Let them pass (a figure of the instability, on purpose).
+
+    Returns
+    -------
+    float
+        The spectral abscissa (:func:`spectral_abscissa`).
+
+    Raises
+    ------
+    ValueError
+        The spectral abscissa is >= 0 and ``allow_unstable`` is False.
+    """
+    abscissa = spectral_abscissa(model, K)
+    if abscissa >= 0 and not allow_unstable:
+        raise ValueError(f"K does not stabilize the model's own linear loop: the spectral abscissa max Re eig(A + B K) "
+                         f"of {model.name!r} is {abscissa:+.4g}, it must be < 0 (the printed gains act on eq. (31)'s "
+                         "virtual inputs; give gains designed on this model, or allow_unstable=True to run them on "
+                         "purpose)")
+    return abscissa
 
 
 @dataclass(frozen=True, eq=False)
@@ -433,6 +499,12 @@ class RunSpec:
     gains_third : ndarray (3,)
         (k1, k2, k3) of (14).
     noise : None, UniformNoise, ndarray (nsteps + 1, 3) or callable
+    plant : {"linear", "nonlinear"}
+        What the loop steps (:data:`PLANTS`).
+    params : PlatformParameters or None
+        The mechanism's platform (``plant="nonlinear"``; None for the linear plant).
+    limits : PhysicalLimits
+        What the mechanism cannot survive (its physical record).
     """
 
     model: LinearModel
@@ -452,12 +524,15 @@ class RunSpec:
     gains_third: np.ndarray
     noise: object
     observers: tuple = ()
+    plant: str = "linear"
+    params: PlatformParameters | None = None
+    limits: PhysicalLimits = field(default_factory=PhysicalLimits)
 
     @classmethod
     def build(cls, model, *, T=35.0, dt=1e-4, x0=X0_PAPER, L=1.0, compensate=True, scheme="euler",
               record_every=1, wind=None, K=None, tau=None, feedback="third", gains_second=None,
-              gains_third=None, noise=None, observers=None, memory_budget_bytes=None,
-              require_K=False) -> "RunSpec":
+              gains_third=None, noise=None, observers=None, plant="linear", params=None, limits=None,
+              allow_unstable=False, memory_budget_bytes=None) -> "RunSpec":
         """Check every setting of a run (``TypeError``/``ValueError`` naming it), before any work.
 
         The run settings and their defaults are defined here, once; every entry point takes them
@@ -468,8 +543,6 @@ class RunSpec:
         model : LinearModel
             The observers' and the controller's model.
         %(run_settings)s
-        require_K : bool
-            Refuse the default gains (the nonlinear plant's entry point: it has none).
         """
 
         if not isinstance(model, LinearModel):
@@ -486,9 +559,15 @@ class RunSpec:
         observers = cls._check_observers(observers)
         feedback = check.choice("feedback", feedback, FEEDBACK + tuple(name for name, _ in observers))
         every = check.integer("record_every", record_every, minimum=1)
-        if K is None and require_K:
+        plant = check.choice("plant", plant, PLANTS)
+        if params is not None and not isinstance(params, PlatformParameters):
+            raise TypeError(f"params must be a PlatformParameters, got {type(params).__name__}")
+        if limits is not None and not isinstance(limits, PhysicalLimits):
+            raise TypeError(f"limits must be a PhysicalLimits, got {type(limits).__name__}")
+        if K is None and plant == "nonlinear":
             raise ValueError("K must be given for the nonlinear plant (3x6 gains on the leg inputs of the model)")
         K = paper_gains() if K is None else check.array("K", K, (3, 6))
+        check_stabilizes(model, K, check.boolean("allow_unstable", allow_unstable))
         tau = math.sqrt(dt) if tau is None else check.positive("tau", tau)
         if tau <= dt:
             raise ValueError(f"tau must be > dt (filter (12) needs Delta << tau), got tau={tau!r}, dt={dt!r}")
@@ -509,9 +588,12 @@ class RunSpec:
                              f"STEWART_MEMORY_BUDGET overrides it): use record_every >= {need}")
         for arr in (x0, K, ks, kt):
             arr.setflags(write=False)
+        if plant == "nonlinear":
+            params = params or model.params or PlatformParameters.paper()
         return cls(model=model, T=T, dt=dt, nsteps=nsteps, x0=x0, L=L, compensate=compensate, scheme=scheme,
                    record_every=every, wind=wind, K=K, tau=tau, feedback=feedback, gains_second=ks,
-                   gains_third=kt, noise=noise, observers=observers)
+                   gains_third=kt, noise=noise, observers=observers, plant=plant, params=params,
+                   limits=limits or PhysicalLimits())
 
     @staticmethod
     def _check_observers(observers) -> tuple:
@@ -617,7 +699,21 @@ class RunSpec:
                    gains_second=self.gains_second.tolist(), gains_third=self.gains_third.tolist())
         if self.observers:
             out["observers"] = {name: obs.settings() for name, obs in self.observers}
+        if self.plant != "linear":  # a linear run's settings are what they were before the plant was a setting
+            out.update(plant=self.plant, params=self.params, limits=dataclasses.asdict(self.limits))
         return out
+
+    def plant_data(self):
+        """What the plant takes besides V: 0 for the linear plant, the data vector of the nonlinear one.
+
+        Returns
+        -------
+        int or ndarray
+            :func:`stewart._engine.plant_data` of the run's platform and limits for ``plant="nonlinear"``.
+        """
+        if self.plant == "linear":
+            return 0
+        return kernels.plant_data(self.params, self.limits.tilt_max, self.limits.u_min)
 
     def config(self) -> kernels.LoopConfig:
         """The loop's scalar settings and gains (:class:`stewart._engine.LoopConfig`).
@@ -658,15 +754,13 @@ class RunSpec:
         return linear_maps(self.model, self.K, feedback=self.feedback_kind, compensate=self.compensate, plant=plant,
                            lanes=lanes, kinds=self.kinds)
 
-    def kernel_inputs(self, *, record: bool = True, plant: str = "linear") -> "KernelInputs":
+    def kernel_inputs(self, *, record: bool = True) -> "KernelInputs":
         """Everything the compiled loop takes for this run, allocated once (records included).
 
         Parameters
         ----------
         record : bool
             Allocate the records (False: none).
-        plant : {"linear", "nonlinear"}
-            As in :meth:`maps`.
 
         Returns
         -------
@@ -675,7 +769,7 @@ class RunSpec:
         """
         n = self.n_records if record else 0
         rec = kernels.Records(*(np.empty(n * width) for width in self.record_widths()))
-        return KernelInputs(V=initial_state([self.x0]), config=self.config(), maps=self.maps(plant),
+        return KernelInputs(V=initial_state([self.x0]), config=self.config(), maps=self.maps(self.plant),
                             wind=wind_state([self.wind], self.dt), noise=noise_spec([self.noise]), records=rec,
                             metrics=no_metrics(1), status=np.zeros((3, 1), dtype=np.int64), work=kernels.work(1))
 
@@ -726,7 +820,27 @@ def one_run_kernel(spec: RunSpec, inputs: "KernelInputs"):
         added observers woven in and its phases substituted) or :func:`stewart._engine.generate.one_lane` of those inputs;
         always the former when the environment sets ``STEWART_SPECIALIZE=0``.
     """
+    if spec.plant == "nonlinear":
+        return nonlinear_kernels(spec).run
     return _one_lane_kernel(spec, inputs) if written_for_structure(spec) else generic().run_linear
+
+
+def nonlinear_kernels(spec: RunSpec):
+    """The nonlinear plant's compiled loops for ``spec``'s platform (:func:`stewart.symbolic.compiled_nonlinear`).
+
+    Parameters
+    ----------
+    spec : RunSpec
+        A run with ``plant="nonlinear"``.
+
+    Returns
+    -------
+    CompiledPlant
+        ``run`` (one lane) and ``run_lanes`` (:data:`stewart._engine.NONLINEAR_LANES` lanes).
+    """
+    from .symbolic import compiled_nonlinear  # SymPy: imported only for the nonlinear plant
+
+    return compiled_nonlinear(spec.params, spec.limits.tilt_max, spec.limits.u_min)
 
 
 def written_for_structure(spec: RunSpec) -> bool:
@@ -791,9 +905,11 @@ def run_switches(spec: RunSpec, inputs: "KernelInputs") -> dict:
 
 def initial_state(x0s) -> np.ndarray:
     """The loop's array V for one run per initial state: the plant at x0, the observers at y(0)
-    with zero velocities, z and filter at 0 (Section VI's conventions)."""
+    with zero velocities, z and filter at 0 (Section VI's conventions), the physical record empty."""
     R = kernels.STATE_ROWS
     V = np.zeros((kernels.NV, len(x0s)))
+    V[R["physical"]] = np.inf  # the least physical slack so far (the nonlinear plant keeps it), none failed yet
+    V[R["physical"] + 1] = -1.0
     for l, x0 in enumerate(x0s):
         V[R["x"]:R["x"] + 6, l] = x0
         for row in (R[f"xhat_{kind}"] for kind in kernels.OBSERVERS):
@@ -907,38 +1023,6 @@ def _trajectory(spec: RunSpec, inp: KernelInputs, label: str, params) -> Traject
                       settings=settings, spec=spec)
 
 
-def _fill_settings(doc: str, names) -> str:
-    """``doc`` with its ``%(run_settings)s`` line replaced by the :data:`SETTING_DOCS` entries of ``names``.
-
-    A setting the docstring describes itself (an entry ``name : ...`` with its indented lines) keeps
-    that description, moved to its place among the others: the entries follow the signature's order.
-    """
-    lines = doc.splitlines()
-    at = [i for i, line in enumerate(lines) if line.strip() == "%(run_settings)s"]
-    if len(at) != 1:
-        raise ValueError(f"a run-settings docstring needs exactly one '%(run_settings)s' line, found {len(at)}")
-    indent = lines[at[0]][:len(lines[at[0]]) - len(lines[at[0]].lstrip())]
-    own: dict = {}  # a setting's own entry, as written (its first line and the lines indented below it)
-    keep = []
-    i = 0
-    while i < len(lines):
-        head = lines[i]
-        name = head.strip().split(" : ")[0] if " : " in head and head.startswith(indent) and not head.startswith(
-            indent + " ") else None
-        if name in names:
-            j = i + 1
-            while j < len(lines) and lines[j].startswith(indent + " ") and lines[j].strip():
-                j += 1
-            own[name] = lines[i:j]
-            i = j
-            continue
-        keep.append(head)
-        i += 1
-    entries = [row for name in names for row in (own.get(name) or [indent + r for r in SETTING_DOCS[name].splitlines()])]
-    at = keep.index(lines[at[0]])
-    return "\n".join(keep[:at] + entries + keep[at + 1:])
-
-
 def run_settings(fn: Callable) -> Callable:
     """Give an entry point the run settings of :meth:`RunSpec.build` as its keywords, defined there once.
 
@@ -980,13 +1064,15 @@ def run_settings(fn: Callable) -> Callable:
         return fn(*args, **kwargs)
 
     entry.__signature__ = sig
-    entry.__doc__ = _fill_settings(fn.__doc__, [p.name for p in shared])
+    entry.__doc__ = fill_parameters(fn.__doc__, "%(run_settings)s", {p.name: SETTING_DOCS[p.name] for p in shared},
+                                    list(sig.parameters))
     return entry
 
 
-RunSpec.build.__func__.__doc__ = _fill_settings(RunSpec.build.__doc__, [
-    name for name, p in inspect.signature(RunSpec.build).parameters.items()
-    if p.kind is p.KEYWORD_ONLY and name not in _BUILD_ONLY])
+RunSpec.build.__func__.__doc__ = fill_parameters(
+    RunSpec.build.__doc__, "%(run_settings)s",
+    {name: SETTING_DOCS[name] for name, p in inspect.signature(RunSpec.build).parameters.items()
+     if p.kind is p.KEYWORD_ONLY and name not in _BUILD_ONLY}, list(inspect.signature(RunSpec.build).parameters))
 
 
 @run_settings
@@ -1030,18 +1116,21 @@ def simulate(model: LinearModel, **settings) -> Trajectory:
     """
     spec = RunSpec.build(model, **settings)
     inp = spec.kernel_inputs()
-    inp.run(one_run_kernel(spec, inp), spec)
+    inp.run(one_run_kernel(spec, inp), spec, spec.plant_data())
+    if spec.plant == "nonlinear":
+        return _trajectory(spec, inp, f"nonlinear plant, observers on {model.name}", spec.params)
     return _trajectory(spec, inp, model.name, model.params)
 
 
 @run_settings
-def simulate_nonlinear(model: LinearModel | None = None, *, params=None, **settings) -> Trajectory:
-    """The closed loop of :func:`simulate` with the nonlinear plant of Section II-A.
+def simulate_nonlinear(model: LinearModel | None = None, *, plant: str = "nonlinear", params=None,
+                       **settings) -> Trajectory:
+    """The closed loop of :func:`simulate` with the nonlinear plant of Section II-A: ``simulate(..., plant="nonlinear")``.
 
-    The plant is the 6-coordinate constrained Lagrangian (:func:`stewart.symbolic.compiled_nonlinear`),
-    stepped by forward Euler in normalized time; observers, filter and control are those of
-    :func:`simulate`, designed on ``model``. ``g`` records everything the linear model does not
-    predict (wind and nonlinearity).
+    The plant is the mechanism in its minimal coordinates (alpha, beta, h) (the constraints solved in
+    closed form, :func:`stewart.symbolic.compiled_nonlinear`), stepped by forward Euler in normalized
+    time; observers, filter and control are those of :func:`simulate`, designed on ``model``. ``g``
+    records everything the linear model does not predict (wind and nonlinearity).
 
     Parameters
     ----------
@@ -1051,6 +1140,8 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, **setti
         Gains on the leg inputs of ``model``. There is no default: the printed gains are gains on
         eq. (31)'s virtual inputs and destabilize the derived model (see notebook 03).
     %(run_settings)s
+    plant : {"nonlinear"}
+        The mechanism (another plant is :func:`simulate`'s).
     params : PlatformParameters, optional
         The plant's parameters: ``model.params``, else Section VI's platform.
 
@@ -1059,17 +1150,11 @@ def simulate_nonlinear(model: LinearModel | None = None, *, params=None, **setti
     Trajectory
         The recorded run, ``g`` what the linear model does not predict.
     """
-    from .symbolic import compiled_nonlinear  # SymPy: imported only for the nonlinear plant
-
     if model is not None and not isinstance(model, LinearModel):
         raise TypeError(f"model must be a LinearModel (the plant's parameters go in params=), got {type(model).__name__}")
     if params is not None and not isinstance(params, PlatformParameters):
         raise TypeError(f"params must be a PlatformParameters, got {type(params).__name__}")
+    if plant != "nonlinear":
+        raise ValueError(f"simulate_nonlinear runs plant='nonlinear', got plant={plant!r}: use simulate()")
     params = params or (model.params if model is not None and model.params is not None else PlatformParameters.paper())
-    model = model or derived_model(params)
-    spec = RunSpec.build(model, require_K=True, **settings)
-    plant = compiled_nonlinear(params)
-    inp = spec.kernel_inputs(plant="nonlinear")
-    inp.run(plant.run, spec, plant.p)
-    return _trajectory(spec, inp, f"nonlinear plant, observers on {model.name}", params)
-
+    return simulate(model or derived_model(params), plant="nonlinear", params=params, **settings)

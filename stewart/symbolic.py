@@ -20,14 +20,18 @@ Modelling choices the paper does not state (each is a choice of this project):
   (in units of g_r); whether it pushes the platform or accelerates the base only flips its sign;
 * the base is an inertial frame (the balloon's own motion is the wind term).
 
-Two routes from the same kinematics and loads:
+Three routes from the same kinematics and loads:
 
 * :func:`linear_coefficients` eliminates the dependent coordinates by a second-order series
   (exact for the linear model and for the bilinear wind terms), forms Lagrange's equations in
   (alpha, beta, h) and linearizes symbolically: closed-form a_i, b_i, g_i;
 * :func:`nonlinear_dynamics` keeps all six coordinates with the constraints as ``hol_coneqs``
   (Lagrange multipliers) and returns a numeric right-hand side; it never uses the series, so a
-  finite-difference Jacobian of it is an independent check of the linearization.
+  finite-difference Jacobian of it is an independent check of the linearization;
+* :func:`compiled_nonlinear`, the plant the simulations step, solves the constraints in closed form
+  (:func:`dependent_coordinates`: (px, py, psi) are functions of (alpha, beta)) and projects the free
+  body's equations onto them, three equations in the minimal coordinates (alpha, beta, h), generated
+  into compiled code; the multipliers' route checks it (tests/test_nonlinear.py).
 """
 from __future__ import annotations
 
@@ -40,6 +44,8 @@ from typing import NamedTuple
 import numpy as np
 import sympy as sp
 from sympy.physics import mechanics as me
+from sympy.printing.precedence import precedence
+from sympy.printing.pycode import PythonCodePrinter
 
 from . import _engine as kernels
 from ._engine import generate as specialize
@@ -56,6 +62,9 @@ __all__ = [
     "compare_with_printed",
     "nonlinear_dynamics",
     "NonlinearPlatform",
+    "ALPHA",
+    "BETA",
+    "dependent_coordinates",
     "CompiledPlant",
     "compiled_nonlinear",
 ]
@@ -513,51 +522,145 @@ def nonlinear_dynamics(params: PlatformParameters) -> NonlinearPlatform:
     return NonlinearPlatform(params)
 
 
-def _nonlinear_source() -> str:
-    """Python source (Numba-compilable) of the constrained 6-coordinate equations.
+#: The minimal coordinates' symbols: the rotations, and the arguments of the generated ``mechanism``.
+ALPHA, BETA = sp.symbols("alpha beta", real=True)
+_SA, _CA, _SB, _CB = sp.symbols("sa ca sb cb", real=True)
+_H, _RATES = sp.Symbol("h", positive=True), sp.symbols("dalpha dbeta dh", real=True)
 
-    ``augmented(q, u, df, w, p, M, F)`` fills the 9x9 system [M Phi_q'; Phi_q 0] [q''; lambda] = F
-    and ``constraints(q, p, phi, J)`` the constraints and their Jacobian; both come from the same
-    Lagrangian as :func:`linear_coefficients`, through ``sympy.cse`` and ``sympy.pycode``.
+
+def dependent_coordinates():
+    """The dependent pose coordinates (px, py, psi) in closed form: functions of (alpha, beta) alone.
+
+    Vertex B_i = r0 + R_b R (cos theta_i, sin theta_i, 0) (R = Rz(psi) Ry(alpha) Rx(beta)) stays in the
+    vertical plane through A_0 and A_i, n_i . B_i = 0 with n_i = (-sin theta_i, cos theta_i, 0); the
+    height h does not enter. Summed over the three legs (sum n_i = 0, sum e_i n_i' = (3/2) [[0, 1],
+    [-1, 0]] in the plane) the constraints say R_21 = R_12: the yaw closure
+    tan psi = sin(alpha) sin(beta) / (cos(alpha) + cos(beta)). Then they are linear in (px, py), and
+    sum n_i n_i' = (3/2) I gives p = -(2/3) R_b sum_i n_i (n_i . R e_i). (alpha, beta, h) are
+    therefore minimal coordinates, as the paper takes them, and no Newton solve is needed.
+
+    Returns
+    -------
+    dict
+        ``p_x``, ``p_y``, ``psi``: SymPy expressions in :data:`ALPHA`, :data:`BETA` and the side ``b``.
     """
-    eq = _constrained_equations()
-    qs, us, Phi = eq["qs"], eq["us"], eq["Phi"]
-    M9 = eq["M"][6:, 6:]
-    F9 = eq["F"][6:, 0]
-    J = Phi.jacobian(qs)
+    ca, cb, sa, sb = sp.cos(ALPHA), sp.cos(BETA), sp.sin(ALPHA), sp.sin(BETA)
+    rest = 1 + ca * cb  # the centre's drift, simplified from -(2/3) R_b sum_i n_i (n_i . R e_i)
+    return {"p_x": sp.sqrt(3) * b * (2 * ca**2 - ca**2 * cb**2 - 1) / (6 * rest),
+            "p_y": -sp.sqrt(3) * b * sa * ca * sb / (3 * rest),
+            "psi": sp.atan2(sa * sb, ca + cb)}
+
+
+@functools.lru_cache(maxsize=None)
+def _free_body_equations():
+    """Lagrange's equations of the platform as a free rigid body in its six pose coordinates: M6 q'' = F6.
+
+    The loads (gravity, wind, leg tensions) of :func:`_lagrangian`, no constraint; in plain symbols q0..q5
+    (px, py, h, psi, alpha, beta) and u0..u5 (their rates).
+    """
+    q = me.dynamicsymbols("p_x p_y h psi alpha beta")
+    qd = [sp.diff(v, me.dynamicsymbols._t) for v in q]
+    df = sp.symbols("df1:4")
+    f0, _, _ = _f0()
+    N, L, loads, _ = _lagrangian(q, [f0 + d for d in df], sp.symbols("w_x w_y"))
+    lm = me.LagrangesMethod(L, q, forcelist=loads, frame=N)
+    lm.form_lagranges_equations()
+    sub = dict(zip(qd, sp.symbols("u0:6")))
+    sub.update(dict(zip(q, sp.symbols("q0:6"))))
+    return me.msubs(lm.mass_matrix, sub), me.msubs(lm.forcing, sub)
+
+
+def _minimal_equations():
+    """The reduced equations in (alpha, beta, h): (J' M6 J) q'' = J' (F6 - M6 J' q') with q6 = phi(q), J = d phi/d q.
+
+    J spans the constraints' tangent space, so the constraint forces drop out of the projection: the
+    same motion as the multipliers' 9x9 system (tests/test_nonlinear.py compares them), in three
+    equations. The sines and cosines of alpha and beta are the symbols ``sa``, ``ca``, ``sb``, ``cb``
+    (the compiled plant takes them once per step), and psi's through the yaw closure.
+
+    Returns
+    -------
+    list
+        The upper triangle of J' M6 J (M00, M01, M02, M11, M12, M22), then J' (F6 - M6 J' q').
+    """
+    M6, F6 = _free_body_equations()
+    qs, us = sp.symbols("q0:6"), sp.symbols("u0:6")
+    dep = dependent_coordinates()
+    q = (ALPHA, BETA, _H)
+    phi = sp.Matrix([dep["p_x"], dep["p_y"], _H, dep["psi"], ALPHA, BETA])
+    rates = sp.Matrix(_RATES)
+    J = phi.jacobian(q)
+    Jd_qd = (J * rates).jacobian(q) * rates
+    trig = {sp.sin(ALPHA): _SA, sp.cos(ALPHA): _CA, sp.sin(BETA): _SB, sp.cos(BETA): _CB}
+    r = sp.sqrt(_SA**2 * _SB**2 + (_CA + _CB) ** 2)  # sin psi, cos psi from the yaw closure
+    pose = {qs[0]: dep["p_x"].xreplace(trig), qs[1]: dep["p_y"].xreplace(trig), qs[2]: _H,
+            sp.sin(qs[3]): _SA * _SB / r, sp.cos(qs[3]): (_CA + _CB) / r, qs[4]: ALPHA, qs[5]: BETA}
+    J, Jd_qd = J.xreplace(trig), Jd_qd.xreplace(trig)
+    vel = dict(zip(us, J * rates))
+    M, F = (E.xreplace(pose).xreplace(trig).xreplace(vel) for E in (M6, F6))
+    Mr, Fr = J.T * M * J, J.T * (F - M * Jd_qd)
+    return [Mr[0, 0], Mr[0, 1], Mr[0, 2], Mr[1, 1], Mr[1, 2], Mr[2, 2], *Fr]
+
+
+class _VectorPrinter(PythonCodePrinter):
+    """SymPy's Python printer for a loop body that must vectorize over the lanes.
+
+    An integer power is written as its product (``x**-2`` would compile to a test for 0 and a
+    ``ZeroDivisionError``, which stops a loop from vectorizing), a half-integer one through
+    :func:`stewart._engine.sqrt` (``math.sqrt`` may set ``errno``, which does the same). A function the
+    engine has no vectorizable lowering of is refused, by name, not printed.
+    """
+
+    def _print_Pow(self, expr, rational=False):
+        base, e = expr.base, expr.exp
+        b = self.parenthesize(base, precedence(expr))
+        # a product in parentheses: SymPy prints a/x**2 by printing x**2 after "/", which a bare x*x would break
+        if e.is_Integer and 0 < abs(int(e)) <= 8:
+            prod = "*".join([b] * abs(int(e)))
+        elif e.is_Rational and e.q == 2 and abs(e.p) <= 7:
+            prod = "*".join([f"sqrt({self._print(base)})"] + [b] * (abs(e.p) // 2))
+        else:
+            raise ValueError(f"the mechanism's code printer has no vectorizable form of the power {expr}")
+        return f"({prod})" if e > 0 else f"(1.0/({prod}))"
+
+    def _print_Function(self, expr):
+        raise ValueError(f"the mechanism's code printer has no vectorizable form of {expr.func.__name__}() in {expr}")
+
+    _print_Atan2 = _print_sin = _print_cos = _print_tan = _print_exp = _print_log = _print_Function
+
+
+def _nonlinear_source() -> str:
+    """Python source (Numba-compilable) of the mechanism's reduced equations and the closed loop on it.
+
+    ``mechanism(sa, ca, sb, cb, h, dalpha, dbeta, dh, df1, df2, df3, w_x, w_y, a, b, h_0, m, g_r, r_x,
+    r_y, r_z)`` returns the upper triangle of the reduced mass matrix and the reduced forcing
+    (:func:`_minimal_equations`), through ``sympy.cse`` and ``sympy.pycode``; the engine's
+    ``mechanism_rhs``, ``nonlinear_rhs`` and ``nonlinear_plant`` are compiled against it, and the
+    closed loop with its phases substituted against ``nonlinear_plant``: ``run`` (one lane) and
+    ``run_lanes`` (:data:`stewart._engine.NONLINEAR_LANES` lanes).
+    """
     params = (a, b, h0, m, g, rx, ry, rz)
-    pnames = [str(s) for s in params]
-
-    def body(exprs, outs):
-        repl, red = sp.cse(exprs, symbols=sp.numbered_symbols("c"))
-        lines = [f"    {s} = {sp.pycode(e, fully_qualified_modules=True)}" for s, e in repl]
-        lines += [f"    {o} = {sp.pycode(e, fully_qualified_modules=True)}" for o, e in zip(outs, red)]
-        return lines
-
-    head = ["    " + ", ".join(str(s) for s in qs) + " = q[0], q[1], q[2], q[3], q[4], q[5]",
-            "    " + ", ".join(pnames) + " = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]"]
-    jit = "@numba.njit(**_JIT)"
+    args = (_SA, _CA, _SB, _CB, _H, *_RATES, *sp.symbols("df1:4"), *sp.symbols("w_x w_y"), *params)
+    repl, red = sp.cse(_minimal_equations(), symbols=sp.numbered_symbols("c"))
+    jit = "@numba.njit(inline=\"always\", **_JIT)"
     src = ["# generated by stewart.symbolic._nonlinear_source: do not edit", f"# key {_module_key()}", "import math",
            "", "import numba", "import numpy as np", "", "from stewart._engine import *  # noqa: F403", "",
-           '_JIT = dict(cache=True, error_model="numpy")', "", "", jit, "def augmented(q, u, df, w, p, M, F):"]
-    src += head
-    src += ["    " + ", ".join(str(s) for s in us) + " = u[0], u[1], u[2], u[3], u[4], u[5]",
-            "    df1, df2, df3 = df[0], df[1], df[2]", "    w_x, w_y = w[0], w[1]"]
-    outs = [f"M[{i}, {j}]" for i in range(9) for j in range(9)] + [f"F[{i}]" for i in range(9)]
-    src += body(list(M9) + list(F9), outs)
-    src += ["", "", jit, "def constraints(q, p, phi, J):"] + head
-    outs = [f"phi[{i}]" for i in range(3)] + [f"J[{i}, {j}]" for i in range(3) for j in range(6)]
-    src += body(list(Phi) + list(J), outs)
-    # the kernels' own sources, compiled here against these equations: one closed-loop body
-
-    for fn in (kernels.nonlinear_rhs, kernels.nonlinear_plant):
+           '_JIT = dict(cache=True, error_model="numpy")', "", "", jit,
+           f"def mechanism({', '.join(str(s) for s in args)}):",
+           '    """(J\' M6 J) q\'\' = J\' (F6 - M6 J\' q\'): the reduced mass matrix\'s upper triangle and forcing."""']
+    printer = _VectorPrinter()
+    src += [f"    {s} = {printer.doprint(e)}" for s, e in repl]
+    src += ["    return (" + ", ".join(printer.doprint(e) for e in red) + ")"]
+    for fn in (kernels.mechanism_rhs, kernels.nonlinear_rhs, kernels.nonlinear_plant):
         src += ["", ""] + kernels.source_of(fn).rstrip().splitlines()
     # the loop with its phases substituted (specialize.inlined_closed_loop): one body, no calls that hand arrays on
     src += ["", "", inlined_closed_loop_imports(), "", "plant = nonlinear_plant", "", ""]
     src += inlined_closed_loop().splitlines()
-    src += ["", "", '@numba.njit(cache=True, nogil=True, error_model="numpy")',
-            "def run(S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):",
-            "    return closed_loop(1, S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)"]
+    entry = ['', '', '@numba.njit(cache=True, nogil=True, error_model="numpy")',
+             "def {name}(S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata):",
+             "    return closed_loop({lanes}, S, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)"]
+    src += [e.format(name="run", lanes=1) for e in entry] + [e.format(name="run_lanes", lanes="NONLINEAR_LANES")
+                                                             for e in entry]
     return "\n".join(src) + "\n"
 
 
@@ -575,41 +678,46 @@ class CompiledPlant(NamedTuple):
     rhs : callable
         Its right-hand side, compiled (the generated module's ``nonlinear_rhs``).
     run : callable
-        The closed loop compiled against it (the generated module's one-lane loop).
+        The closed loop compiled against it, one lane (what :func:`stewart.simulation.simulate_nonlinear` calls).
+    run_lanes : callable
+        The same loop for :data:`stewart._engine.NONLINEAR_LANES` lanes (what an ensemble's blocks call).
     p : ndarray
-        Its parameter vector."""
+        Its data vector (:func:`stewart._engine.plant_data`)."""
 
-    #: ``rhs(x, u, w, p, work, dx)``: d x / d tau of the normalized state into ``dx``; 0, or 1 when
-    #: its solve fails (:func:`stewart._engine.nonlinear_rhs`); ``work`` (3,) is the warm start of
-    #: (px, py, psi), updated in place.
+    #: ``rhs(x, u, w, p, dx)``: d x / d tau of the normalized state into ``dx``; 0, or 1 where the result is
+    #: not finite (:func:`stewart._engine.nonlinear_rhs`).
     rhs: object
-    #: ``run(...)``: :func:`stewart._engine.loop.closed_loop` with this plant (what
-    #: :func:`stewart.simulation.simulate_nonlinear` calls).
+    #: ``run(...)``: :func:`stewart._engine.loop.closed_loop` with this plant, one lane.
     run: object
-    #: The parameter vector (a, b, h0, m, g_r, r_x, r_y, r_z) both take.
+    #: ``run_lanes(...)``: the same, :data:`stewart._engine.NONLINEAR_LANES` lanes.
+    run_lanes: object
+    #: The data vector (a, b, h0, m, g_r, r_x, r_y, r_z, tilt_max, u_min) all three take.
     p: np.ndarray
 
 
-def compiled_nonlinear(params: PlatformParameters) -> CompiledPlant:
+def compiled_nonlinear(params: PlatformParameters, tilt_max: float = np.pi / 2, u_min: float = -1.0) -> CompiledPlant:
     """The nonlinear plant of Section II-A as compiled code in normalized units.
 
     x is the normalized state (alpha, alpha', beta, beta', (h - h0)/h0, h'/h0), u the normalized
-    leg inputs (df_i = f0 u_i), w = (w_x, w_y). The equations are generated from the same
-    Lagrangian as :func:`linear_coefficients` into ``build/cache/nonlinear_<hash>.py``, whose hash
-    covers this file, :mod:`stewart._engine` (the closed loop it is compiled into) and the SymPy
-    version: Numba's cache of that file can never be stale.
+    leg inputs (df_i = f0 u_i), w = (w_x, w_y). The reduced equations in the minimal coordinates
+    (alpha, beta, h) are generated from the same Lagrangian as :func:`linear_coefficients` into
+    ``build/cache/nonlinear_<hash>.py``, whose hash covers this file, :mod:`stewart._engine` (the
+    closed loop it is compiled into) and the SymPy version: Numba's cache of that file can never be stale.
 
     Parameters
     ----------
     params : PlatformParameters
         The platform.
+    tilt_max : float
+        The largest tilt the physical record allows [rad] (:func:`stewart._engine.physical_slack`).
+    u_min : float
+        The least normalized leg input it allows (< 0; ``-inf``: no force limit).
 
     Returns
     -------
     CompiledPlant
-        Compiled once per platform, module and SymPy version (cached).
+        Compiled once per module and SymPy version (cached).
     """
     mod = _nonlinear_module()
-    pr = params
-    p = np.array([pr.a, pr.b, pr.h0, pr.m, pr.g_r, pr.r_x, pr.r_y, pr.r_z], dtype=float)
-    return CompiledPlant(rhs=mod.nonlinear_rhs, run=mod.run, p=p)
+    return CompiledPlant(rhs=mod.nonlinear_rhs, run=mod.run, run_lanes=mod.run_lanes,
+                         p=kernels.plant_data(params, tilt_max, u_min))

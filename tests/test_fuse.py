@@ -173,7 +173,7 @@ SCENARIOS = {
         noise=[simulation.UniformNoise(1e-3, seed=i) for i in range(kernels.FUSED_LANES)],
         observers={"hg": ExtendedHighGainObserver(eps=0.1)}, feedback="hg")),
     # the implicit scheme (its steps take work arrays: those passes stay apart) on the coupled derived model
-    "implicit, derived model": (derived_model, dict(scheme="implicit")),
+    "implicit, derived model": (derived_model, dict(scheme="implicit", allow_unstable=True)),  # the printed gains
 }
 
 

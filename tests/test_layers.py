@@ -16,10 +16,10 @@ ENGINE = PACKAGE / "_engine"
 #: Bottom to top. A module may import only from layers below its own.
 LAYERS = [
     {"progress"},
-    {"_validate", "paths", "records"},
+    {"_validate", "paths", "records", "docfill"},
     # the engine, one unit here (its files' own layers: ENGINE_LAYERS); its generator writes into paths.CACHE
     {"parameters", "_engine", "sweep"},
-    {"symbolic"},
+    {"symbolic", "kinematics"},
     {"model", "disturbances", "observers"},
     {"control", "metrics"},
     {"simulation"},

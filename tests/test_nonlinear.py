@@ -15,22 +15,82 @@ def K():
 
 
 def test_compiled_plant_equals_constrained_lagrangian():
+    """The minimal coordinates' three equations against the multipliers' 9x9 system, far from equilibrium too."""
     plant = symbolic.compiled_nonlinear(P)
-    rhs, p, dep = plant.rhs, plant.p, np.zeros(3)
     ref = symbolic.nonlinear_dynamics(P)
     s = np.sqrt(P.g_r / P.h0)
     rng = np.random.default_rng(2)
-    for _ in range(5):
-        x = rng.uniform(-0.2, 0.2, 6)
-        u = rng.uniform(-0.1, 0.1, 3)
-        w = rng.uniform(-0.5, 0.5, 2)
-        dx = np.empty(6)
-        assert rhs(x, u, w, p, dep, dx) == 0
-        acc = ref.accelerations([x[0], x[2], P.h0 * (1 + x[4])], [x[1] * s, x[3] * s, x[5] * P.h0 * s],
-                                df=P.leg_tension * u, w=w)
-        np.testing.assert_allclose(dx[1::2], [acc[0] / s**2, acc[1] / s**2, acc[2] / (P.h0 * s**2)], rtol=1e-10,
-                                   atol=1e-13)
-        np.testing.assert_allclose(dx[0::2], x[1::2])
+    for scale in (0.2, 0.8):  # near the equilibrium, and tilts of up to 46 degrees
+        for _ in range(6):
+            x = rng.uniform(-scale, scale, 6)
+            u = rng.uniform(-0.5, 0.5, 3)
+            w = rng.uniform(-0.5, 0.5, 2)
+            dx = np.empty(6)
+            assert plant.rhs(x, u, w, plant.p, dx) == 0
+            acc = ref.accelerations([x[0], x[2], P.h0 * (1 + x[4])], [x[1] * s, x[3] * s, x[5] * P.h0 * s],
+                                    df=P.leg_tension * u, w=w)
+            want = [acc[0] / s**2, acc[1] / s**2, acc[2] / (P.h0 * s**2)]
+            np.testing.assert_allclose(dx[1::2], want, rtol=1e-11, atol=1e-12 * np.max(np.abs(want)))
+            np.testing.assert_allclose(dx[0::2], x[1::2])
+
+
+def test_the_closed_forms_of_the_dependent_coordinates_solve_the_constraints():
+    import sympy as sp
+
+    dep = symbolic.dependent_coordinates()
+    f = sp.lambdify((symbolic.ALPHA, symbolic.BETA, symbolic.SYMBOLS["b"]), [dep["p_x"], dep["p_y"], dep["psi"]])
+    ref = symbolic.nonlinear_dynamics(P)
+    for alpha, beta in ((0.1, 0.2), (0.5, -0.3), (1.0, 0.8), (-1.3, 1.1)):
+        pose = ref.pose(alpha, beta, P.h0)  # Newton on the three constraints
+        np.testing.assert_allclose(f(alpha, beta, P.b), pose[[0, 1, 3]], rtol=1e-12, atol=1e-15)
+    # near the equilibrium: psi = alpha beta / 2 + O(3), the centre's drift of second order
+    a, b_ = 1e-3, 2e-3
+    assert f(a, b_, P.b)[2] == pytest.approx(a * b_ / 2, rel=1e-5)
+
+
+def test_each_lane_of_a_nonlinear_ensemble_is_the_one_run_of_simulate_nonlinear(K):
+    from stewart.ensemble import sample_ball, simulate_ensemble
+
+    D = model.derived_model(P)
+    x0s = sample_ball(1.3, 70, seed=5)  # more than a block of lanes: a full block and a part, some diverge
+    res = simulate_ensemble(D, x0s, T=6.0, dt=2e-4, K=K, plant="nonlinear")
+    assert 0 < res.diverged.sum() < len(x0s)
+    for i in (0, 13, 64, 69, *np.flatnonzero(res.diverged)[:2]):
+        try:
+            tr = sim.simulate_nonlinear(D, T=6.0, dt=2e-4, x0=x0s[i], K=K, record_every=1000)
+        except sim.SimulationDiverged as exc:
+            assert res.diverged[i] and exc.t == pytest.approx(res.t_diverged[i], abs=1e-12)
+            continue
+        assert not res.diverged[i]
+        np.testing.assert_allclose(res.x_final[i], tr.x[-1], rtol=0, atol=1e-12)
+
+
+def test_the_physical_record_is_the_least_slack_over_the_recorded_steps(K):
+    """The engine's running minimum against the slack computed afterwards from every recorded step."""
+    from stewart.ensemble import simulate_ensemble
+
+    D = model.derived_model(P)
+    # one run that breaks no limit, then one that breaks each of them first: the tilt, a leg force, a vertex
+    x0s = np.array([0.3 * np.asarray(sim.X0_PAPER), [1.45, 0, 0, 0, 0, 0], [-0.972, -0.215, -0.636, 0.79, 0.052, -0.386],
+                    [0.569, -0.693, 0.591, -0.013, -0.808, -0.203]])
+    res = simulate_ensemble(D, x0s, T=3.0, dt=2e-4, K=K, plant="nonlinear", record_every=1)
+    x, u = res.records["x"], res.records["u"]
+    r_b = P.b / np.sqrt(3)
+    alpha, beta, h = x[..., 0], x[..., 2], P.h0 * (1 + x[..., 4])
+    th = np.array([2 * np.pi / 3, 4 * np.pi / 3, 0.0])
+    z = h[..., None] + r_b * (-np.sin(alpha)[..., None] * np.cos(th) + (np.cos(alpha) * np.sin(beta))[..., None] * np.sin(th))
+    limits = np.stack([1 - np.maximum(np.abs(alpha), np.abs(beta)) / (np.pi / 2), z.min(axis=-1) / P.h0,
+                       1 + u.min(axis=-1)])
+    slack = limits.min(axis=0)
+    alive = ~res.diverged
+    assert alive.all() and res.physical_limit == ["", "tilt", "force", "vertex"]
+    np.testing.assert_allclose(res.physical_slack[alive], np.nanmin(slack[alive], axis=1), rtol=1e-12)
+    broke = slack <= 0
+    first = np.where(broke.any(axis=1), broke.argmax(axis=1) * 2e-4, np.nan)
+    np.testing.assert_allclose(res.t_physical[alive], first[alive], rtol=1e-12)
+    for i in range(1, 4):  # the limit nearest at that step
+        k = int(round(first[i] / 2e-4))
+        assert ("tilt", "vertex", "force")[int(limits[:, i, k].argmin())] == res.physical_limit[i]
 
 
 def test_nonlinear_loop_approaches_the_linear_one_near_equilibrium(K):
@@ -59,21 +119,20 @@ def test_nonlinear_needs_gains_and_reports_divergence(K):
 
 
 
-def test_a_failed_plant_solve_is_reported_by_name(K):
-    # Newton on the constraints converged from every finite pose tried (|alpha| up to 1e5 rad, h from 0 to 1e5 h0);
-    # a non-finite iterate is how it fails, and that raised numpy's LinAlgError out of the compiled loop before
-    # nonlinear_rhs checked for it. Provoked here by a warm start that is not finite.
+def test_a_singular_pose_is_reported_by_name_and_only_its_lane_stops(K):
+    # alpha = pi, beta = 0: cos(alpha) + cos(beta) = 0 = sin(alpha) sin(beta), where the yaw closure has no
+    # value, and 1 + cos(alpha) cos(beta) = 0, the centre's drift's denominator: the reduced equations are NaN
     from stewart import _engine as kernels
+    from stewart.ensemble import simulate_ensemble
 
-    spec = sim.RunSpec.build(model.derived_model(P), require_K=True, T=1.0, dt=1e-3, K=K)
-    plant = symbolic.compiled_nonlinear(P)
-    inp = spec.kernel_inputs(plant="nonlinear")
-    inp.V[kernels.ROW_DEP:kernels.ROW_DEP + 3] = np.nan
-    inp.run(plant.run, spec, plant.p)
-    assert tuple(inp.status[:, 0]) == (kernels.PLANT_FAILED, 0, -1)
-    assert not inp.V[:kernels.NSTATE].any()  # the failed lane is zeroed, not left half-stepped
-    with pytest.raises(sim.SimulationDiverged, match="at t = 0 .*solve of the nonlinear plant is"):
-        sim._trajectory(spec, inp, "nonlinear", P)
+    singular = [np.pi, 0, 0, 0, 0, 0]
+    D = model.derived_model(P)
+    res = simulate_ensemble(D, [singular, 0.1 * np.asarray(sim.X0_PAPER)], T=1.0, dt=1e-3, K=K, plant="nonlinear")
+    assert res.diverged.tolist() == [True, False] and res.t_diverged[0] == 0.0
+    assert res.diverged_state[0] == kernels.STATUS[kernels.PLANT_FAILED] == "nonlinear plant (a singular pose)"
+    with pytest.raises(sim.SimulationDiverged, match=r"at t = 0 .*nonlinear plant \(a singular pose\) is"):
+        sim.simulate_nonlinear(D, T=1.0, dt=1e-3, K=K, x0=singular)
+
 
 def test_parameters_as_the_first_argument_are_refused_by_name(K):
     with pytest.raises(TypeError, match=r"model must be a LinearModel \(the plant's parameters go in params=\)"):

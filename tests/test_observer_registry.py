@@ -68,7 +68,7 @@ def test_its_rows_records_and_status_follow_from_its_entry(kind):
 
 def test_the_rows_are_blocks_that_tile_v():
     """No two blocks overlap, none is left out, and each observer's xhat and z are blocks in its order."""
-    heights = dict(layout._STATE_BLOCKS + layout._WORK_BLOCKS)
+    heights = dict(layout._STATE_BLOCKS + layout._RECORD_BLOCKS + layout._WORK_BLOCKS)
     covered = np.zeros(kernels.NV, dtype=int)
     for name, at in kernels.STATE_ROWS.items():
         covered[at:at + heights[name]] += 1

@@ -34,16 +34,19 @@ def test_the_settings_table_documents_exactly_the_settings():
 @pytest.mark.parametrize("fn", ENTRY_POINTS, ids=lambda f: f.__name__)
 def test_every_entry_point_takes_the_settings_with_their_defaults(fn):
     sig = inspect.signature(fn).parameters
-    own = PER_RUN if fn is ensemble.simulate_ensemble else set()
+    # what the entry point declares itself (the ensemble's per-run settings, simulate_nonlinear's plant and
+    # params) is its own: its default and its entry are its own
+    own = set(inspect.signature(fn.__wrapped__).parameters)
     for name, default in _settings().items():
         assert name in sig, f"{fn.__name__} does not take the run setting {name}"
-        if name not in own:  # the ensemble's per-run x0 is its second positional parameter
+        if name not in own:
             assert sig[name].kind is inspect.Parameter.KEYWORD_ONLY
             assert sig[name].default == default, (fn.__name__, name)
     doc = inspect.getdoc(fn)
     assert "%(run_settings)s" not in doc
     for name in set(_settings()) - own - ({"K"} if fn is simulation.simulate_nonlinear else set()):
         assert simulation.SETTING_DOCS[name].splitlines()[1].strip() in doc, (fn.__name__, name)
+    assert set(PER_RUN) <= set(inspect.signature(ensemble.simulate_ensemble.__wrapped__).parameters)
 
 
 @pytest.mark.parametrize("fn, args", [(simulation.simulate, (PAPER,)), (simulation.simulate_nonlinear, ()),

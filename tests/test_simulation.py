@@ -78,7 +78,7 @@ def test_engine_equals_pure_python_reference(make_model, compensate, feedback):
     T, dt, L = 0.3, 1e-3, 2.0
     x0 = (0.05, -0.1, 0.02, 0.1, 0.03, -0.05)  # small: the derived model with the printed K is unstable
     tr = sim.simulate(mdl, T=T, dt=dt, x0=x0, L=L, compensate=compensate, feedback=feedback,
-                      observers={"ehgo": ExtendedHighGainObserver(eps=0.1)})
+                      observers={"ehgo": ExtendedHighGainObserver(eps=0.1)}, allow_unstable=True)
     ref = _reference(mdl, T, dt, x0, L, compensate, feedback, eps=0.1)
     hg = tr.estimates["ehgo"]
     for ours, theirs in ((tr.x, "x"), (tr.estimates["second"].xhat, "xs"), (tr.estimates["third"].xhat, "xt"), (tr.estimates["second"].z, "zf"),
@@ -196,7 +196,7 @@ def test_divergence_is_reported_with_time_and_state():
     K = np.zeros((3, 6))
     K[0, 1] = -20.0  # positive velocity feedback through B = -3.464: unstable
     with pytest.raises(sim.SimulationDiverged, match=r"diverged at t = [0-9.]+ .*\(x2\)"):
-        sim.simulate(PAPER, T=50.0, dt=1e-3, K=K, compensate=False)
+        sim.simulate(PAPER, T=50.0, dt=1e-3, K=K, compensate=False, allow_unstable=True)
 
 
 def test_implicit_scheme_in_the_compensated_closed_loop():

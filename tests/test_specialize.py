@@ -100,7 +100,7 @@ def test_specialized_loop_with_on_the_fly_metrics_on_the_dense_derived_model():
 def test_specialized_loop_reports_the_same_divergence():
     K = np.zeros((3, 6))
     K[0, 1] = -20.0  # positive velocity feedback: unstable (test_simulation's case)
-    spec = simulation.RunSpec.build(PAPER, T=50.0, dt=1e-3, K=K, compensate=False)
+    spec = simulation.RunSpec.build(PAPER, T=50.0, dt=1e-3, K=K, compensate=False, allow_unstable=True)
     a, b = _both(spec)
     assert a.status[0, 0] == 1 and a.status[2, 0] == 1  # the plant, x2
     _assert_identical(a, b, samples=int(a.status[1, 0]))  # recorded: the samples before the diverged step

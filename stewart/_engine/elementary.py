@@ -17,7 +17,7 @@ from numba.extending import intrinsic, lower_builtin, overload, type_callable
 
 from .sources import _JIT
 
-__all__ = ["cbrt", "constant", "float_bits", "fma", "root", "sign"]
+__all__ = ["cbrt", "constant", "float_bits", "fma", "root", "sign", "sqrt"]
 
 
 # --- compile-time constants -----------------------------------------------------------------------
@@ -109,6 +109,47 @@ def _lower_fma(context, builder, sig, args):
 def _fma_called_from_python(a, b, c):
     """:func:`fma` for a caller in Python: the compiled lowering, so both round alike."""
     return fma(a, b, c)
+
+
+def sqrt(x):
+    """The correctly rounded square root of x (IEEE 754 squareRoot; NaN for x < 0), in compiled code.
+
+    ``math.sqrt`` compiles to a call of libm's ``sqrt``, which may set ``errno``: a loop that calls it
+    does not vectorize. This one is lowered to ``llvm.sqrt.f64`` where it is called (one instruction,
+    the same correctly rounded result), so the mechanism's arithmetic vectorizes over the lanes.
+
+    Parameters
+    ----------
+    x : float or int
+
+    Examples
+    --------
+    >>> float(sqrt(2.0)) == 2.0 ** 0.5
+    True
+    """
+    return _sqrt_called_from_python(x)
+
+
+@type_callable(sqrt)
+def _type_sqrt(context):
+    def typer(x):
+        if isinstance(x, (types.Float, types.Integer, types.Boolean)):
+            return types.float64
+    return typer
+
+
+@lower_builtin(sqrt, types.Any)
+def _lower_sqrt(context, builder, sig, args):
+    """``sqrt(x)`` where it is called: x converted to float64 as ``float()`` does, then ``llvm.sqrt.f64``."""
+    x = context.cast(builder, args[0], sig.args[0], types.float64)
+    fn = builder.module.declare_intrinsic("llvm.sqrt", [x.type])
+    return builder.call(fn, [x])
+
+
+@numba.njit(**_JIT)
+def _sqrt_called_from_python(x):
+    """:func:`sqrt` for a caller in Python: the compiled lowering."""
+    return sqrt(x)
 
 
 _P0, _P1, _P2 = 1.87595182427177009643, -1.88497979543377169875, 1.621429720105354466140

@@ -13,7 +13,7 @@ from collections import namedtuple
 import numpy as np
 
 
-__all__ = ["ABS_BITS", "ADDED_OBSERVERS", "AddedObserver", "BLOWUP", "BLOWUP_BITS", "CHANNELS", "DIVERGENCE_ROWS", "FUSED_LANES", "LANES", "LinearMaps", "LoopConfig", "MAP_CONTROL", "MAP_KNOWN", "MAP_OWN", "MAP_PLANT", "MAP_WIND", "MET_FIELDS", "MET_ID", "MET_ID_SQ", "MET_LAST_BAD", "MET_PEAK", "MET_POS", "MET_VEL", "Metrics", "NMET", "NOBS", "NPAPER", "NQ", "NSTATE", "NV", "NX", "NoiseSpec", "OBSERVERS", "PAPER_OBSERVERS", "PLANT_FAILED", "RECORD_FIELDS", "RESYNC", "ROW_DEP", "ROW_DX", "ROW_FS", "ROW_FT", "ROW_G", "ROW_ONE", "ROW_U", "ROW_W", "ROW_X", "ROW_XS", "ROW_XT", "ROW_Y", "ROW_YNEW", "ROW_ZEQ", "ROW_ZS", "ROW_ZT", "Records", "SCRATCH_ROWS", "STATE_ROWS", "STATUS", "STATUS_OF", "WIND_AMP", "WIND_CD", "WIND_COS", "WIND_OMEGA", "WIND_PHASE", "WIND_SD", "WIND_SIN", "WindState", "Work", "work"]
+__all__ = ["ABS_BITS", "ADDED_OBSERVERS", "AddedObserver", "BLOWUP", "BLOWUP_BITS", "CHANNELS", "DIVERGENCE_ROWS", "FUSED_LANES", "LANES", "LinearMaps", "LoopConfig", "MAP_CONTROL", "MAP_KNOWN", "MAP_OWN", "MAP_PLANT", "MAP_WIND", "MET_FIELDS", "MET_ID", "MET_ID_SQ", "MET_LAST_BAD", "MET_PEAK", "MET_POS", "MET_VEL", "Metrics", "NMET", "NOBS", "NONLINEAR_LANES", "NPAPER", "NQ", "NSTATE", "NV", "NX", "NoiseSpec", "OBSERVERS", "PAPER_OBSERVERS", "PLANT_FAILED", "RECORD_FIELDS", "RESYNC", "ROW_PHYS", "ROW_DX", "ROW_FS", "ROW_FT", "ROW_G", "ROW_ONE", "ROW_U", "ROW_W", "ROW_X", "ROW_XS", "ROW_XT", "ROW_Y", "ROW_YNEW", "ROW_ZEQ", "ROW_ZS", "ROW_ZT", "Records", "SCRATCH_ROWS", "STATE_ROWS", "STATUS", "STATUS_OF", "WIND_AMP", "WIND_CD", "WIND_COS", "WIND_OMEGA", "WIND_PHASE", "WIND_SD", "WIND_SIN", "WindState", "Work", "work"]
 
 
 #: Runs advanced in lock-step by the generic ensemble loop (short runs). The innermost loops run over them
@@ -26,6 +26,12 @@ LANES = 64
 #: four passes over the lanes per step, a narrow block's rows stay in L1. Measured on eq. (31), 128 runs of
 #: T = 35, one core of an AMD EPYC (AVX2), ns per lane-step: 8 lanes 50, 16 28, 32 30, 64 33.
 FUSED_LANES = 16
+#: Lanes of a block of the nonlinear plant's ensemble loop (:func:`stewart.symbolic.compiled_nonlinear`): the
+#: mechanism's arithmetic, vectorized over them, is most of a step. Measured on a Zen 5 core (AVX-512), its
+#: plant pass in ns per lane: 8 lanes 394 (fully unrolled, not vectorized), 16 66, 64 58; a whole ensemble of
+#: eq. (2)'s derived model, 256 runs to T = 35: 116 ns per run-step with 16 lanes, 96 with 64. 16 lanes is one
+#: search's population (popsize 16) without a lane to spare, and one compiled loop.
+NONLINEAR_LANES = 16
 
 # --- the counts, in one table: every other file takes them from here --------------------------------
 #: An observer a run may add beside the paper's two: the :class:`LoopConfig` field that switches it on,
@@ -73,15 +79,19 @@ def _rows(blocks) -> dict:
 #: Rows of the loop's array V (NV x lanes): the state of a run (NSTATE rows, carried from call
 #: to call: the plant, each observer's estimates xhat (in the order of OBSERVERS, contiguous, so
 #: that one pass checks them all for divergence), each one's perturbation estimate z, the
-#: injection (11), the nonlinear plant's dependent coordinates), then the work rows of a step: the
-#: measurements y(k) and y(k + 1), u, w, a row of ones, g, dx and each observer's known term F_j.
+#: injection (11)), the nonlinear plant's record of the run (``physical``: the least physical
+#: slack so far, the step it first fell to 0 or below, the limit it broke; carried too, and kept
+#: when a lane diverges), then the work rows of a step: the measurements y(k) and y(k + 1), u, w,
+#: a row of ones, g, dx and each observer's known term F_j.
 _STATE_BLOCKS = (("x", NX), *((f"xhat_{o}", NX) for o in OBSERVERS), *((f"z_{o}", CHANNELS) for o in OBSERVERS),
-                 ("zeq_second", CHANNELS), ("dependent", CHANNELS))
+                 ("zeq_second", CHANNELS))
+_RECORD_BLOCKS = (("physical", 3),)
 _WORK_BLOCKS = (("y", CHANNELS), ("y_next", CHANNELS), ("u", CHANNELS), ("w", 2), ("one", 1), ("g", NX), ("dx", NX),
                 *((f"F_{o}", CHANNELS) for o in OBSERVERS))
-STATE_ROWS = _rows(_STATE_BLOCKS + _WORK_BLOCKS)
-NSTATE = STATE_ROWS["y"]
-NV = sum(height for _, height in _STATE_BLOCKS + _WORK_BLOCKS)
+STATE_ROWS = _rows(_STATE_BLOCKS + _RECORD_BLOCKS + _WORK_BLOCKS)
+#: The rows of a run's state: what a lane that diverges or whose plant fails has zeroed.
+NSTATE = STATE_ROWS["physical"]
+NV = sum(height for _, height in _STATE_BLOCKS + _RECORD_BLOCKS + _WORK_BLOCKS)
 #: Rows that every call writes before it reads them (y(k + 1), u, w, the ones, g, dx): nothing
 #: carries them from one call to the next, so the one-lane loop keeps them in registers and does
 #: not write them back (tests/test_simulation.py poisons them between chunks). The rest of V, the
@@ -90,11 +100,11 @@ SCRATCH_ROWS = tuple(range(STATE_ROWS["y_next"], STATE_ROWS["dx"] + NX))
 #: The wind's sinusoids are advanced by rotation and recomputed exactly every RESYNC steps, so
 #: their rounding drift stays below ~1e-13 at any horizon.
 RESYNC = 4096
-#: The status code of a lane whose plant failed (the nonlinear plant's solve: :func:`nonlinear_rhs`).
+#: The status code of a lane whose plant failed (the nonlinear plant at a singular pose: :func:`nonlinear_rhs`).
 PLANT_FAILED = 4
 #: Status codes of a run: what diverged (the added observers' from 5 on, in their order).
 STATUS = {0: "ok", 1: "plant state x", 2: "second-order observer state xhat_second",
-          3: "third-order observer state xhat_third", PLANT_FAILED: "solve of the nonlinear plant",
+          3: "third-order observer state xhat_third", PLANT_FAILED: "nonlinear plant (a singular pose)",
           **{5 + i: f"{a.title} state xhat_{kind}" for i, (kind, a) in enumerate(ADDED_OBSERVERS.items())}}
 #: The status code of each observer's state xhat.
 STATUS_OF = {"second": 2, "third": 3, **{kind: 5 + i for i, kind in enumerate(ADDED_OBSERVERS)}}
@@ -145,9 +155,9 @@ Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
 MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ, MET_PEAK = range(6)
 
 
-(ROW_X, ROW_XS, ROW_XT, ROW_ZS, ROW_ZT, ROW_ZEQ, ROW_DEP, ROW_Y, ROW_YNEW, ROW_U, ROW_W, ROW_ONE, ROW_G, ROW_DX,
+(ROW_X, ROW_XS, ROW_XT, ROW_ZS, ROW_ZT, ROW_ZEQ, ROW_PHYS, ROW_Y, ROW_YNEW, ROW_U, ROW_W, ROW_ONE, ROW_G, ROW_DX,
  ROW_FS, ROW_FT) = (
-    STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "z_second", "z_third", "zeq_second", "dependent", "y",
+    STATE_ROWS[k] for k in ("x", "xhat_second", "xhat_third", "z_second", "z_third", "zeq_second", "physical", "y",
                             "y_next", "u", "w", "one", "g", "dx", "F_second", "F_third"))
 #: (status code, first row) of each state whose divergence a lane reports: the plant's, then each observer's xhat.
 DIVERGENCE_ROWS = ((1, ROW_X),) + tuple((STATUS_OF[o], STATE_ROWS[f"xhat_{o}"]) for o in OBSERVERS)

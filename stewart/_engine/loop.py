@@ -86,7 +86,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     the observers' known terms of step k (:func:`advance`). Whatever a step leaves pending lives in
     V, so a run can be cut into chunks of steps at any k.
 
-    The plant is the module-level name ``plant``, ``failed = plant(pdata, V, lanes, fail)`` (the
+    The plant is the module-level name ``plant``, ``failed = plant(pdata, V, k, lanes, fail)`` (the
     number of lanes whose plant failed, each flagged in ``fail``), called after
     g and dx are zeroed and before the plant's triplets are added: here :func:`linear_plant`;
     the generated module of the nonlinear plant compiles this same source with
@@ -172,7 +172,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
         # control (6), (30) u = K xhat - B^+ zhat; the plant's g and dx (eqs. (2), (4))
         clear_control_and_plant(V, lanes)
         apply_maps(V, dst, src, scl, val, bnd[MAP_CONTROL], bnd[MAP_CONTROL + 1], False, lanes, T)
-        failed = plant(pdata, V, lanes, fail)
+        failed = plant(pdata, V, k, lanes, fail)
         apply_maps(V, dst, src, scl, val, bnd[MAP_WIND], bnd[MAP_WIND + 1], True, lanes, T)
         apply_maps(V, dst, src, scl, val, bnd[MAP_PLANT], bnd[MAP_PLANT + 1], False, lanes, T)
         if not implicit:
