@@ -20,7 +20,7 @@ dt gives standard deviations proportional to sigma_n sqrt(dt) eps^-5/2 and eps^-
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import brentq
@@ -31,7 +31,7 @@ from .disturbances import UniformNoise
 from .ensemble import sample_ball, simulate_ensemble
 from .model import by_name
 from .observers import ExtendedHighGainObserver, third_order_gains
-from .records import Record
+from .records import Record, unsaved
 from .simulation import simulate
 
 __all__ = ["NAME", "WHITE_NOISE_ORDERS", "WORST_CASE_ORDERS", "LEVANT_ORDERS", "PairPoint", "pair_point",
@@ -322,17 +322,7 @@ class ClosedLoopRow(Record):
     final_deviation: float
     peak_u: float
     identification: float
-    trajectory: object = field(repr=False, compare=False)
-
-    def as_dict(self) -> dict:
-        """Its numbers as plain values, what a results file holds (the trajectory aside).
-
-        Returns
-        -------
-        dict
-            One entry per field but the trajectory.
-        """
-        return {k: v for k, v in asdict(self).items() if k != "trajectory"}
+    trajectory: object = unsaved(repr=False, compare=False)
 
 
 def closed_loop_rows(eps: float, *, L3: float = 10.0, noise: float = 0.0, seed: int = 0, T: float = 35.0,

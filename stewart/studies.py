@@ -7,14 +7,14 @@ Each study point is a plain function of its parameters returning a dataclass of 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
 from . import _validate as check
 from . import metrics
-from .records import Record
+from .records import Record, unsaved
 from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potential
 from .ensemble import sample_ball, simulate_ensemble
 from .model import by_name, derived_model
@@ -290,24 +290,14 @@ class MonteCarloSummary(Record):
     n_diverged: int
     fraction: float
     ci: tuple
-    success: np.ndarray
+    success: np.ndarray = unsaved()
     worst: int
     worst_x0: list
     worst_identification: float
     worst_convergence_t: float
     failures: list
     criterion: str
-    ensemble: object = field(repr=False, compare=False)
-
-    def as_dict(self) -> dict:
-        """Its numbers as plain values, what a results file holds (the ensemble and per-sample flags aside).
-
-        Returns
-        -------
-        dict
-            One entry per field but those two.
-        """
-        return {k: v for k, v in asdict(self).items() if k not in ("ensemble", "success")}
+    ensemble: object = unsaved(repr=False, compare=False)
 
 
 def monte_carlo(model, x0, wind, *, T: float, dt: float, window, tol: float = 1e-2, id_tol: float = 1e-2,

@@ -30,7 +30,7 @@ def test_at_the_ends_of_its_range_its_gains_are_finite_and_nonzero(eps):
 
 def test_a_search_whose_horizon_is_not_a_whole_number_of_steps_says_so_before_any_run(monkeypatch):
     calls = []
-    monkeypatch.setattr(falsify.claims, "simulate_ensemble", lambda *a, **k: calls.append(1))
+    monkeypatch.setattr(falsify.setup, "simulate_ensemble", lambda *a, **k: calls.append(1))
     for search in (falsify.worst_initial_condition, falsify.basin):
         args = (PAPER, 0.1) if search is falsify.worst_initial_condition else (PAPER, 0.1, 10)
         with pytest.raises(ValueError, match=r"T must be a whole number of steps dt: T/dt = 166\.667"):
@@ -77,16 +77,16 @@ def test_the_other_public_functions_of_falsify_check_their_arguments():
         falsify.margins(object(), 1.0)
     with pytest.raises(TypeError, match="wind must be None"):
         falsify.basin(PAPER, 0.1, 4, wind="paper", T=1.0, dt=1e-2)
-    with pytest.raises(TypeError, match="model must be a LinearModel"):
-        falsify.perturbation_rate("paper", None)
+    with pytest.raises(TypeError, match="search must be a Search"):
+        falsify.perturbation_rate("paper")
     search = falsify.worst_initial_condition(PAPER, 0.1, T=1.0, dt=1e-2, budget=120)
     with pytest.raises(TypeError, match="nonlinear must be True or False"):
-        falsify.recheck(PAPER, search, nonlinear="no")
+        falsify.recheck(search, nonlinear="no")
     with pytest.raises(ValueError, match=r"K_nonlinear must have shape \(3, 6\)"):
-        falsify.recheck(PAPER, search, K_nonlinear=np.zeros(3))
+        falsify.recheck(search, K_nonlinear=np.zeros(3))
     b = falsify.basin(PAPER, 0.1, 4, T=1.0, dt=1e-2)
     with pytest.raises(ValueError, match="factor T must be a whole number of steps"):
-        falsify.longer_horizon(PAPER, b, factor=2.555)
+        falsify.longer_horizon(b, factor=2.555)
     assert res.n == 1
 
 

@@ -151,9 +151,9 @@ def test_worst_initial_condition_returns_a_counterexample_that_diverges_on_its_o
     for dt in (DT, DT / 2):
         with pytest.raises(SimulationDiverged):
             simulate(paper_model(), T=2 * T, dt=dt, x0=s.x0, wind=STRONG, record_every=1000)
-    again = falsify.recheck(paper_model(), s, nonlinear=False)
-    assert again["alone"]["margin"] == pytest.approx(s.margin) and again["alone"]["fails"]
-    assert set(again) == {"alone", "half_dt", "implicit"}
+    again = falsify.recheck(s, nonlinear=False)  # the search keeps its set-up: its model and wind
+    assert again.alone.margin == pytest.approx(s.margin) and again.alone.fails
+    assert set(again.verdicts()) == {"alone", "half_dt", "implicit"} and again.nonlinear is None
 
 
 def test_worst_wind_finds_its_wind_in_V_and_the_margin_is_that_of_a_rerun():
@@ -193,19 +193,19 @@ def test_longer_horizon_reruns_the_survivors_closest_to_failing_and_counts_late_
     wind = SinusoidalWind.paper().scaled(4.0)  # some runs fail by 2T, some of the survivors by 4T
     b = falsify.basin(paper_model(), 1.0, 40, wind=wind, T=T, dt=DT, seed=1)
     assert b.x0.shape == (40, 6) and b.margin.shape == (40,) and b.n_failed == int((b.margin < 0).sum())
-    h = falsify.longer_horizon(paper_model(), b, n=5, factor=4.0, wind=wind)
+    h = falsify.longer_horizon(b, n=5, factor=4.0)  # the basin's own set-up, its wind among it
     alive = np.flatnonzero(b.margin >= 0)
     pick = alive[np.argsort(b.margin[alive])[:5]]
     direct = simulate_ensemble(paper_model(), b.x0[pick], T=4 * T, dt=DT, wind=wind).diverged
     assert 0 < b.n_failed < 35 and 0 < direct.sum()
-    assert h["rerun"] == 5 and h["horizon"] == 4 * T and h["newly_diverged"] == int(direct.sum())
+    assert h.rerun == 5 and h.horizon == 4 * T and h.newly_diverged == int(direct.sum())
     td = b.t_diverged[b.margin < 0]
     if td.size:
-        assert h["latest_divergence"] == pytest.approx(td.max()) and h["diverged_after_T"] == int((td > T).sum())
+        assert h.latest_divergence == pytest.approx(td.max()) and h.diverged_after_T == int((td > T).sum())
     with pytest.raises(ValueError, match="factor"):
-        falsify.longer_horizon(paper_model(), b, factor=1.5)
-    with pytest.raises(TypeError, match="result"):
-        falsify.longer_horizon(paper_model(), object())
+        falsify.longer_horizon(b, factor=1.5)
+    with pytest.raises(TypeError, match="result must be a Basin"):
+        falsify.longer_horizon(object())
 
 
 def test_largest_safe_radius_stays_below_a_known_failure_radius():
@@ -241,26 +241,27 @@ def test_perturbation_rate_of_a_single_sine_is_its_amplitude_times_its_frequency
     wind = SinusoidalWind(offset=np.zeros(2), amplitude=[[0.0], [0.3]], omega=[[1.0], [2.5]], phase=[[0.0], [0.0]])
     s = falsify.Search(claim="identification", x0=np.zeros(6), margin=1.0, diverged=False, t_diverged=math.nan,
                        runs=1, history=[1.0], runs_to_counterexample=None, seconds=0.0, wind=wind,
-                       settings=dict(T=T, dt=DT, compensate=True))
-    rate = falsify.perturbation_rate(paper_model(), s)
-    assert rate["wdot"][0] == 0.0 and rate["wdot"][1] == pytest.approx(0.3 * 2.5, rel=1e-3)
+                       settings=dict(T=T, dt=DT, compensate=True),
+                       setup=falsify.ClaimSetup(paper_model(), T=T, dt=DT, claim="identification"))
+    rate = falsify.perturbation_rate(s)
+    assert rate.wdot[0] == 0.0 and rate.wdot[1] == pytest.approx(0.3 * 2.5, rel=1e-3)
     # from x0 = 0 the state stays small: dg2/dtau is the w_y term's, Gw[3, 1] dw_y/dtau, to a few per cent
-    assert rate["gdot"][1] == pytest.approx(abs(paper_model().Gw[3, 1]) * 0.75, rel=0.05)
+    assert rate.gdot[1] == pytest.approx(abs(paper_model().Gw[3, 1]) * 0.75, rel=0.05)
 
 
 def test_a_search_cut_short_keeps_its_best_so_far(monkeypatch):
-    real, calls = falsify.claims.simulate_ensemble, []
+    real, calls = falsify.setup.simulate_ensemble, []
 
     def ctrl_c_on_the_third_population(*args, **kwargs):
         calls.append(1)
         if len(calls) == 3:
             raise KeyboardInterrupt
         return real(*args, **kwargs)
-    monkeypatch.setattr(falsify.claims, "simulate_ensemble", ctrl_c_on_the_third_population)
+    monkeypatch.setattr(falsify.setup, "simulate_ensemble", ctrl_c_on_the_third_population)
     s = falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=96, popsize=2, seed=3)
     assert s.interrupted and s.runs == 48 + 2 and len(s.history) == 2  # the first population (36 + 12), one generation
     assert s.margin == min(s.history) and np.linalg.norm(s.x0) <= 1.2 + 1e-12
-    monkeypatch.setattr(falsify.claims, "simulate_ensemble", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    monkeypatch.setattr(falsify.setup, "simulate_ensemble", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
     with pytest.raises(KeyboardInterrupt, match="before its first population"):
         falsify.worst_initial_condition(paper_model(), 1.2, wind=STRONG, T=T, dt=DT, budget=96, popsize=2)
 

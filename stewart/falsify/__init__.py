@@ -17,23 +17,30 @@ not mistaken for a failure):
 * *identification*: ``log10(id_tol / e)`` with e the largest identification error of observer (14)
   over the steady window (T/2, T) of eq. (17); a run that diverges gets ``DIVERGED_ID`` plus its
   stabilization margin, below any run that does not.
+* *physical* (beside the divergence test, on the mechanism, ``plant="nonlinear"``): the least
+  physical slack of the run (1 at rest, 0 at a limit of :class:`~stewart.parameters.PhysicalLimits`:
+  the tilt, a vertex at the base plane, a leg force); past a limit at t, ``-(1 - t / 2T)``.
+
+Every search takes a claim set-up (:class:`ClaimSetup`: model, plant, gains, T, dt, wind,
+compensation, claim, executor), or builds one from the same keywords, and its result keeps it.
 
 Searches: :func:`worst_initial_condition` (x0 in the ball, CMA-ES from a first population that follows
 the plant's structure, :func:`structure_directions`), :func:`worst_wind` (x0 and a wind that lies in V
-by construction, jointly),
-:func:`failure_radius` (the smallest diverging radius along given directions, batched bisection),
+by construction, jointly), :func:`failure_radius` (the smallest diverging radius along given directions, batched bisection),
 :func:`basin` (failing fraction of uniform samples with a Clopper-Pearson interval) and
-:func:`recheck` (a counterexample rerun at dt/2, with the implicit scheme, on the nonlinear plant).
+:func:`recheck` (a counterexample rerun at dt/2, with the implicit scheme, on the nonlinear plant). A
+search publishes an upper bound (a failing run); a basin or a safe radius is evidence, not a proof.
 """
 from .claims import CLAIMS, DIVERGED_ID, ID_TOL, MARGIN_KINDS, ball_point, margins, structure_directions, wind_in_V
+from .setup import ClaimSetup, claim_setup
 from .harness import Search
 from .searches import (CHECK_RTOL, FailureRadius, failure_radius, smallest_failure_radius, worst_initial_condition,
                        worst_wind)
-from .evidence import (Basin, Profile, SafeRadius, Slice, basin, largest_safe_radius, longer_horizon, margin_profile,
-                       margin_slice, perturbation_rate, recheck)
+from .evidence import (Basin, LongerHorizon, PerturbationRate, Profile, Recheck, SafeRadius, Slice, Verdict, basin,
+                       largest_safe_radius, longer_horizon, margin_profile, margin_slice, perturbation_rate, recheck)
 
-__all__ = ["CLAIMS", "MARGIN_KINDS", "DIVERGED_ID", "ID_TOL", "Search", "Basin", "SafeRadius", "Slice", "margins", "ball_point",
-           "wind_in_V", "structure_directions", "worst_initial_condition", "worst_wind", "failure_radius",
-           "smallest_failure_radius",
-           "FailureRadius", "CHECK_RTOL", "Profile", "margin_profile", "basin", "longer_horizon",
-           "largest_safe_radius", "margin_slice", "perturbation_rate", "recheck"]
+__all__ = ["CLAIMS", "MARGIN_KINDS", "DIVERGED_ID", "ID_TOL", "ClaimSetup", "claim_setup", "Search", "Basin",
+           "SafeRadius", "Slice", "margins", "ball_point", "wind_in_V", "structure_directions", "worst_initial_condition",
+           "worst_wind", "failure_radius", "smallest_failure_radius", "FailureRadius", "CHECK_RTOL", "Profile",
+           "margin_profile", "basin", "longer_horizon", "LongerHorizon", "largest_safe_radius", "margin_slice",
+           "perturbation_rate", "PerturbationRate", "recheck", "Recheck", "Verdict"]

@@ -13,14 +13,12 @@ import numpy as np
 
 from .. import _validate as check
 from ..disturbances import SinusoidalWind
-from ..ensemble import simulate_ensemble
 from .._engine import BLOWUP
 from ..model import LinearModel
-from ..simulation import whole_steps
 
 
 #: The claims a margin can be computed for.
-CLAIMS = ("stabilization", "identification")
+CLAIMS = ("stabilization", "identification", "physical")
 
 
 #: Identification tolerance (notebook 05's).
@@ -29,28 +27,6 @@ ID_TOL = 1e-2
 
 #: Offset of a diverged run's identification margin: below any run that did not diverge.
 DIVERGED_ID = -20.0
-
-
-def _check_model(model):
-    if not isinstance(model, LinearModel):
-        raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
-    return model
-
-
-def _check_run(model, T, dt, compensate, wind=None):
-    """The arguments every search shares, checked before any run (T a whole number of steps: runs go to 2T)."""
-    _check_model(model)
-    T = check.positive("T", T)
-    dt = check.in_range("dt", dt, 0.0, T)
-    whole_steps(T, dt)
-    _check_wind(wind)
-    return model, T, dt, check.boolean("compensate", compensate)
-
-
-def _check_wind(wind):
-    if wind is not None and not isinstance(wind, SinusoidalWind):
-        raise TypeError(f"wind must be None (Section VI's) or a SinusoidalWind, got {type(wind).__name__}")
-    return wind
 
 
 #: What a surviving run's stabilization margin measures (:func:`margins`).
@@ -79,6 +55,12 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
     observer (14) over the window (T/2, T); a diverged run gets ``DIVERGED_ID`` plus its
     stabilization margin, below any run that did not.
 
+    The physical claim (the mechanism survives: the nonlinear plant's record,
+    :attr:`EnsembleResult.physical_slack <stewart.ensemble.EnsembleResult.physical_slack>`) sits beside
+    the divergence test: its margin is the run's least physical slack (1 at rest, 0 at a limit of
+    :class:`~stewart.parameters.PhysicalLimits`) for a run that breaks no limit and does not diverge,
+    and ``-(1 - t / 2T)`` with t the earlier of the first broken limit and the divergence otherwise.
+
     Parameters
     ----------
     res : EnsembleResult
@@ -86,7 +68,7 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
         identification, ``window=(T / 2, T)``).
     T : float
         The claim's horizon.
-    claim : {"stabilization", "identification"}
+    claim : {"stabilization", "identification", "physical"}
         The claim judged.
     id_tol : float
         The identification tolerance.
@@ -112,6 +94,13 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
     stab = np.where(res.diverged, late, math.log10(BLOWUP) - np.log10(np.maximum(size, 1e-300)))
     if claim == "stabilization":
         return stab
+    if claim == "physical":
+        slack = getattr(res, "physical_slack", None)
+        if slack is None or np.isnan(slack).any():
+            raise ValueError("claim 'physical' needs the nonlinear plant's physical record: runs with plant='nonlinear'")
+        t = np.fmin(res.t_physical, res.t_diverged)  # the earlier failure; NaN where neither happened
+        broken = np.minimum(-(1.0 - np.nan_to_num(t, nan=2 * T) / (2 * T)), -np.nextafter(0.0, 1.0))
+        return np.where(np.isnan(t), slack, broken)
     err = np.max(np.nan_to_num(res.metrics["third"].identification, nan=np.inf), axis=1)
     with np.errstate(divide="ignore"):  # a diverged run's infinite error: replaced just below
         ident = np.log10(id_tol / np.maximum(err, 1e-300))
@@ -181,7 +170,7 @@ def wind_in_V(p, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
     return SinusoidalWind(offset=np.zeros(2), amplitude=c * om, omega=om, phase=ph + np.pi / 2)
 
 
-def _axis_points() -> np.ndarray:
+def axis_points() -> np.ndarray:
     """The system's own structure as first guesses: each state axis, both signs, on the sphere."""
     eye = np.eye(6)
     return np.vstack([eye, -eye])
@@ -214,7 +203,8 @@ def structure_directions(model: LinearModel, n_angles: int = 12) -> np.ndarray:
     """
     from scipy.sparse.csgraph import connected_components
 
-    model = _check_model(model)
+    if not isinstance(model, LinearModel):
+        raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
     n_angles = check.integer("n_angles", n_angles, minimum=4)
     if n_angles % 4:
         raise ValueError(f"n_angles must be a multiple of 4 (the axes among the directions), got {n_angles}")
@@ -237,7 +227,7 @@ def structure_directions(model: LinearModel, n_angles: int = 12) -> np.ndarray:
 OMEGA_MIN = 0.05
 
 
-def _searched_wind(q, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
+def searched_wind(q, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
     """The wind of search point ``q`` in [0, 1]^(6 M): :func:`wind_in_V` with each frequency on a log scale.
 
     ``q`` has :func:`wind_in_V`'s layout; its frequency entries q_f give Omega = OMEGA_MIN (omega_max /
@@ -249,18 +239,7 @@ def _searched_wind(q, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
     return wind_in_V(p.ravel(), v0, w0, omega_max)
 
 
-def _claim_runs(model, x0s, wind, T, dt, compensate, horizon: float = 2.0, **kw):
-    """The runs a claim of horizon T is judged on: to ``horizon`` T, steady window (T/2, T)."""
-    return simulate_ensemble(model, x0s, T=horizon * T, dt=dt, wind=wind, compensate=compensate, window=(T / 2, T),
-                             **kw)
-
-
-def _fails(model, x0s, wind, T, dt, compensate, claim="stabilization", executor=None) -> np.ndarray:
-    """Which runs from ``x0s`` fail ``claim`` (a negative margin: for stabilization, divergence by 2T)."""
-    return margins(_claim_runs(model, x0s, wind, T, dt, compensate, executor=executor), T, claim) < 0
-
-
-def _check_seeds(seeds):
+def check_seeds(seeds):
     """Seed directions as unit vectors (k, 6), or None."""
     if seeds is None:
         return None

@@ -1,4 +1,10 @@
-"""The search harness: a budget of runs, CMA-ES over batched objectives, and the result of a search."""
+"""The search harness: a budget of runs, its population rule, CMA-ES over batched objectives, and a search's result.
+
+Every search spends a budget of runs (:class:`Budget`): a first population of known points and
+uniform draws (its size :func:`first_population`, the budget checked once by :func:`check_budget`),
+then CMA-ES (:func:`cma_minimize`), each generation one ensemble of runs. :func:`minimize` is the
+whole of that for a search over a box; :class:`Search` is what it finds.
+"""
 from __future__ import annotations
 
 import math
@@ -9,7 +15,10 @@ import numpy as np
 
 from ..disturbances import SinusoidalWind
 from ..progress import Progress
-from ..records import Record
+from ..records import Record, optional, unsaved
+from .setup import ClaimSetup
+
+__all__ = ["Search", "Budget", "cma_minimize", "check_budget", "first_population", "best_starts", "minimize"]
 
 
 @dataclass(frozen=True)
@@ -34,13 +43,16 @@ class Search(Record):
     runs_to_counterexample : int or None
         Simulations spent when the margin first went negative.
     seconds : float
-        Wall time of the search.
+        Wall time of the search (not saved: build/timings/).
     interrupted : bool
         Cut short (Ctrl-C): the best so far is kept.
     wind : SinusoidalWind or None
-        The wind of the worst run: the one searched (:func:`worst_wind`) or the one given (None:
-        Section VI's).
+        The wind of the worst run: the one searched (:func:`~stewart.falsify.worst_wind`) or the one
+        given (None: Section VI's).
     settings : dict
+        The search's own knobs and the set-up's, as plain values.
+    setup : ClaimSetup
+        The claim set-up it searched (not saved): what a recheck reruns.
     """
 
     claim: str
@@ -51,34 +63,30 @@ class Search(Record):
     runs: int
     history: list
     runs_to_counterexample: int | None
-    seconds: float
+    seconds: float = unsaved()
     interrupted: bool = False
-    wind: SinusoidalWind | None = field(default=None, repr=False)
+    wind: SinusoidalWind | None = optional(default=None, repr=False)
     settings: dict = field(default_factory=dict)
+    setup: ClaimSetup | None = unsaved(default=None, repr=False, compare=False)
 
     @property
     def counterexample(self) -> bool:
         """Whether the worst run found fails the claim (a negative margin)."""
         return self.margin < 0
 
-    def as_dict(self) -> dict:
-        """Its numbers as plain values, what a results file holds (wall times aside: build/timings/).
 
-        Returns
-        -------
-        dict
-            Lists, numbers and strings only.
-        """
-        out = {k: getattr(self, k) for k in ("claim", "margin", "diverged", "t_diverged", "runs", "history",
-                                              "runs_to_counterexample", "interrupted", "settings")}
-        out["x0"] = np.asarray(self.x0).tolist()
-        if self.wind is not None:
-            out["wind"] = {k: np.asarray(getattr(self.wind, k)).tolist() for k in ("offset", "amplitude", "omega", "phase")}
-        return out
+class Budget:
+    """Counts simulations, keeps the best run, and records the best margin after each population.
 
-
-class _Budget:
-    """Counts simulations, keeps the best run, and records the best margin after each population."""
+    Parameters
+    ----------
+    budget : int
+        Simulations to spend.
+    progress : bool
+        A tqdm bar.
+    desc : str
+        The bar's label.
+    """
 
     def __init__(self, budget: int, progress: bool, desc: str):
         self.budget, self.runs, self.best, self.history, self.first = budget, 0, None, [], None
@@ -86,10 +94,25 @@ class _Budget:
 
     @property
     def left(self) -> int:
+        """Simulations left."""
         return self.budget - self.runs
 
     def take(self, margin, x0s, res, winds=None, record: bool = True):
-        """Count a population's runs; with ``record``, keep its best run if it is the best so far."""
+        """Count a population's runs; with ``record``, keep its best run if it is the best so far.
+
+        Parameters
+        ----------
+        margin : ndarray (n,)
+            The runs' margins.
+        x0s : ndarray (n, 6)
+            Their initial states.
+        res : EnsembleResult
+            The runs.
+        winds : sequence of SinusoidalWind, optional
+            Their winds, when searched.
+        record : bool
+            Whether the runs compete for the best (a bisection's do not).
+        """
         self.runs += len(margin)
         if record:
             i = int(np.argmin(margin))
@@ -102,11 +125,12 @@ class _Budget:
         self.bar.update(len(margin), "" if self.best is None else f"best margin {self.best[0]:.3g}")
 
     def close(self):
+        """End the progress bar."""
         self.bar.close()
 
 
-def _cma(objective, starts, sigma0: float, counter: _Budget, rng, popsize: int, *, lower=None, upper=None,
-         patience: int = 6, stop_below: float | None = None):
+def cma_minimize(objective, starts, sigma0: float, counter: Budget, rng, popsize: int, *, lower=None, upper=None,
+                 patience: int = 6, stop_below: float | None = None):
     """Minimize a batched ``objective`` with CMA-ES (``cma``), from each start in turn.
 
     Each generation is one call ``objective(Z)`` on a population Z (popsize, n): one ensemble of
@@ -114,9 +138,31 @@ def _cma(objective, starts, sigma0: float, counter: _Budget, rng, popsize: int, 
     generations (or CMA-ES stops on its own); the next start follows while the budget lasts. With
     ``stop_below``, the search ends at the first value below it (a counterexample).
 
+    Parameters
+    ----------
+    objective : callable
+        Z (popsize, n) -> values (popsize,).
+    starts : sequence of ndarray (n,)
+        Where CMA-ES starts, in turn.
+    sigma0 : float
+        Its first step size.
+    counter : Budget
+        What it spends.
+    rng : numpy.random.Generator
+        Its draws.
+    popsize : int
+        Points of a generation.
+    lower, upper : array_like (n,), optional
+        The box.
+    patience : int
+        Generations without an improvement of 1e-3 before the next start.
+    stop_below : float, optional
+        End at the first value below it.
+
     Returns
     -------
-    (z, value) of the best point seen (None, inf when no generation ran).
+    (ndarray or None, float)
+        The best point seen and its value (None, inf when no generation ran).
     """
     import cma
 
@@ -146,35 +192,107 @@ def _cma(objective, starts, sigma0: float, counter: _Budget, rng, popsize: int, 
     return best_z, best_f
 
 
-def _population(budget: int, dim: int, popsize: int, n_known: int = 12) -> tuple[int, int]:
-    """The first population's size and how many CMA-ES generations of ``popsize`` the rest of the budget allows."""
-    first = _first_population(dim, popsize, n_known)
-    if budget < first + popsize:
-        raise ValueError(f"budget must allow the first population and one generation, at least {first + popsize} "
-                         f"runs ({first} in the first population, {popsize} a generation), got {budget}")
-    return first, (budget - first) // popsize
+def first_population(dim: int, popsize: int, n_known: int = 12) -> int:
+    """Seeds and uniform draws evaluated before CMA-ES starts.
 
+    The ``n_known`` seeds (the twelve axis points by default) and at least twelve uniform draws; with
+    a wind searched (dim > 6), room for single sines at 16 frequencies and three phases each.
 
-def _first_population(dim: int, popsize: int, n_known: int = 12) -> int:
-    """Seeds and uniform draws evaluated before CMA-ES starts: the ``n_known`` seeds (the twelve axis points
-    by default) and at least twelve uniform draws; with a wind searched (dim > 6), room for single sines
-    at 16 frequencies and three phases each."""
+    Parameters
+    ----------
+    dim : int
+        Dimension of the search.
+    popsize : int
+        Points of a CMA-ES generation.
+    n_known : int
+        Seeds.
+
+    Returns
+    -------
+    int
+    """
     return max(2 * popsize, 24, n_known + 12) if dim <= 6 else max(4 * popsize, 64, n_known + 12)
 
 
-def _starts(Z, f, n: int = 8) -> list:
-    """The ``n`` points of a population with the smallest values, best first: CMA-ES's starts."""
+def check_budget(budget: int, dim: int, popsize: int, n_known: int = 12) -> int:
+    """Refuse, before any run, a budget that does not allow the first population and one generation.
+
+    Parameters
+    ----------
+    budget : int
+        Simulations to spend.
+    dim, popsize, n_known : int
+        As :func:`first_population` takes them.
+
+    Returns
+    -------
+    int
+        The first population's size.
+    """
+    first = first_population(dim, popsize, n_known)
+    if budget < first + popsize:
+        raise ValueError(f"budget must allow the first population and one generation, at least {first + popsize} "
+                         f"runs ({first} in the first population, {popsize} a generation), got {budget}")
+    return first
+
+
+def best_starts(Z, f, n: int = 8) -> list:
+    """The ``n`` points of a population with the smallest values, best first: CMA-ES's starts.
+
+    Parameters
+    ----------
+    Z : ndarray (m, dim)
+        The points.
+    f : ndarray (m,)
+        Their values.
+    n : int
+        How many.
+
+    Returns
+    -------
+    list of ndarray
+    """
     return [Z[i] for i in np.argsort(f, kind="stable")[:n]]
 
 
-def _minimize(objective, known, bounds, budget, seed, popsize, counter, claim, settings, *, sigma0=0.25,
-              stop_below=None, n_known: int = 12):
-    """The first population (the ``known`` points, then uniform draws in ``bounds``; its size
-    :func:`_first_population` with ``n_known``), then CMA-ES from its best points in turn (:func:`_cma`).
-    Ctrl-C ends it with the best run so far."""
+def minimize(objective, known, bounds, budget, seed, popsize, counter, setup: ClaimSetup, settings, *, sigma0=0.25,
+             stop_below=None, n_known: int = 12) -> Search:
+    """A search over a box: the first population, then CMA-ES from its best points in turn.
+
+    The first population holds the ``known`` points, then uniform draws in ``bounds`` (its size
+    :func:`first_population` with ``n_known``); CMA-ES (:func:`cma_minimize`) starts from its best
+    points. Ctrl-C ends it with the best run so far.
+
+    Parameters
+    ----------
+    objective : callable
+        Z -> margins, counting its runs on ``counter``.
+    known : ndarray (k, dim) or None
+        The seeds.
+    bounds : sequence of (float, float)
+        The box.
+    budget, seed, popsize : int
+        The search's knobs.
+    counter : Budget
+        Its budget.
+    setup : ClaimSetup
+        The claim set-up searched.
+    settings : dict
+        The knobs, for the result.
+    sigma0 : float
+        CMA-ES's first step size.
+    stop_below : float, optional
+        End at the first margin below it.
+    n_known : int
+        Seeds the first population makes room for.
+
+    Returns
+    -------
+    Search
+    """
     lo, hi = np.array(bounds, dtype=float).T
     rng = np.random.default_rng(seed)
-    first, _ = _population(budget, len(bounds), popsize, n_known)
+    first = check_budget(budget, len(bounds), popsize, n_known)
     Z = rng.uniform(lo, hi, size=(first, len(bounds)))
     if known is not None:
         Z[:min(len(known), first)] = known[:first]
@@ -183,7 +301,8 @@ def _minimize(objective, known, bounds, budget, seed, popsize, counter, claim, s
     try:
         f = np.asarray(objective(Z), dtype=float)
         if stop_below is None or f.min() >= stop_below:
-            _cma(objective, _starts(Z, f), sigma0, counter, rng, popsize, lower=lo, upper=hi, stop_below=stop_below)
+            cma_minimize(objective, best_starts(Z, f), sigma0, counter, rng, popsize, lower=lo, upper=hi,
+                         stop_below=stop_below)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -191,6 +310,6 @@ def _minimize(objective, known, bounds, budget, seed, popsize, counter, claim, s
     if counter.best is None:
         raise KeyboardInterrupt("the search was interrupted before its first population")
     m, x0, div, td, w = counter.best
-    return Search(claim=claim, x0=x0, margin=m, diverged=div, t_diverged=td, runs=counter.runs,
+    return Search(claim=setup.claim, x0=x0, margin=m, diverged=div, t_diverged=td, runs=counter.runs,
                   history=counter.history, runs_to_counterexample=counter.first,
-                  seconds=time.perf_counter() - t0, interrupted=interrupted, wind=w, settings=settings)
+                  seconds=time.perf_counter() - t0, interrupted=interrupted, wind=w, settings=settings, setup=setup)
