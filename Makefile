@@ -9,7 +9,7 @@ export MPLBACKEND := agg
 export PYTHONHASHSEED := 0
 
 .DEFAULT_GOAL := reproduce
-.PHONY: reproduce run-notebooks test suite unit unit-generic nbval params bench lab lock strip record clean kernel test-browser test-lab test-report report
+.PHONY: reproduce run-notebooks test suite unit unit-generic nbval params bench lab lock strip record clean kernel test-browser test-lab test-report report mjcf
 
 # The environment is a stamp: rebuilt only when the lock (or the package metadata) changes. uv (pinned
 # with its hash in requirements-bootstrap.txt) installs the hashed lock; a lock file serializes
@@ -75,6 +75,10 @@ report: $(VENV)/.stamp
 ## half an hour on 2 cores, most of it the falsification race; parts: paper derived ensemble search falsification startup)
 bench: $(VENV)/.stamp
 	$(PY) -m benchmarks.run $(PARTS)
+
+## make mjcf: build/platform.xml, the MJCF of the paper's platform (python -m mujoco.viewer --mjcf=build/platform.xml)
+mjcf: $(VENV)/.stamp
+	$(PY) -m stewart.physics build/platform.xml
 
 ## make lab [PORT=8888]: JupyterLab on 127.0.0.1, token printed, repo-local settings (lab/overrides.json)
 lab: $(VENV)/.stamp

@@ -12,7 +12,8 @@ stewart`` stays fast and headless::
 Modules: ``parameters`` (PlatformParameters), ``symbolic`` (SymPy Lagrangian, nonlinear plant),
 ``model`` (LinearModel, paper/formula/derived models, time conversion), ``observers`` (gains,
 differentiate, lowpass, Theorem 1), ``simulation`` (simulate, simulate_nonlinear, Trajectory),
-``ensemble`` (simulate_ensemble), ``control`` (nu_max, optimize_gains), ``metrics``, ``studies``,
+``ensemble`` (simulate_ensemble), ``kinematics`` (the pose in closed form), ``physics`` (the platform in
+MuJoCo: its MJCF and the state map), ``control`` (nu_max, optimize_gains), ``metrics``, ``studies``,
 ``sweep``, ``errata``, ``results``, ``paths``, ``plotting`` (the only module importing matplotlib),
 ``falsify`` (worst cases of the claims), ``progress``. The engine's insides are private:
 ``_engine/``, one file per concern (the paper's step equations, the elementary functions, the layout,
@@ -33,9 +34,11 @@ _API = {
     "control": ("nu_max", "optimize_gains", "paper_gains"),
     "parameters": ("PlatformParameters",),
     "metrics": ("observer_report", "ObserverMetrics"),
+    "physics": ("mjcf", "to_mujoco", "from_mujoco"),
 }
 #: The modules ``stewart.<module>`` gives.
-_MODULES = ("parameters", "symbolic", "model", "disturbances", "observers", "control", "simulation", "ensemble",
+_MODULES = ("parameters", "symbolic", "kinematics", "model", "disturbances", "observers", "control", "simulation",
+            "ensemble", "physics",
             "metrics", "studies", "comparison", "falsify", "sweep", "errata", "results", "paths", "plotting",
             "progress", "report", "pipeline", "executions")
 _WHERE = {name: module for module, names in _API.items() for name in names}

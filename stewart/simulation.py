@@ -20,6 +20,7 @@ import inspect
 import keyword
 import math
 import os
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Callable
@@ -36,7 +37,7 @@ from .observers import deadbeat_weights, second_order_gains, third_order_gains
 from .parameters import PhysicalLimits, PlatformParameters
 from ._engine.generate import ensure_compiled, generic, one_lane
 
-__all__ = ["simulate", "simulate_nonlinear", "Trajectory", "Estimate", "RunSpec", "SimulationDiverged", "paper_wind",
+__all__ = ["simulate", "simulate_nonlinear", "trajectory_of", "Trajectory", "Estimate", "RunSpec", "SimulationDiverged", "paper_wind",
            "run_settings", "SETTING_DOCS", "X0_PAPER", "LOOP_SCHEMES", "FEEDBACK", "EXTRA_OBSERVERS", "BLOWUP",
            "RECORD_BYTES", "memory_budget", "whole_steps", "GONE", "gone_message", "PLANTS", "check_stabilizes",
            "spectral_abscissa"]
@@ -156,6 +157,15 @@ class Trajectory:
         The arguments of the run (dt, L, gains, tau, ...), plain values.
     spec : RunSpec
         The validated run itself.
+    diverged : bool
+        Whether the run diverged (only with ``throw=False``: otherwise it raised).
+    t_diverged : float
+        When (normalized time; NaN: it did not).
+    diverged_state : str
+        What diverged ("" when nothing did).
+    physical_slack, t_physical, physical_limit : float, float, str
+        The mechanism's physical record (``plant="nonlinear"``; None for the linear plant), as
+        :class:`~stewart.ensemble.EnsembleResult` has it per run.
     """
 
     t: np.ndarray
@@ -166,6 +176,12 @@ class Trajectory:
     estimates: dict = field(default_factory=dict, repr=False)
     settings: dict = field(default_factory=dict)
     spec: "RunSpec | None" = field(default=None, repr=False, compare=False)
+    diverged: bool = False
+    t_diverged: float = math.nan
+    diverged_state: str = ""
+    physical_slack: float | None = None
+    t_physical: float | None = None
+    physical_limit: str | None = None
 
     @property
     def t_seconds(self) -> np.ndarray:
@@ -268,18 +284,20 @@ def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: b
     if feedback not in kinds or not set(kinds) <= set(kernels.OBSERVERS):
         raise ValueError(f"feedback {feedback!r} must be one of kinds {kinds}, all of {kernels.OBSERVERS}")
     key = (feedback, bool(compensate), plant, int(lanes), kinds) + tuple((M.shape, M.tobytes()) for M in mats)
-    maps = _MAPS.get(key)
-    if maps is None:
-        maps = _MAPS[key] = _build_maps(model, mats[-1], feedback, compensate, plant, lanes, kinds)
-        while len(_MAPS) > _MAPS_KEPT:
-            _MAPS.popitem(last=False)
-    else:
-        _MAPS.move_to_end(key)
-    return kernels.LinearMaps(*(a.copy() for a in maps))
+    with _MAPS_LOCK:  # searches run side by side in threads: one of them updates the cache at a time
+        maps = _MAPS.get(key)
+        if maps is None:
+            maps = _MAPS[key] = _build_maps(model, mats[-1], feedback, compensate, plant, lanes, kinds)
+            while len(_MAPS) > _MAPS_KEPT:
+                _MAPS.popitem(last=False)
+        else:
+            _MAPS.move_to_end(key)
+        return kernels.LinearMaps(*(a.copy() for a in maps))
 
 
 _MAPS: "OrderedDict[tuple, kernels.LinearMaps]" = OrderedDict()
 _MAPS_KEPT = 32
+_MAPS_LOCK = threading.Lock()
 
 
 def _build_maps(model, K, feedback, compensate, plant, lanes, kinds) -> kernels.LinearMaps:
@@ -1003,24 +1021,58 @@ def no_metrics(lanes) -> kernels.Metrics:
     return kernels.Metrics(on=False, tol=0.0, klo=0, khi=-1, M=np.zeros(0))
 
 
-def _trajectory(spec: RunSpec, inp: KernelInputs, label: str, params) -> Trajectory:
-    """The shared tail: raise on divergence, else wrap the records."""
+def trajectory_of(spec: RunSpec, inp: KernelInputs, label: str, params, throw: bool = True) -> Trajectory:
+    """The shared tail of every single run: its records as a :class:`Trajectory`, or its divergence.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    inp : KernelInputs
+        Its kernel inputs after the loop ran (records, status, V).
+    label : str
+        What the trajectory's settings call the model.
+    params : PlatformParameters or None
+        The platform (for seconds).
+    throw : bool
+        Raise :class:`SimulationDiverged` on a divergence (True); or return the diverged run, its
+        records NaN from the divergence on, ``diverged`` True and ``t_diverged`` its time.
+
+    Returns
+    -------
+    Trajectory
+        The recorded run.
+
+    Raises
+    ------
+    SimulationDiverged
+        The run diverged and ``throw`` is True.
+    """
     code, k, idx = (int(v) for v in inp.status[:, 0])
-    if code:
-        what = kernels.STATUS[code]
+    what = kernels.STATUS[code]
+    t_div = k * spec.dt if code else math.nan
+    if code and throw:
         where = f"{what}[{idx}] (x{idx + 1})" if idx >= 0 else what
-        t = k * spec.dt
-        ts = float(to_seconds(t, params))
-        raise SimulationDiverged(f"simulation diverged at t = {t:.6g} (normalized; {ts:.4g} s): {where} is "
-                                 f"non-finite, exceeds {BLOWUP:g} or failed", t=t, t_seconds=ts, state=what,
+        ts = float(to_seconds(t_div, params))
+        raise SimulationDiverged(f"simulation diverged at t = {t_div:.6g} (normalized; {ts:.4g} s): {where} is "
+                                 f"non-finite, exceeds {BLOWUP:g} or failed", t=t_div, t_seconds=ts, state=what,
                                  index=idx)
     rec = {name: a.reshape(spec.n_records, -1) for name, a in zip(kernels.RECORD_FIELDS, inp.records) if a.size}
+    if code:  # a diverged run's records from its divergence on are not the run: NaN, as an ensemble's are
+        for a in rec.values():
+            a[np.arange(spec.n_records) * spec.record_every >= k] = np.nan
     estimates = {name: Estimate(xhat=rec[f"xhat_{kind}"], z=rec[f"z_{kind}"], zeq=rec.get(f"zeq_{kind}"))
                  for name, kind in spec.estimate_names().items()}
     settings = spec.settings()
     settings.update(model=label, params=params)
+    physical = {}
+    if spec.plant == "nonlinear":  # the mechanism's physical record, as an ensemble reports it
+        least, first, which = inp.V[kernels.ROW_PHYS:kernels.ROW_PHYS + 3]
+        physical = dict(physical_slack=float(least), t_physical=float(first * spec.dt) if first >= 0 else math.nan,
+                        physical_limit=kernels.LIMITS[int(which)])
     return Trajectory(t=spec.t_record(), x=rec["x"], u=rec["u"], g=rec["g"], w=rec["w"], estimates=estimates,
-                      settings=settings, spec=spec)
+                      settings=settings, spec=spec, diverged=bool(code), t_diverged=t_div,
+                      diverged_state=what if code else "", **physical)
 
 
 def run_settings(fn: Callable) -> Callable:
@@ -1076,7 +1128,7 @@ RunSpec.build.__func__.__doc__ = fill_parameters(
 
 
 @run_settings
-def simulate(model: LinearModel, **settings) -> Trajectory:
+def simulate(model: LinearModel, *, throw: bool = True, **settings) -> Trajectory:
     """Simulate the closed loop of Section VI: plant (2), observers (7) and (14), filter (12), control.
 
     Parameters
@@ -1085,6 +1137,9 @@ def simulate(model: LinearModel, **settings) -> Trajectory:
         Plant and observer model (A, B, g); the observers' known term is F_j = (A xhat + B u)_(2j),
         with measured positions and estimated velocities.
     %(run_settings)s
+    throw : bool
+        Raise :class:`SimulationDiverged` when the run diverges (the default); False returns the
+        diverged run as data (``diverged``, ``t_diverged``, its records NaN from then on).
 
     Returns
     -------
@@ -1096,7 +1151,7 @@ def simulate(model: LinearModel, **settings) -> Trajectory:
     TypeError, ValueError
         Bad arguments, before any work (:meth:`RunSpec.build`).
     SimulationDiverged
-        The state of the plant or of an observer became non-finite or exceeded 1e6.
+        The state of the plant or of an observer became non-finite or exceeded 1e6 (``throw=True``).
 
     Notes
     -----
@@ -1114,12 +1169,13 @@ def simulate(model: LinearModel, **settings) -> Trajectory:
     >>> tr.x.shape
     (1001, 6)
     """
+    throw = check.boolean("throw", throw)
     spec = RunSpec.build(model, **settings)
     inp = spec.kernel_inputs()
     inp.run(one_run_kernel(spec, inp), spec, spec.plant_data())
     if spec.plant == "nonlinear":
-        return _trajectory(spec, inp, f"nonlinear plant, observers on {model.name}", spec.params)
-    return _trajectory(spec, inp, model.name, model.params)
+        return trajectory_of(spec, inp, f"nonlinear plant, observers on {model.name}", spec.params, throw)
+    return trajectory_of(spec, inp, model.name, model.params, throw)
 
 
 @run_settings

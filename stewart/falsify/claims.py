@@ -14,7 +14,9 @@ import numpy as np
 from .. import _validate as check
 from ..disturbances import SinusoidalWind
 from .._engine import BLOWUP
+from ..metrics import observer_report
 from ..model import LinearModel
+from ..simulation import Trajectory
 
 
 #: The claims a margin can be computed for.
@@ -63,9 +65,10 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
 
     Parameters
     ----------
-    res : EnsembleResult
+    res : EnsembleResult or Trajectory
         From :func:`~stewart.ensemble.simulate_ensemble` with horizon ``2 T`` (and, for
-        identification, ``window=(T / 2, T)``).
+        identification, ``window=(T / 2, T)``); or one run of :func:`~stewart.simulation.simulate`
+        to 2T, read as an ensemble of one (``throw=False`` for a run that diverges).
     T : float
         The claim's horizon.
     claim : {"stabilization", "identification", "physical"}
@@ -83,28 +86,58 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
     check.choice("claim", claim, CLAIMS)
     kind = check.choice("kind", kind, MARGIN_KINDS)
     T, id_tol = check.positive("T", T), check.positive("id_tol", id_tol)
-    if not all(hasattr(res, a) for a in ("diverged", "t_diverged", "x_final", "peak", "metrics")):
-        raise TypeError(f"res must be an EnsembleResult of simulate_ensemble, got {type(res).__name__}")
+    runs = _readings(res, T, claim, kind)
     # a run that diverged at its very last step fails too: its margin is the negative number nearest 0
-    late = np.minimum(-(1.0 - np.nan_to_num(res.t_diverged, nan=2 * T) / (2 * T)), -np.nextafter(0.0, 1.0))
-    if kind == "peak":
-        size = np.nan_to_num(np.asarray(res.peak, dtype=float), nan=BLOWUP, posinf=BLOWUP)
-    else:
-        size = np.max(np.abs(np.nan_to_num(res.x_final, nan=BLOWUP)), axis=1)
-    stab = np.where(res.diverged, late, math.log10(BLOWUP) - np.log10(np.maximum(size, 1e-300)))
+    late = np.minimum(-(1.0 - np.nan_to_num(runs["t_diverged"], nan=2 * T) / (2 * T)), -np.nextafter(0.0, 1.0))
+    size = np.nan_to_num(np.asarray(runs["size"], dtype=float), nan=BLOWUP, posinf=BLOWUP)
+    stab = np.where(runs["diverged"], late, math.log10(BLOWUP) - np.log10(np.maximum(size, 1e-300)))
     if claim == "stabilization":
         return stab
+    if claim == "physical":
+        t = np.fmin(runs["t_physical"], runs["t_diverged"])  # the earlier failure; NaN where neither happened
+        broken = np.minimum(-(1.0 - np.nan_to_num(t, nan=2 * T) / (2 * T)), -np.nextafter(0.0, 1.0))
+        return np.where(np.isnan(t), runs["physical_slack"], broken)
+    with np.errstate(divide="ignore"):  # a diverged run's infinite error: replaced just below
+        ident = np.log10(id_tol / np.maximum(runs["identification"], 1e-300))
+    return np.where(runs["diverged"], DIVERGED_ID + late, ident)
+
+
+def _readings(res, T, claim, kind) -> dict:
+    """What a margin reads of runs, as arrays over them: of an ensemble's runs, or of one trajectory's.
+
+    A :class:`~stewart.simulation.Trajectory` (a run to 2T, ``throw=False`` for a diverged one) is read
+    off its records: its peak is the largest |x_i| or |xhat_i| among them (the ensemble's, every step's,
+    when it records every step), its identification error observer (14)'s over (T/2, T).
+    """
+    if isinstance(res, Trajectory):
+        diverged = np.array([res.diverged])
+        if kind == "peak":
+            size = [np.nanmax(np.abs(np.concatenate([res.x] + [e.xhat for e in res.estimates.values()], axis=1)))]
+        else:
+            size = [np.max(np.abs(res.x[-1]))]
+        out = dict(diverged=diverged, t_diverged=np.array([res.t_diverged]), size=np.where(diverged, BLOWUP, size))
+        if claim == "identification":
+            out["identification"] = np.array([np.inf if res.diverged else np.max(
+                observer_report(res, ID_TOL, (T / 2, T))["third"].identification)])
+        if claim == "physical":
+            if res.physical_slack is None:
+                raise ValueError("claim 'physical' needs the nonlinear plant's physical record: a run with "
+                                 "plant='nonlinear'")
+            out.update(physical_slack=np.array([res.physical_slack]),
+                       t_physical=np.array([np.nan if res.t_physical is None else res.t_physical]))
+        return out
+    if not all(hasattr(res, a) for a in ("diverged", "t_diverged", "x_final", "peak", "metrics")):
+        raise TypeError(f"res must be an EnsembleResult of simulate_ensemble or a Trajectory, got {type(res).__name__}")
+    size = res.peak if kind == "peak" else np.max(np.abs(np.nan_to_num(res.x_final, nan=BLOWUP)), axis=1)
+    out = dict(diverged=res.diverged, t_diverged=res.t_diverged, size=size)
+    if claim == "identification":
+        out["identification"] = np.max(np.nan_to_num(res.metrics["third"].identification, nan=np.inf), axis=1)
     if claim == "physical":
         slack = getattr(res, "physical_slack", None)
         if slack is None or np.isnan(slack).any():
             raise ValueError("claim 'physical' needs the nonlinear plant's physical record: runs with plant='nonlinear'")
-        t = np.fmin(res.t_physical, res.t_diverged)  # the earlier failure; NaN where neither happened
-        broken = np.minimum(-(1.0 - np.nan_to_num(t, nan=2 * T) / (2 * T)), -np.nextafter(0.0, 1.0))
-        return np.where(np.isnan(t), slack, broken)
-    err = np.max(np.nan_to_num(res.metrics["third"].identification, nan=np.inf), axis=1)
-    with np.errstate(divide="ignore"):  # a diverged run's infinite error: replaced just below
-        ident = np.log10(id_tol / np.maximum(err, 1e-300))
-    return np.where(res.diverged, DIVERGED_ID + late, ident)
+        out.update(physical_slack=slack, t_physical=res.t_physical)
+    return out
 
 
 def ball_point(u, mu: float) -> np.ndarray:
