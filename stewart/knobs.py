@@ -21,11 +21,11 @@ from __future__ import annotations
 from . import _validate as check
 from .control import STRUCTURES
 from .model import MODELS, paper_model
-from .parameters import PlatformParameters
+from .parameters import PhysicalLimits, PlatformParameters
 from .simulation import LOOP_SCHEMES, X0_PAPER, RunSpec
 
 __all__ = ["model", "observation", "identification", "minmax_control", "discretization", "robustness",
-           "nonlinear", "explore", "DT_OPTIONS", "NOISE_OFF", "EHGO_OFF", "EHGO_EPS_MAX"]
+           "nonlinear", "platform", "explore", "DT_OPTIONS", "NOISE_OFF", "EHGO_OFF", "EHGO_EPS_MAX"]
 
 #: Options of the explorer's step slider (normalized time); the notebook's dt must be one of them.
 DT_OPTIONS = (4e-4, 2e-4, 1e-4, 5e-5)
@@ -338,6 +338,68 @@ def nonlinear(*, scales, T, dt, window, scheme, seed) -> dict:
                scheme=check.choice("scheme", scheme, LOOP_SCHEMES), seed=check.integer("seed", seed, minimum=0))
     out["window"] = _window(window, out["T"])
     _run(out["T"], out["dt"], scheme=out["scheme"])
+    return out
+
+
+def platform(*, T, dt, mu, n_basin, radius_budget, wind_budget, mechanism_budget, r_max, rtol, v0, w0, n_modes,
+             omega_max, tilt_max_deg, u_min, mujoco_dt, seed, progress) -> dict:
+    """Knobs of 10_platform.
+
+    Parameters
+    ----------
+    T : float
+        The claims' horizon, normalized time; every run goes to 2T.
+    dt : float
+        Euler step, normalized time.
+    mu : float
+        Radius of the basins' ball.
+    n_basin : int
+        Uniform samples of each basin.
+    radius_budget : int
+        Simulations of each radius search on the linear rungs.
+    wind_budget : int
+        Simulations of each search over x0 and a wind in V on the linear rungs.
+    mechanism_budget : int
+        Simulations of each search on the mechanism.
+    r_max : float
+        Largest radius searched.
+    rtol : float
+        Relative width of the failure radii's brackets, in (0, 1e-3].
+    v0, w0 : float
+        The set V of eq. (2).
+    n_modes : int
+        Sines per wind axis after the single sines.
+    omega_max : float
+        Largest frequency of a searched wind.
+    tilt_max_deg : float
+        The physical claim's largest tilt [deg].
+    u_min : float
+        The least normalized leg input, < 0.
+    mujoco_dt : float
+        Step of the run in both plants, normalized time.
+    seed : int
+        Seed of the samples and searches.
+    progress : bool
+        Progress bars.
+
+    Returns
+    -------
+    dict
+        The knobs as plain values, for the results file.
+    """
+    out = dict(T=check.positive("T", T), mu=check.positive("mu", mu), n_basin=check.integer("n_basin", n_basin, minimum=1),
+               radius_budget=check.integer("radius_budget", radius_budget, minimum=80),
+               wind_budget=check.integer("wind_budget", wind_budget, minimum=80),
+               mechanism_budget=check.integer("mechanism_budget", mechanism_budget, minimum=80),
+               r_max=check.positive("r_max", r_max), rtol=check.in_range("rtol", rtol, 0.0, 1e-3, closed=(False, True)),
+               v0=check.positive("v0", v0), w0=check.positive("w0", w0), n_modes=check.integer("n_modes", n_modes, minimum=1),
+               omega_max=check.positive("omega_max", omega_max), seed=check.integer("seed", seed, minimum=0),
+               progress=check.boolean("progress", progress))
+    out["dt"] = check.in_range("dt", dt, 0.0, out["T"])
+    out["mujoco_dt"] = check.in_range("mujoco_dt", mujoco_dt, 0.0, out["T"])
+    limits = PhysicalLimits(tilt_max_deg=tilt_max_deg, u_min=u_min)
+    out.update(tilt_max_deg=limits.tilt_max_deg, u_min=limits.u_min)
+    _run(2 * out["T"], out["dt"])
     return out
 
 

@@ -432,7 +432,8 @@ def accelerations(x, u, w, params: PlatformParameters | None = None, *, model=No
 
 
 def simulate_mujoco(model, *, K, T: float = 1.0, dt: float = 1e-4, x0=None, wind=None, compensate: bool = True,
-                    params: PlatformParameters | None = None, record_every: int = 1, throw: bool = True) -> tuple:
+                    params: PlatformParameters | None = None, limits=None, record_every: int = 1,
+                    throw: bool = True) -> tuple:
     """The closed loop with MuJoCo as the plant: the project's observers and controller on MuJoCo's state.
 
     Each step k runs one step of the project's own compiled loop on the nonlinear plant (what
@@ -457,6 +458,8 @@ def simulate_mujoco(model, *, K, T: float = 1.0, dt: float = 1e-4, x0=None, wind
         The compensated control (True) or the nominal one.
     params : PlatformParameters, optional
         The platform: ``model.params``, else Section VI's.
+    limits : PhysicalLimits, optional
+        The physical record's limits (:class:`~stewart.parameters.PhysicalLimits` by default).
     record_every : int
         Keep every ``record_every``-th step.
     throw : bool
@@ -472,7 +475,7 @@ def simulate_mujoco(model, *, K, T: float = 1.0, dt: float = 1e-4, x0=None, wind
 
     p = _params(params or model.params)
     spec = RunSpec.build(model, T=T, dt=dt, x0=X0_PAPER if x0 is None else x0, K=K, wind=wind, compensate=compensate,
-                         plant="nonlinear", params=p, record_every=record_every)
+                         plant="nonlinear", params=p, limits=limits, record_every=record_every)
     mj, data = load(p, timestep=dt / p.time_scale)
     inp = spec.kernel_inputs()
     run, pdata, rx, ru, rw = nonlinear_kernels(spec).run, spec.plant_data(), kernels.ROW_X, kernels.ROW_U, kernels.ROW_W

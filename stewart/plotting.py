@@ -15,6 +15,8 @@ import matplotlib.ticker
 import matplotlib.pyplot as plt
 import numpy as np
 
+from . import kinematics
+
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
            "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
            "explore_figure", "nonlinear_validity", "margin_slices", "margin_profiles", "wind_rate_bound", "high_gain_matching",
@@ -918,4 +920,78 @@ def high_gain_closed_loop(rows, labels=None):
     ax.set_xlabel("normalized time tau")
     ax.set_ylabel("max_j |x_(2j-1)|")
     ax.legend(fontsize=7)
+    return fig
+
+
+@_styled
+def platform_frames(traj, instants, params=None, title=None):
+    """The platform, its legs and its top, in 3-D at a few instants of a run (the base above, z down).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A run (its normalized states ``x`` at ``t``).
+    instants : sequence of float
+        Normalized times to draw (the nearest recorded sample of each).
+    params : PlatformParameters, optional
+        Section VI's platform by default.
+    title : str, optional
+        The figure's title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+    """
+    A = kinematics.anchors(params)
+    fig = plt.figure(figsize=(2.6 * len(instants), 3.2), constrained_layout=True)
+    for n, t in enumerate(instants):
+        k = int(np.argmin(np.abs(traj.t - t)))
+        x = traj.x[k]
+        ax = fig.add_subplot(1, len(instants), n + 1, projection="3d")
+        if np.all(np.isfinite(x)):
+            B = kinematics.vertices(kinematics.state_pose(x, params), params)
+            top = np.vstack([B, B[:1]])
+            ax.plot(top[:, 0], top[:, 1], -top[:, 2], color="C1", lw=2)
+            ax.plot_trisurf(B[:, 0], B[:, 1], -B[:, 2], color="C1", alpha=0.35)
+            for a, b in zip(A, B):
+                ax.plot([a[0], b[0]], [a[1], b[1]], [-a[2], -b[2]], color="0.35", lw=1.5)
+        base = np.vstack([A, A[:1]])
+        ax.plot(base[:, 0], base[:, 1], -base[:, 2], color="C0", lw=2)
+        r = float(np.max(np.abs(A)))
+        ax.set(xlim=(-r, r), ylim=(-r, r), zlim=(-1.6 * r, 0.2 * r), xticks=[], yticks=[], zticks=[])
+        ax.set_title(f"t = {traj.t[k]:.3g}\nalpha {np.degrees(x[0]):.0f}, beta {np.degrees(x[2]):.0f} deg", fontsize=8)
+        ax.view_init(elev=18, azim=-60)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return fig
+
+
+@_styled
+def plants_side_by_side(ours, theirs, labels=("project's plant", "MuJoCo"), t_part=None):
+    """alpha, beta and the height over time in two plants from the same initial state.
+
+    Parameters
+    ----------
+    ours, theirs : Trajectory
+        The two runs, recorded at the same times.
+    labels : (str, str)
+        Their names.
+    t_part : float, optional
+        Where they part (a vertical line).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+    """
+    fig, axes = plt.subplots(3, 1, figsize=(6.4, 5.6), sharex=True, constrained_layout=True)
+    for ax, i, name in zip(axes, (0, 2, 4), ("alpha [rad]", "beta [rad]", "(h - h0)/h0")):
+        ax.plot(ours.t, ours.x[:, i], color="C0", lw=1.4, label=labels[0])
+        ax.plot(theirs.t, theirs.x[:, i], color="C3", lw=1.0, ls="--", label=labels[1])
+        if t_part is not None and np.isfinite(t_part):
+            ax.axvline(t_part, color="0.5", lw=0.8, ls=":")
+        ax.set_ylabel(name)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("normalized time tau")
     return fig

@@ -33,7 +33,7 @@ search publishes an upper bound (a failing run); a basin or a safe radius is evi
 """
 from .claims import CLAIMS, DIVERGED_ID, ID_TOL, MARGIN_KINDS, ball_point, margins, structure_directions, wind_in_V
 from .setup import ClaimSetup, claim_setup
-from .harness import Search
+from .harness import Search, side_by_side
 from .searches import (CHECK_RTOL, FailureRadius, failure_radius, smallest_failure_radius, worst_initial_condition,
                        worst_wind)
 from .evidence import (Basin, LongerHorizon, PerturbationRate, Profile, Recheck, SafeRadius, Slice, Verdict, basin,
@@ -43,4 +43,4 @@ __all__ = ["CLAIMS", "MARGIN_KINDS", "DIVERGED_ID", "ID_TOL", "ClaimSetup", "cla
            "SafeRadius", "Slice", "margins", "ball_point", "wind_in_V", "structure_directions", "worst_initial_condition",
            "worst_wind", "failure_radius", "smallest_failure_radius", "FailureRadius", "CHECK_RTOL", "Profile",
            "margin_profile", "basin", "longer_horizon", "LongerHorizon", "largest_safe_radius", "margin_slice",
-           "perturbation_rate", "PerturbationRate", "recheck", "Recheck", "Verdict"]
+           "perturbation_rate", "PerturbationRate", "recheck", "Recheck", "Verdict", "side_by_side"]

@@ -5,6 +5,7 @@ Each takes a claim set-up (or a model and its keywords), as the searches do; :fu
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -16,7 +17,7 @@ from ..ensemble import sample_ball
 from ..model import derived_model
 from ..records import Record, optional, unsaved
 from ..simulation import SimulationDiverged, simulate, whole_steps
-from .claims import margins
+from .claims import CLAIMS, margins
 from .harness import Search, check_budget
 from .searches import FailureRadius, setup_settings, worst_initial_condition
 from .setup import ClaimSetup, claim_setup
@@ -47,6 +48,11 @@ class Basin(Record):
         When each sample diverged (NaN: it did not; not saved).
     setup : ClaimSetup
         The claim set-up it sampled (not saved).
+    others : dict of str to Basin, optional
+        The other claims judged on the same runs (``also``), by claim.
+    limits : dict of str to int, optional
+        With the physical claim: how many failing runs broke each limit first ("diverged": none before
+        the run diverged).
     """
 
     n: int
@@ -59,10 +65,12 @@ class Basin(Record):
     margin: np.ndarray = unsaved(default=None, repr=False)
     t_diverged: np.ndarray = unsaved(default=None, repr=False)
     setup: ClaimSetup | None = unsaved(default=None, repr=False, compare=False)
+    others: dict = optional(default=None)
+    limits: dict = optional(default=None)
 
 
 @claim_setup
-def basin(setup: ClaimSetup, mu: float, n: int, *, seed: int = 0) -> Basin:
+def basin(setup: ClaimSetup, mu: float, n: int, *, seed: int = 0, also=()) -> Basin:
     """The fraction of x0 uniform in |x0| <= mu whose run fails the claim (margin < 0), with its interval.
 
     Parameters
@@ -74,26 +82,40 @@ def basin(setup: ClaimSetup, mu: float, n: int, *, seed: int = 0) -> Basin:
         Samples (:func:`stewart.ensemble.sample_ball` with ``seed``).
     seed : int
         Seed of the samples.
+    also : sequence of str
+        Other claims judged on the same runs (:attr:`Basin.others`), e.g. ``("physical",)`` beside the
+        divergence test on the mechanism.
 
     Returns
     -------
     Basin
         The failing fraction, its interval, every sample and its margin.
     """
-    from scipy.stats import binomtest
-
     mu, n = check.positive("mu", mu), check.integer("n", n, minimum=1)
     seed = check.integer("seed", seed, minimum=0)
+    also = [check.choice("also", c, CLAIMS) for c in also]
     x0 = sample_ball(mu, n, seed=seed)
     res = setup.runs(x0)
+    settings = dict(mu=mu, T=setup.T, dt=setup.dt, compensate=setup.compensate, seed=seed, **setup_settings(setup))
+    others = {c: _basin_of(setup.replace(claim=c), x0, res, settings) for c in also}
+    return dataclasses.replace(_basin_of(setup, x0, res, settings), others=others or None)
+
+
+def _basin_of(setup: ClaimSetup, x0, res, settings) -> Basin:
+    """The basin of the set-up's claim over the runs ``res`` from the samples ``x0``."""
+    from scipy.stats import binomtest
+
     m = setup.score(res)
     fail = m < 0
-    k = int(fail.sum())
+    k, n = int(fail.sum()), len(m)
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="exact")
+    limits = None
+    if setup.claim == "physical":  # which limit each failing run broke first (a divergence before any: "diverged")
+        first = [lim if lim else "diverged" for lim, f in zip(res.physical_limit, fail) if f]
+        limits = {lim: first.count(lim) for lim in ("tilt", "vertex", "force", "diverged")}
     return Basin(n=n, n_failed=k, fraction=k / n, ci=(float(ci.low), float(ci.high)), failing_x0=x0[fail][:200],
-                 settings=dict(mu=mu, T=setup.T, dt=setup.dt, compensate=setup.compensate, claim=setup.claim, seed=seed,
-                               **setup_settings(setup)),
-                 x0=x0, margin=m, t_diverged=res.t_diverged, setup=setup)
+                 settings=dict(settings, claim=setup.claim), x0=x0, margin=m, t_diverged=res.t_diverged, setup=setup,
+                 limits=limits)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ whole of that for a search over a box; :class:`Search` is what it finds.
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
 import time
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from ..progress import Progress
 from ..records import Record, optional, unsaved
 from .setup import ClaimSetup
 
-__all__ = ["Search", "Budget", "cma_minimize", "check_budget", "first_population", "best_starts", "minimize"]
+__all__ = ["Search", "Budget", "cma_minimize", "check_budget", "first_population", "best_starts", "minimize", "side_by_side"]
 
 
 @dataclass(frozen=True)
@@ -313,3 +314,33 @@ def minimize(objective, known, bounds, budget, seed, popsize, counter, setup: Cl
     return Search(claim=setup.claim, x0=x0, margin=m, diverged=div, t_diverged=td, runs=counter.runs,
                   history=counter.history, runs_to_counterexample=counter.first,
                   seconds=time.perf_counter() - t0, interrupted=interrupted, wind=w, settings=settings, setup=setup)
+
+
+def side_by_side(search, calls: dict, *, workers: int = 2) -> dict:
+    """Independent searches at once, each on one thread: ``{name: search(*args, **kw)}`` for ``calls[name] = (args, kw)``.
+
+    A search asks for one population at a time (16 runs, one block of lanes), so on its own it leaves a
+    core idle or shares a block between two threads; ``workers`` searches side by side fill the cores
+    instead, each ensemble of theirs on one thread (``workers=1`` of the set-up: the engine releases the
+    GIL). A lane performs the same operations whichever thread runs it, so every result is the one the
+    search gives alone, to the bit.
+
+    Parameters
+    ----------
+    search : callable
+        A search of :mod:`stewart.falsify` (it takes a set-up's ``workers``).
+    calls : dict of str to (tuple, dict)
+        Each call's positional and keyword arguments, by name.
+    workers : int
+        Searches at once.
+
+    Returns
+    -------
+    dict
+        Each call's result, by name, in the order of ``calls``.
+    """
+    if workers == 1:
+        return {name: search(*args, **kw) for name, (args, kw) in calls.items()}
+    with cf.ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {name: pool.submit(search, *args, **{**kw, "workers": 1}) for name, (args, kw) in calls.items()}
+        return {name: f.result() for name, f in futures.items()}

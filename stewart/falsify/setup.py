@@ -59,6 +59,8 @@ SETUP_DOCS = {
     by default.""",
     "allow_unstable": """allow_unstable : bool
     Run gains that do not stabilize the model's own linear loop, on purpose.""",
+    "workers": """workers : int, optional
+    Threads of each ensemble (the machine's cores by default; 1 where searches run side by side).""",
 }
 
 
@@ -97,6 +99,8 @@ class ClaimSetup:
         What the mechanism cannot survive.
     allow_unstable : bool
         Let gains that do not stabilize the model's own loop run.
+    workers : int, optional
+        Threads of each ensemble (the machine's cores by default; 1 where searches run side by side).
 
     Examples
     --------
@@ -118,6 +122,7 @@ class ClaimSetup:
     params: PlatformParameters | None = None
     limits: PhysicalLimits | None = None
     allow_unstable: bool = False
+    workers: int | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if not isinstance(self.model, LinearModel):
@@ -138,7 +143,8 @@ class ClaimSetup:
         for name, value in (("T", T), ("dt", dt), ("claim", claim), ("plant", plant), ("K", spec.K),
                             ("compensate", spec.compensate), ("params", spec.params), ("limits", spec.limits),
                             ("allow_unstable", check.boolean("allow_unstable", self.allow_unstable)),
-                            ("executor", check.executor("executor", self.executor))):
+                            ("executor", check.executor("executor", self.executor)),
+                            ("workers", check.optional(check.integer, "workers", self.workers, minimum=1))):
             object.__setattr__(self, name, value)
 
     def replace(self, **changes) -> "ClaimSetup":
@@ -188,7 +194,7 @@ class ClaimSetup:
                                  wind=self.wind if winds is None else winds, compensate=self.compensate, K=self.K,
                                  plant=self.plant, params=self.params, limits=self.limits,
                                  allow_unstable=self.allow_unstable, window=(self.T / 2, self.T), scheme=scheme,
-                                 record_every=record_every, executor=self.executor)
+                                 record_every=record_every, executor=self.executor, workers=self.workers)
 
     def score(self, res: EnsembleResult) -> np.ndarray:
         """The margin of the set-up's claim of each run of ``res`` (:func:`~stewart.falsify.margins`).
