@@ -23,7 +23,7 @@ kernel: $(VENV)/.stamp
 ## and results/summary.md, and compare every checked cell with the committed notebook
 ## (stages: the set-up, then the notebooks; a time table at the end, also in build/timings/reproduce-stages.json)
 reproduce:
-	@$(PYTHON_BOOT) tools/stages.py --timings reproduce-stages kernel "run-notebooks $(if $(FORCE),FORCE=1)"
+	@exec $(PYTHON_BOOT) tools/stages.py --timings reproduce-stages kernel "run-notebooks $(if $(FORCE),FORCE=1)"
 
 run-notebooks: $(VENV)/.stamp
 	$(PY) -m stewart.pipeline reproduce $(if $(FORCE),--force) $(NOTEBOOKS)
@@ -36,7 +36,7 @@ CHROMIUM     := /usr/bin/chromium
 CHROMEDRIVER := /usr/bin/chromedriver
 HAVE_BROWSER := $(and $(wildcard $(CHROMIUM)),$(wildcard $(CHROMEDRIVER)))
 test:
-	@$(PYTHON_BOOT) tools/stages.py kernel "suite $(if $(HAVE_BROWSER),LAB_RUNS_TEST_SETS=1)" test-lab \
+	@exec $(PYTHON_BOOT) tools/stages.py kernel "suite $(if $(HAVE_BROWSER),LAB_RUNS_TEST_SETS=1)" test-lab \
 	    "test-report REPORT_FROM=build/nbval"
 
 # unit tests, doctests, nbval and the parameter runs (tests/test_parameter_runs.py: make params) in one

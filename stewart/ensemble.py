@@ -102,6 +102,10 @@ def sample_ball(mu: float, n: int, seed: int = 0, dim: int = 6) -> np.ndarray:
     """
     mu, n = check.positive("mu", mu), check.integer("n", n, minimum=0)
     seed, dim = check.integer("seed", seed, minimum=0), check.integer("dim", dim, minimum=1)
+    need, budget = 8 * n * (2 * dim + 1), memory_budget()  # the draws and the points, before any of them
+    if need > budget:
+        raise ValueError(f"n = {n} points of dimension {dim} would take {need / 1e9:.3g} GB, more than the memory "
+                         f"budget of {budget / 1e9:.3g} GB (STEWART_MEMORY_BUDGET): use n <= {budget // (8 * (2 * dim + 1))}")
     rng = np.random.default_rng(seed)
     d = rng.normal(size=(n, dim))
     d /= np.linalg.norm(d, axis=1, keepdims=True)

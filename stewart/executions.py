@@ -23,15 +23,53 @@ import nbformat
 
 from . import paths
 
-__all__ = ["KEY_VERSION", "source_files", "execution_key", "manifest_file", "write_manifest", "read_manifest",
-           "reusable"]
+__all__ = ["KEY_VERSION", "PACKAGE", "source_files", "source_digest", "execution_key", "read_notebook", "manifest_file",
+           "write_manifest", "read_manifest", "reusable"]
 
-#: Bumped when what a key covers changes, so that no older manifest matches.
-KEY_VERSION = 1
+#: Bumped when what a key covers changes, so that no older manifest matches (2: the cells' tags, the package
+#: wherever it is installed).
+KEY_VERSION = 2
+
+
+#: The package the kernels import: wherever it lives (a checkout, or an installed wheel's site-packages).
+PACKAGE = Path(__file__).resolve().parent
 
 
 def source_files(root: Path = paths.ROOT) -> list[Path]:
-    """Every file a notebook's run depends on besides the notebook: ``stewart/`` (no caches) and the lock.
+    """Every file a notebook's run depends on besides the notebook: the package (no caches) and the lock.
+
+    The package is the one this process imports, wherever it lives: with ``STEWART_ROOT`` set, an installed
+    wheel's ``site-packages/stewart``, not ``<root>/stewart`` (which need not exist).
+
+    Parameters
+    ----------
+    root : Path
+        The repository (its ``environment.lock``).
+
+    Returns
+    -------
+    list of Path
+        Sorted, the package's first.
+    """
+    pkg = sorted(f for f in PACKAGE.rglob("*") if f.is_file() and "__pycache__" not in f.parts)
+    return pkg + [root / "environment.lock"]
+
+
+def _shown(f: Path, root: Path) -> str:
+    """A source file's name in the key: relative to the package's parent or the root, whichever holds it."""
+    for base in (PACKAGE.parent, root):
+        try:
+            return str(f.relative_to(base))
+        except ValueError:
+            continue
+    return str(f)
+
+
+def source_digest(root: Path = paths.ROOT) -> str:
+    """The sha256 of every source file (:func:`source_files`), names and bytes, as they are on disk now.
+
+    A run records it when its kernel starts and when it commits (:func:`stewart.results.Run.commit`), and
+    ``make reproduce`` refuses a run whose sources changed under it (:func:`stewart.pipeline.reproduce`).
 
     Parameters
     ----------
@@ -40,11 +78,13 @@ def source_files(root: Path = paths.ROOT) -> list[Path]:
 
     Returns
     -------
-    list of Path
-        Sorted.
+    str
+        Hex digest.
     """
-    pkg = sorted(f for f in (root / "stewart").rglob("*") if f.is_file() and "__pycache__" not in f.parts)
-    return pkg + [root / "environment.lock"]
+    h = hashlib.sha256()
+    for f in source_files(root):
+        h.update(_shown(f, root).encode() + b"\0" + (f.read_bytes() if f.exists() else b"") + b"\0")
+    return h.hexdigest()
 
 
 def _kernel() -> dict:
@@ -78,13 +118,42 @@ def execution_key(src: Path, root: Path = paths.ROOT) -> str:
     str
         Hex digest.
     """
-    nb = nbformat.read(src, as_version=4)
+    nb = read_notebook(src)
     h = hashlib.sha256(f"stewart execution key {KEY_VERSION}\n".encode())
-    h.update(json.dumps([c.source for c in nb.cells if c.cell_type == "code"]).encode())
+    # the code and what execution obeys of each cell (its tags: skip-execution, raises-exception, parameters)
+    h.update(json.dumps([[c.source, sorted(c.metadata.get("tags", []))] for c in nb.cells if c.cell_type == "code"]).encode())
     h.update(json.dumps(_kernel(), sort_keys=True).encode())
-    for f in source_files(root):
-        h.update(str(f.relative_to(root)).encode() + b"\0" + (f.read_bytes() if f.exists() else b"") + b"\0")
+    h.update(source_digest(root).encode())
     return h.hexdigest()
+
+
+def read_notebook(src: Path):
+    """The notebook ``src``, or a ``ValueError`` that names it and says what is wrong (one line, no traceback chain).
+
+    Parameters
+    ----------
+    src : Path
+        A notebook file.
+
+    Returns
+    -------
+    nbformat.NotebookNode
+        The notebook (version 4).
+
+    Raises
+    ------
+    ValueError
+        ``src`` is not a readable notebook (a merge conflict's markers, truncated JSON, not a notebook).
+    """
+    try:
+        return nbformat.read(src, as_version=4)
+    except OSError as exc:
+        raise ValueError(f"{src}: cannot be read ({exc.strerror or exc})") from None
+    except Exception as exc:  # nbformat's NotJSONError, a schema error, a decoding error
+        text = src.read_text(errors="replace")
+        why = ("it holds merge-conflict markers (<<<<<<<): resolve the conflict" if "\n<<<<<<< " in "\n" + text
+               else f"it is not a notebook's JSON ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})")
+        raise ValueError(f"{src}: {why}") from None
 
 
 def manifest_file(stem: str, root: Path = paths.ROOT) -> Path:

@@ -13,8 +13,10 @@ reproduced in ``results/INCOMPLETE``.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
+import math
 import os
 import shutil
 import signal
@@ -74,6 +76,9 @@ def kernel_manager_class(env: dict | None = None):
     extra = dict(env or {})
 
     class IPCKernelManager(AsyncKernelManager):
+        #: The private socket folders of this class's kernels, removed when the notebook's run ends (execute).
+        folders: list = []
+
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             _LIVE_KERNELS.add(self)
@@ -84,7 +89,9 @@ def kernel_manager_class(env: dict | None = None):
 
         @default("ip")
         def _ip_default(self):
-            return os.path.join(tempfile.mkdtemp(prefix="stewart-kernel-"), "kernel")
+            folder = tempfile.mkdtemp(prefix="stewart-kernel-")
+            self.folders.append(folder)
+            return os.path.join(folder, "kernel")
 
         async def start_kernel(self, **kw):
             if extra:
@@ -122,6 +129,36 @@ _INTERRUPTED = []
 #: Seconds a kernel has to answer an interrupt before it is killed (``STEWART_INTERRUPT_GRACE``).
 INTERRUPT_GRACE = 10.0
 _KILLER: list = []  # the one pending kill of an interrupted batch
+_GRACE: list = []  # the batch's STEWART_INTERRUPT_GRACE, checked before it starts (environment_knobs)
+
+
+def environment_knobs() -> dict:
+    """The batch's environment knobs, checked before any work (a ``ValueError`` naming the variable).
+
+    ``STEWART_JOBS`` (notebooks at once, an integer >= 1), ``STEWART_INTERRUPT_GRACE`` (seconds a kernel has to
+    answer an interrupt, > 0) and ``STEWART_MEMORY_BUDGET`` (bytes, an integer >= 1): each read once, here, so a
+    bad value is refused before a staging folder exists, not inside a Ctrl-C handler or a kernel.
+
+    Returns
+    -------
+    dict
+        ``jobs`` (None: the machine's cores), ``grace`` and ``memory_budget`` (None: half the available memory).
+    """
+    def read(name, cast, minimum, what):
+        text = os.environ.get(name)
+        if text is None or text == "":
+            return None
+        try:
+            value = cast(text)
+        except ValueError:
+            value = None
+        if value is None or not value >= minimum or (cast is float and not math.isfinite(value)):
+            raise ValueError(f"{name} must be {what}, got {text!r}")
+        return value
+    grace = read("STEWART_INTERRUPT_GRACE", float, 1e-9, "a number of seconds > 0")
+    return {"jobs": read("STEWART_JOBS", int, 1, "an integer >= 1 (notebooks at once)"),
+            "grace": INTERRUPT_GRACE if grace is None else grace,
+            "memory_budget": read("STEWART_MEMORY_BUDGET", lambda t: int(float(t)), 1, "a number of bytes >= 1")}
 
 
 def _on_interrupt(signum, frame):
@@ -137,7 +174,7 @@ def _on_interrupt(signum, frame):
     _INTERRUPTED.append(signum)
     _signal_kernels(signal.SIGINT)  # what interrupt_kernel does for ipykernel, without an event loop
     if not _KILLER:
-        grace = float(os.environ.get("STEWART_INTERRUPT_GRACE", INTERRUPT_GRACE))
+        grace = _GRACE[0] if _GRACE else INTERRUPT_GRACE
         _KILLER.append(threading.Timer(grace, _signal_kernels, args=(signal.SIGKILL, grace)))
         _KILLER[0].daemon = True
         _KILLER[0].start()
@@ -240,10 +277,11 @@ def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | No
         board.start(src.stem, cells, Path(env["STEWART_PROGRESS"]) if env and "STEWART_PROGRESS" in env else None)
         extra = {"engine_name": _engine(), "on_cell": lambda k: board.cell(src.stem, k)}
     t0 = time.perf_counter()
+    manager = kernel_manager_class(env)
     try:
         pm.execute_notebook(str(src), str(partial), parameters=parameters or {}, kernel_name=KERNEL,
                             cwd=str(paths.NOTEBOOKS), progress_bar=False, log_output=False,
-                            kernel_manager_class=kernel_manager_class(env), shutdown_kernel="immediate", **extra)
+                            kernel_manager_class=manager, shutdown_kernel="immediate", **extra)
     except BaseException as exc:
         kept = _keep_failed(partial, failed)
         if isinstance(exc, KeyboardInterrupt) or _INTERRUPTED:
@@ -252,6 +290,8 @@ def execute(src: Path, dst: Path, parameters: dict | None = None, env: dict | No
     finally:
         if board is not None:
             board.stop(src.stem)
+        for folder in manager.folders:  # the kernel's sockets: it is shut down
+            shutil.rmtree(folder, ignore_errors=True)
     if _INTERRUPTED:  # the signal came between two cells, or the cell ignored the interrupt
         _keep_failed(partial, failed)
         raise KeyboardInterrupt
@@ -313,105 +353,168 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     copies, timings) goes there instead of into the repository, all or nothing as well: the kernels
     commit into the batch's staging (the variable is withheld from them), never straight into it.
     """
-    import concurrent.futures as cf
-
-    jobs = jobs or int(os.environ.get("STEWART_JOBS", 0)) or os.cpu_count() or 1
+    knobs = environment_knobs()
+    _GRACE[:] = [knobs["grace"]]
+    jobs = jobs or knobs["jobs"] or os.cpu_count() or 1
     root = paths.output_dir_from_env() or paths.ROOT
     paths.check_destination(root)
     paths.check_writable(root / "build" / "notebooks")
     srcs = [Path(nb).resolve() for nb in notebooks]  # here, not in the threads: papermill changes directory
-    names = [src.stem for src in srcs]
+    digest = executions.source_digest()
     keys = {src.stem: executions.execution_key(src) for src in srcs}
+    checked_bytecode()
     staging = paths.staging_root(root)
     pending = staging / PENDING
     reused, adopted, todo = _plan(srcs, keys, force, root, pending)
     if not todo and not adopted:
         return _all_reused(reused, root)
     staging.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(dir=staging, prefix="reproduce-"))
-    times: dict[str, float] = _adopt(adopted, pending, stage)
-    done: list[str] = [src.stem for src in reused + adopted]
-    changed: list[tuple] = []
-    saved = {k: os.environ.get(k) for k in ("STEWART_STAGE_DIR", "STEWART_OUTPUT_DIR")}
-    os.environ.pop("STEWART_OUTPUT_DIR", None)  # the kernels commit into their stage, not straight into the output dir
+    batch = _Batch(srcs, keys, digest, root, jobs, Path(tempfile.mkdtemp(dir=staging, prefix="reproduce-")))
+    try:
+        batch.times.update(_adopt(adopted, pending, batch.stage))
+        batch.done += [src.stem for src in reused + adopted]
+        code = batch.run(todo)
+        if code is None:
+            code = batch.settle(reused, pending)
+        if code is None:
+            code = batch.move(todo + adopted)
+    finally:
+        shutil.rmtree(batch.stage, ignore_errors=True)
+        if staging != paths.STAGING and staging.exists() and not any(staging.iterdir()):
+            staging.rmdir()  # an output dir's own .staging, empty again
+    if code is not None:
+        return code
+    paths.incomplete_file(root).unlink(missing_ok=True)
+    shutil.rmtree(pending, ignore_errors=True)  # what it held is in place now, or outdated
+    print(f"summary: {_shown(paths.summary_file(root))}   {len(srcs)} notebooks ({len(todo)} run, {len(reused)} "
+          f"reused{f', {len(adopted)} adopted' if adopted else ''}), {jobs} at a time", flush=True)
+    if batch.deferred:
+        print(f"signal {batch.deferred[0]} came during the final move, which completed: the reproduction is whole",
+              file=sys.stderr, flush=True)
+        return 128 + batch.deferred[0]
+    return 0
 
-    def one(src, board):
-        mine = stage / src.stem  # each notebook's own stage: its manifest lists exactly its files
-        progress_file = stage / f"{src.stem}.progress"
-        env = {"STEWART_STAGE_DIR": str(mine), "STEWART_PROGRESS": str(progress_file)}
-        copy = mine / "build" / "notebooks" / src.name
-        seconds = execute(src, copy, env=env, failed=root / "build" / "notebooks" / f"{src.stem}.failed.ipynb",
-                          board=board)
+
+class _Batch:
+    """One reproduction's notebooks run in their stage: each step returns an exit code to stop with, or None.
+
+    ``run`` executes the notebooks ``jobs`` at a time (Ctrl-C and SIGTERM interrupt the running cells,
+    then the same cleanup); ``settle`` compares the checked cells and the sources with those at the
+    start; ``move`` puts everything in place in one step, signals deferred until it is over.
+    """
+
+    def __init__(self, srcs: list[Path], keys: dict, digest: str, root: Path, jobs: int, stage: Path):
+        self.srcs, self.names, self.keys, self.digest = srcs, [src.stem for src in srcs], keys, digest
+        self.root, self.jobs, self.stage = root, jobs, stage
+        self.times: dict[str, float] = {}
+        self.done: list[str] = []
+        self.changed: list[tuple] = []
+        self.deferred: list[int] = []
+
+    def one(self, src: Path, board) -> tuple[Path, float]:
+        """Execute one notebook into its own stage, whose manifest lists exactly its files."""
+        mine = self.stage / src.stem
+        env = {"STEWART_STAGE_DIR": str(mine), "STEWART_PROGRESS": str(self.stage / f"{src.stem}.progress")}
+        seconds = execute(src, mine / "build" / "notebooks" / src.name, env=env, board=board,
+                          failed=self.root / "build" / "notebooks" / f"{src.stem}.failed.ipynb")
         files = [str(f.relative_to(mine)) for f in sorted(mine.rglob("*")) if f.is_file()]
-        executions.write_manifest(src.stem, keys[src.stem], mine, files)
+        executions.write_manifest(src.stem, self.keys[src.stem], mine, files)
         return src, seconds
 
-    def incomplete(why: str, code: int) -> int:
-        f = _incomplete(done, [n for n in names if n not in done], why, root)
+    def incomplete(self, why: str, code: int) -> int:
+        """Write ``results/INCOMPLETE`` (what was reproduced, what not, why) and say so; return ``code``."""
+        f = _incomplete(self.done, [n for n in self.names if n not in self.done], why, self.root)
         where = f"see {_shown(f)}" if f else "results/INCOMPLETE could not be written"
-        print(f"INCOMPLETE: {len(done)} of {len(names)} notebooks reproduced; nothing moved into figures/ or "
-              f"results/; {where}", flush=True)
+        print(f"INCOMPLETE: {len(self.done)} of {len(self.names)} notebooks reproduced; nothing moved into "
+              f"figures/ or results/; {where}", flush=True)
         return code
 
-    # Ctrl-C and SIGTERM (a CI timeout, a kill) interrupt the running cells; then the same cleanup
-    previous = {sig: signal.signal(sig, _on_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
-    pool = cf.ThreadPoolExecutor(max_workers=jobs)
-    try:
-        with Board() as board:
-            try:
-                futures = {pool.submit(one, src, board): src for src in todo}
-                for f in cf.as_completed(futures):
-                    src, seconds = f.result()
-                    times[src.stem] = seconds
-                    done.append(src.stem)
-                    changed += checked_differences(src, stage / src.stem / "build" / "notebooks" / src.name)
-                    board.say(f"{src.name:32s} {seconds:7.1f} s (wall)")
-            except (NotebookFailed, KeyboardInterrupt) as exc:
-                _on_interrupt(None, None)  # stop the other notebooks' cells too
-                pool.shutdown(wait=True, cancel_futures=True)
-                if isinstance(exc, NotebookFailed):
-                    print(exc, file=sys.stderr)
-                    return incomplete(_cause(exc), 1)
-                running = [n for n in names if n not in done][:jobs]
-                return incomplete(f"interrupted during {', '.join(running)}", 130)
-            finally:
-                pool.shutdown(wait=True)
-                _end_interrupt()
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
-        changed += [d for src in reused for d in checked_differences(src, root / "build" / "notebooks" / src.name)]
-        if changed:
-            _keep_changed(changed, stage, root)
-            _hold_back(stage, times, pending)
-            return _report_changed(changed, root)
-        # every notebook succeeded: one move of everything (signals wait until it is over)
-        deferred: list[int] = []
-        for sig in previous:
-            signal.signal(sig, lambda signum, frame: deferred.append(signum))
+    def run(self, todo: list[Path]) -> int | None:
+        """Execute ``todo`` in a thread pool of kernels; a failure or an interrupt stops them all."""
+        import concurrent.futures as cf
+
+        previous = {sig: signal.signal(sig, _on_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+        pool = cf.ThreadPoolExecutor(max_workers=self.jobs)
         try:
-            _finish(stage, [src.stem for src in todo + adopted], names, times, jobs, root)
-        except OSError as exc:
-            print(f"the final move failed ({exc}); figures/ and results/ are as they were", file=sys.stderr)
-            return incomplete(f"the final move failed: {exc.strerror or exc}", 1)
+            with Board() as board, _kernel_environment():
+                try:
+                    futures = {pool.submit(self.one, src, board): src for src in todo}
+                    for f in cf.as_completed(futures):
+                        src, seconds = f.result()
+                        self.times[src.stem] = seconds
+                        self.done.append(src.stem)
+                        book = self.stage / src.stem / "build" / "notebooks" / src.name
+                        self.changed += checked_differences(src, book)
+                        board.say(f"{src.name:32s} {seconds:7.1f} s (wall)")
+                except (NotebookFailed, KeyboardInterrupt) as exc:
+                    _on_interrupt(None, None)  # stop the other notebooks' cells too
+                    pool.shutdown(wait=True, cancel_futures=True)
+                    if isinstance(exc, NotebookFailed):
+                        print(exc, file=sys.stderr)
+                        return self.incomplete(_cause(exc), 1)
+                    running = [n for n in self.names if n not in self.done][:self.jobs]
+                    return self.incomplete(f"interrupted during {', '.join(running)}", 130)
+                finally:
+                    pool.shutdown(wait=True)
+                    _end_interrupt()
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+        return None
+
+    def settle(self, reused: list[Path], pending: Path) -> int | None:
+        """Refuse a batch whose sources moved; hold back one whose checked cells changed.
+
+        Ctrl-C or SIGTERM here (no kernel left to interrupt) ends the batch as incomplete, nothing moved.
+        """
+        previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            books = self.root / "build" / "notebooks"
+            self.changed += [d for src in reused for d in checked_differences(src, books / src.name)]
+            moved = _changed_sources(self.digest, self.srcs, self.keys)
+            if moved:  # the key at the start is not what ran: nothing of this batch may be recorded under it
+                print(f"SOURCES CHANGED during the run ({moved}): nothing moved into figures/ or results/; run "
+                      "make reproduce again", file=sys.stderr, flush=True)
+                return self.incomplete(f"the sources changed during the run ({moved})", 1)
+            if self.changed:
+                _keep_changed(self.changed, self.stage, self.root)
+                _hold_back(self.stage, self.times, pending)
+                return _report_changed(self.changed, self.root)
+        except KeyboardInterrupt:
+            return self.incomplete("interrupted before the final move", 130)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return None
+
+    def move(self, ran: list[Path]) -> int | None:
+        """Every notebook succeeded: one move of everything; a signal meanwhile waits until it is over."""
+        previous = {sig: signal.signal(sig, lambda signum, frame: self.deferred.append(signum))
+                    for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            _finish(self.stage, [src.stem for src in ran], self.names, self.times, self.jobs, self.root)
+        except OSError as exc:
+            print(f"the final move failed ({exc}); figures/ and results/ are as they were", file=sys.stderr)
+            return self.incomplete(f"the final move failed: {exc.strerror or exc}", 1)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return None
+
+
+@contextlib.contextmanager
+def _kernel_environment():
+    """Withhold ``STEWART_OUTPUT_DIR`` from the kernels (they commit into their stage), restore both after."""
+    saved = {k: os.environ.get(k) for k in ("STEWART_STAGE_DIR", "STEWART_OUTPUT_DIR")}
+    os.environ.pop("STEWART_OUTPUT_DIR", None)
+    try:
+        yield
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
-        if staging != paths.STAGING and staging.exists() and not any(staging.iterdir()):
-            staging.rmdir()  # an output dir's own .staging, empty again
-    paths.incomplete_file(root).unlink(missing_ok=True)
-    shutil.rmtree(pending, ignore_errors=True)  # what it held is in place now, or outdated
-    print(f"summary: {_shown(paths.summary_file(root))}   {len(names)} notebooks ({len(todo)} run, {len(reused)} "
-          f"reused{f', {len(adopted)} adopted' if adopted else ''}), {jobs} at a time", flush=True)
-    if deferred:
-        print(f"signal {deferred[0]} came during the final move, which completed: the reproduction is whole",
-              file=sys.stderr, flush=True)
-        return 128 + deferred[0]
-    return 0
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _plan(srcs: list[Path], keys: dict, force: bool, root: Path, pending: Path) -> tuple[list, list, list]:
@@ -423,6 +526,59 @@ def _plan(srcs: list[Path], keys: dict, force: bool, root: Path, pending: Path) 
     rest = [src for src in srcs if src not in reused]
     adopted = [] if force else [src for src in rest if _adoptable(src, keys[src.stem], pending)]
     return reused, adopted, [src for src in rest if src not in adopted]
+
+
+def _changed_sources(digest: str, srcs: list[Path], keys: dict) -> str:
+    """What changed since the batch began: the package or the lock (its digest), or a notebook's code; "" if nothing."""
+    if executions.source_digest() != digest:
+        return "stewart/ or environment.lock"
+    edited = [src.name for src in srcs if executions.execution_key(src) != keys[src.stem]]
+    return ", ".join(edited)
+
+
+def checked_bytecode() -> int:
+    """Compile the package with checked-hash bytecode (PEP 552), which Python validates against each source's bytes.
+
+    A ``.pyc`` keyed by its source's modification time and size is served after an edit that keeps both
+    (``touch -r``, ``cp -p``, ``rsync -t``, ``tar x``): the kernels then ran the old code under the new key.
+    A checked-hash ``.pyc`` is recompiled whenever its source's bytes differ. Only a module whose ``.pyc``
+    is not already checked against its current bytes is compiled (``compileall`` would rewrite every
+    hash-based file on every run, as it compares timestamp headers only). Nothing is written where the
+    package's folders are read-only (an installed wheel may be) or full: the import still compiles.
+
+    Returns
+    -------
+    int
+        How many modules were compiled.
+    """
+    import importlib.util
+    import py_compile
+
+    compiled = 0
+    for src in sorted(executions.PACKAGE.rglob("*.py")):
+        pyc = Path(importlib.util.cache_from_source(str(src)))
+        if _checked_against(pyc, src.read_bytes()):
+            continue
+        try:
+            py_compile.compile(str(src), cfile=str(pyc), doraise=True,
+                               invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
+            compiled += 1
+        except (OSError, py_compile.PyCompileError):
+            pass  # read-only, full, or a syntax error the import will report with its traceback
+    return compiled
+
+
+def _checked_against(pyc: Path, source: bytes) -> bool:
+    """Whether ``pyc`` is checked-hash bytecode of exactly ``source`` (PEP 552 header: magic, flags 0b11, hash)."""
+    import importlib.util
+
+    try:
+        with open(pyc, "rb") as f:
+            head = f.read(16)
+    except OSError:
+        return False
+    return (len(head) == 16 and head[:4] == importlib.util.MAGIC_NUMBER
+            and int.from_bytes(head[4:8], "little") == 0b11 and head[8:] == importlib.util.source_hash(source))
 
 
 def _adopt(adopted: list[Path], pending: Path, stage: Path) -> dict:
@@ -440,7 +596,8 @@ def _all_reused(reused: list[Path], root: Path) -> int:
     changed = [d for src in reused for d in checked_differences(src, root / "build" / "notebooks" / src.name)]
     if changed:
         return _report_changed(changed, root, reused=True)
-    summary = summary_text(sorted((root / "results").glob("*.json")))  # as _finish writes it
+    current = current_notebooks()
+    summary = summary_text(sorted(p for p in (root / "results").glob("*.json") if p.stem in current))  # as _finish
     if not paths.summary_file(root).exists() or paths.summary_file(root).read_text() != summary:
         atomic_write(paths.summary_file(root), summary)
     paths.incomplete_file(root).unlink(missing_ok=True)
@@ -566,11 +723,45 @@ def _finish(stage: Path, ran: list[str], names: list[str], times: dict, jobs: in
     atomic_write(paths.timings_file("reproduce", whole), json.dumps(
         {"date": datetime.datetime.now().isoformat(timespec="seconds"), "jobs": jobs,
          "wall_seconds": dict(sorted(walls.items()))}, indent=1) + "\n")
-    # the summary covers every results file once this batch is in place: the old ones it does not replace
-    files = {p.name: p for p in sorted((root / "results").glob("*.json"))}
+    # the summary covers every current notebook's results file once this batch is in place
+    current = current_notebooks()
+    files = {p.name: p for p in sorted((root / "results").glob("*.json")) if p.stem in current}
     files.update({p.name: p for p in sorted((whole / "results").glob("*.json"))})
     atomic_write(paths.summary_file(whole), summary_text([files[k] for k in sorted(files)]))
+    stale = _stale_outputs(ran, whole, root, current)
     move_tree(whole, root)
+    for f in stale:  # outputs a notebook's last run no longer makes, or of a notebook that is gone
+        f.unlink(missing_ok=True)
+
+
+def current_notebooks() -> set:
+    """The stems of the notebooks the reproduction holds: every ``notebooks/*.ipynb``.
+
+    Returns
+    -------
+    set of str
+        A results file or a manifest of any other name is a notebook's that is gone.
+    """
+    return {p.stem for p in paths.NOTEBOOKS.glob("*.ipynb")}
+
+
+def _stale_outputs(ran: list[str], whole: Path, root: Path, current: set) -> list[Path]:
+    """Files in ``root`` that ``figures/`` and ``results/`` must not keep once the batch ``whole`` is in place.
+
+    A notebook that ran replaces its earlier outputs: whatever its last manifest lists that this run did not
+    make (a figure renamed in code) goes. A notebook that is gone takes its outputs and manifest with it.
+    """
+    out = []
+    for m in sorted((root / "build" / "notebooks").glob("*.key.json")):
+        stem = m.name[:-len(".key.json")]
+        old = executions.read_manifest(stem, root)
+        if old is None or (stem in current and stem not in ran):
+            continue
+        made = set() if stem not in current else set((executions.read_manifest(stem, whole) or {}).get("outputs", {}))
+        out += [root / rel for rel in old["outputs"] if rel not in made and not (whole / rel).exists()]
+        if stem not in current:
+            out.append(m)
+    return out
 
 
 def full_parameters(notebook: str, overrides: dict) -> dict:
@@ -640,7 +831,7 @@ def params(notebooks: list[str], jobs: int | None = None) -> int:
     """
     import concurrent.futures as cf
 
-    jobs = jobs or int(os.environ.get("STEWART_JOBS", 0)) or os.cpu_count() or 1
+    jobs = jobs or environment_knobs()["jobs"] or os.cpu_count() or 1
     before = reproduction_snapshot()
     srcs = [Path(nb).resolve() for nb in notebooks]  # here, not in the threads: papermill changes directory
     saved = os.environ.pop("STEWART_OUTPUT_DIR", None)  # once for every kernel: a run's own env is per process
@@ -872,8 +1063,16 @@ def main(argv: list[str]) -> int:
         The exit status.
     """
     args = parser().parse_args(argv)
-    if args.command != "clean-filter":
-        paths.check_root(f"make {args.command}'s outputs")
+    try:
+        if args.command != "clean-filter":
+            paths.check_root(f"make {args.command}'s outputs")
+        return _command(args)
+    except (ValueError, RuntimeError) as exc:  # a bad knob, a damaged notebook, no root: one line, no traceback
+        print(f"python -m stewart.pipeline {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+def _command(args) -> int:
     if args.command == "clean-filter":
         return clean_filter([args.path] if args.path else [])
     bad = [nb for nb in args.notebooks if not nb.endswith(".ipynb") or not Path(nb).is_file()]

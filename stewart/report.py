@@ -459,6 +459,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m stewart.report", description="the offline HTML report")
     ap.add_argument("--from", dest="source", default=None, help="outputs of another default run (build/nbval)")
     args = ap.parse_args(argv)
+    try:
+        paths.check_root("the report")
+    except RuntimeError as exc:  # a wheel without STEWART_ROOT: one line that says what to set, no traceback
+        print(f"python -m stewart.report: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     root, made_by = paths.ROOT, "`make reproduce`"
     if args.source:

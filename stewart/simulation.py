@@ -115,7 +115,13 @@ def memory_budget() -> int:
     """
     env = os.environ.get("STEWART_MEMORY_BUDGET")
     if env:
-        return check.integer("STEWART_MEMORY_BUDGET", int(float(env)), minimum=1)
+        try:
+            value = float(env)
+        except ValueError:
+            raise ValueError(f"STEWART_MEMORY_BUDGET must be a number of bytes >= 1, got {env!r}") from None
+        if not (math.isfinite(value) and value >= 1):
+            raise ValueError(f"STEWART_MEMORY_BUDGET must be a number of bytes >= 1, got {env!r}")
+        return int(value)
     avail = None
     try:
         with open("/proc/meminfo") as f:

@@ -284,15 +284,21 @@ def linear_coefficients():
     f = paths.CACHE / f"linear-{_cache_key()}.txt"
     with paths.exclusive(f.with_suffix(".lock")):  # once per machine: a second process waits, then reads the file
         if f.exists():
-            ns: dict = {}
-            exec("from sympy import *", ns)
-            try:
-                return eval(f.read_text(), ns)  # our own srepr, written whole by atomic_write
-            except Exception as exc:  # damaged by hand or a crash of an older writer: derive again
-                print(f"{f} is unreadable ({type(exc).__name__}): deriving again", file=sys.stderr)
-        out = derive_linear()
-        paths.atomic_write(f, sp.srepr(out))  # whole or not at all, also where two unlocked processes write it
+            head, _, text = f.read_text().partition("\n")
+            if head == f"{_CHECKSUM}{hashlib.sha256(text.encode()).hexdigest()}":
+                ns: dict = {}
+                exec("from sympy import *", ns)
+                return eval(text, ns)  # our own srepr, as written, checked by its sha256
+            # edited by hand, damaged, or written by an older version without a checksum: never used as it is
+            print(f"{f} does not match its checksum: deriving again", file=sys.stderr)
+        text = sp.srepr(out := derive_linear())
+        # whole or not at all, also where two unlocked processes write it; the first line is the rest's sha256
+        paths.atomic_write(f, f"{_CHECKSUM}{hashlib.sha256(text.encode()).hexdigest()}\n{text}")
         return out
+
+
+#: The first line of the cached derivation: the sha256 of the rest, which it must match to be used.
+_CHECKSUM = "# sha256: "
 
 
 def printed_coefficients():

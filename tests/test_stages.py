@@ -93,3 +93,69 @@ def test_a_ctrl_c_waits_for_the_stage_to_clean_up_then_prints_the_table(tmp_path
     assert p.returncode == 130
     assert done.read_text() == "cleaned up"  # the stage was not killed before its clean-up ended
     assert "interrupted" in out.splitlines()[-2] and out.splitlines()[-1].startswith("total")
+
+
+def _driver_code(*, die_with_parent=False):
+    """A driver process as make runs it: Python's own Ctrl-C handler, then stages.main on the test's stage script."""
+    return ("import importlib.util, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "spec = importlib.util.spec_from_file_location('stages', sys.argv[1]); "
+            "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m); "
+            + ("m._die_with_parent(); " if die_with_parent else "")
+            + "sys.exit(m.main([sys.argv[2]], make=(sys.executable, sys.argv[3]), out=__import__('pathlib').Path(sys.argv[4])))")
+
+
+def _wait_for(f, seconds=60):
+    import time
+
+    deadline = time.monotonic() + seconds
+    while not f.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert f.exists(), f"{f} did not appear in {seconds} s"
+
+
+def test_a_sigterm_or_sighup_to_the_driver_stops_the_stage_as_a_ctrl_c_does(tmp_path):
+    import signal
+    import subprocess
+
+    for sig, code in ((signal.SIGTERM, 143), (signal.SIGHUP, 129)):
+        script, started, done = tmp_path / "stage.py", tmp_path / f"started{sig}", tmp_path / f"done{sig}"
+        script.write_text(INTERRUPTIBLE)
+        p = subprocess.Popen([sys.executable, "-c", _driver_code(), str(ROOT / "tools" / "stages.py"), f"{started} {done}",
+                              str(script), str(tmp_path / "t.json")], stdout=subprocess.PIPE, text=True,
+                             start_new_session=True)
+        _wait_for(started)
+        p.send_signal(sig)  # to the driver alone, as `kill` does: before, the stage went on unattached
+        out, _ = p.communicate(timeout=60)
+        assert p.returncode == code
+        assert done.read_text() == "cleaned up"  # the stage got its Ctrl-C and was waited for
+        assert f"interrupted ({sig.name})" in out.splitlines()[-2]
+
+
+def test_when_the_make_that_runs_the_driver_dies_the_stage_is_stopped_and_waited_for(tmp_path):
+    import os
+    import signal
+    import subprocess
+
+    script, started, done, table = tmp_path / "stage.py", tmp_path / "started", tmp_path / "done", tmp_path / "t.json"
+    script.write_text(INTERRUPTIBLE)
+    driver = [sys.executable, "-c", _driver_code(die_with_parent=True), str(ROOT / "tools" / "stages.py"),
+              f"{started} {done}", str(script), str(table)]
+    # the parent stands for make: killed, it passes nothing on (make reproduce's `kill $!`)
+    parent = subprocess.Popen([sys.executable, "-c", f"import subprocess; subprocess.Popen({driver!r}).wait()"],
+                              start_new_session=True)
+    _wait_for(started)
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    _wait_for(table)  # the driver lives on just long enough: it stops the stage, waits, writes its table
+    assert done.read_text() == "cleaned up"
+    assert json.loads(table.read_text())["stages"][0]["result"] == "interrupted (SIGTERM)"
+
+
+def test_help_is_help_and_runs_no_stage(tmp_path):
+    import subprocess
+
+    env = {**__import__("os").environ, "STEWART_OUTPUT_DIR": str(tmp_path)}  # where a table would go
+    out = subprocess.run([sys.executable, str(ROOT / "tools" / "stages.py"), "--help"], capture_output=True, text=True,
+                         env=env, timeout=60)
+    assert out.returncode == 0 and out.stdout.startswith("Usage: ")
+    assert not (tmp_path / "build").exists()  # before, `make --help` ran as a stage and its table replaced test.json

@@ -87,3 +87,28 @@ def test_installed_it_builds_a_report_under_an_explicit_root(installed, tmp_path
     index = root / "build" / "report" / "index.html"
     assert index.exists() and "a toy claim" in index.read_text() and (root / "build" / "report" / "00_toy.html").exists()
     assert json.loads((root / "results" / "00_toy.json").read_text())["notebook"] == "00_toy"
+
+
+def test_installed_the_key_covers_the_installed_package_and_the_report_says_what_to_set(installed, tmp_path):
+    _, venv, where = installed
+    root = tmp_path / "root"
+    (root / "notebooks").mkdir(parents=True)
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell("x = 1")]
+    nbformat.write(nb, root / "notebooks" / "00_toy.ipynb")
+    code = ("from pathlib import Path; from stewart import executions; import stewart; "
+            "print(executions.execution_key(Path(%r))); print(Path(stewart.__file__).parent)") % str(root / "notebooks" / "00_toy.ipynb")
+    first = _python(venv, where, code, STEWART_ROOT=str(root))
+    assert first.returncode == 0, first.stderr
+    key, package = first.stdout.split()
+    target = __import__("pathlib").Path(package) / "metrics.py"
+    assert "site-packages" in package
+    original = target.read_text()
+    try:
+        target.write_text(original + "\n# an edit of the installed package\n")
+        second = _python(venv, where, code, STEWART_ROOT=str(root))
+        assert second.stdout.split()[0] != key  # before, only <root>/environment.lock was hashed: the key stood still
+    finally:
+        target.write_text(original)
+    p = _python(venv, where, "import sys; from stewart import report; sys.exit(report.main([]))")
+    assert p.returncode == 2 and "STEWART_ROOT" in p.stderr and "Traceback" not in p.stderr

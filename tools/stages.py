@@ -5,10 +5,11 @@ Usage: ``python3 tools/stages.py [--timings NAME] STAGE [STAGE ...]``, each stag
 optional ``VAR=value`` words (``"test-report REPORT_FROM=build/nbval"``). The table (stage, wall seconds,
 CPU seconds, result) is printed last, also after a failure or a Ctrl-C, and written to
 ``build/timings/NAME.json`` (``test`` by default; under ``$STEWART_OUTPUT_DIR`` where that is set, as
-every file of a run elsewhere is); the exit code is the failing stage's. A Ctrl-C reaches the stage's
-processes too (one process group): the driver waits for them to finish their own clean-up (``make
-reproduce`` moves nothing into place and says what it did not reproduce), then prints the table and
-exits 130. The CPU seconds are the user and system time of every process the
+every file of a run elsewhere is); the exit code is the failing stage's. A Ctrl-C, a SIGTERM or a SIGHUP
+to the driver, or the death of the make that execs it, stops the run: the stage's processes (a process group
+of their own) get a SIGINT, the driver waits for them to finish their own clean-up (``make reproduce`` moves
+nothing into place and says what it did not reproduce), then prints the table and exits 130, 143 or 129.
+The CPU seconds are the user and system time of every process the
 stage ran and waited for (``getrusage(RUSAGE_CHILDREN)``): on a shared machine whose speed moves from
 hour to hour, the work a change saves shows there when the wall time hides it. Standard library only:
 it runs before ``.venv`` exists.
@@ -19,6 +20,7 @@ import json
 import os
 import resource
 import shlex
+import signal
 import subprocess
 import sys
 import time
@@ -46,17 +48,55 @@ def _output_root() -> Path:
     return p if p.is_absolute() else ROOT / p
 
 
-def _run(cmd: list[str]) -> tuple[int, bool]:
-    """The exit code of ``cmd``, waited for through Ctrl-C (which its processes get too), and whether one came.
+#: The signals that stop a run as Ctrl-C does (a kill, a closed terminal), and the exit code each leaves.
+STOPS = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129}
 
-    ``subprocess.run`` would kill the stage 0.25 s after a Ctrl-C, before its own handlers had cleaned up."""
-    p = subprocess.Popen(cmd, cwd=ROOT)
-    interrupted = False
+
+class _Stop(Exception):
+    """A stopping signal came (:data:`STOPS`)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_stop(signum, frame):
+    raise _Stop(signum)
+
+
+def _die_with_parent() -> None:
+    """Ask the kernel for a SIGTERM when the parent (make, which execs this driver) dies (Linux' PR_SET_PDEATHSIG).
+
+    ``kill`` of ``make reproduce`` ends make at once, and make does not pass the signal on: without this the
+    driver, the pipeline and its kernels went on unattached and committed the batch seconds later."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: Ctrl-C, SIGTERM and SIGHUP to the driver still stop the run
+        pass
+    if os.getppid() == 1:  # the parent died before the request: no signal will come
+        raise _Stop(signal.SIGTERM)
+
+
+def _run(cmd: list[str]) -> tuple[int, int]:
+    """The exit code of ``cmd``, waited for through a stopping signal, and which signal came (0: none).
+
+    The stage runs in a process group of its own; a Ctrl-C, a SIGTERM or a SIGHUP to the driver is passed on
+    to that whole group as a SIGINT, the stage's Ctrl-C (``make reproduce`` puts nothing in place and says what
+    it did not reproduce), and the driver waits for its clean-up: ``subprocess.run`` would kill the stage 0.25 s
+    after a Ctrl-C, before its own handlers had cleaned up."""
+    p = subprocess.Popen(cmd, cwd=ROOT, process_group=0)
+    came = 0
     while True:
         try:
-            return p.wait(), interrupted
-        except KeyboardInterrupt:
-            interrupted = True
+            return p.wait(), came
+        except (KeyboardInterrupt, _Stop) as stop:
+            came = came or getattr(stop, "signum", signal.SIGINT)
+            try:
+                os.killpg(p.pid, signal.SIGINT)
+            except ProcessLookupError:  # the stage ended meanwhile
+                pass
 
 
 def main(argv: list[str], make=MAKE, out: Path | None = None) -> int:
@@ -66,11 +106,13 @@ def main(argv: list[str], make=MAKE, out: Path | None = None) -> int:
         timings = "test"
     rows, rc = [], 0
     t_all, cpu_all = time.perf_counter(), _children_cpu()
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _raise_stop)
     for stage in argv:
         t0, cpu0 = time.perf_counter(), _children_cpu()
-        rc, interrupted = _run([*make, *shlex.split(stage)])
-        rc = 130 if interrupted and rc == 0 else rc  # a stage that ended well after a Ctrl-C still ends the run
-        result = "ok" if rc == 0 else ("interrupted" if interrupted else f"failed (exit {rc})")
+        rc, came = _run([*make, *shlex.split(stage)])
+        rc = STOPS[came] if came else rc  # a stage that ended well after a stopping signal still ends the run
+        result = "ok" if rc == 0 else (f"interrupted ({signal.Signals(came).name})" if came else f"failed (exit {rc})")
         rows.append((stage.split()[0], time.perf_counter() - t0, _children_cpu() - cpu0, result))
         if rc:
             break
@@ -91,5 +133,16 @@ def main(argv: list[str], make=MAKE, out: Path | None = None) -> int:
     return rc
 
 
+def _help() -> str:
+    return __doc__.split("\n\n")[1] + "\n"
+
+
 if __name__ == "__main__":
+    if set(sys.argv[1:]) & {"-h", "--help"}:  # not a stage: `--help` was once run as `make --help`
+        print(_help(), end="")
+        sys.exit(0)
+    try:
+        _die_with_parent()
+    except _Stop:
+        sys.exit(STOPS[signal.SIGTERM])
     sys.exit(main(sys.argv[1:]))
