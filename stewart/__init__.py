@@ -11,7 +11,8 @@ stewart`` stays fast and headless::
 
 Modules: ``parameters`` (PlatformParameters), ``symbolic`` (SymPy Lagrangian, nonlinear plant),
 ``model`` (LinearModel, paper/formula/derived models, time conversion), ``observers`` (gains,
-differentiate, lowpass, Theorem 1), ``simulation`` (simulate, simulate_nonlinear, Trajectory),
+differentiate, lowpass, Theorem 1), ``settings`` (RunSpec: every run's settings, defined once),
+``simulation`` (simulate, simulate_nonlinear, Trajectory),
 ``ensemble`` (simulate_ensemble), ``kinematics`` (the pose in closed form), ``physics`` (the platform in
 MuJoCo: its MJCF and the state map), ``control`` (nu_max, optimize_gains), ``metrics``, ``studies``,
 ``sweep``, ``errata``, ``results``, ``paths``, ``plotting`` (the only module importing matplotlib),
@@ -37,7 +38,8 @@ _API = {
     "physics": ("mjcf", "to_mujoco", "from_mujoco"),
 }
 #: The modules ``stewart.<module>`` gives.
-_MODULES = ("parameters", "symbolic", "kinematics", "model", "disturbances", "observers", "control", "simulation",
+_MODULES = ("parameters", "symbolic", "kinematics", "model", "disturbances", "observers", "control", "settings",
+            "simulation",
             "ensemble", "physics",
             "metrics", "studies", "comparison", "falsify", "sweep", "errata", "results", "paths", "plotting",
             "progress", "report", "pipeline", "executions")

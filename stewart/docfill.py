@@ -1,6 +1,6 @@
 """Shared parameters written once: a docstring's marker line becomes their numpydoc entries, in the signature's order.
 
-The run settings (:func:`stewart.simulation.run_settings`) and the claim set-up
+The run settings (:func:`stewart.settings.run_settings`) and the claim set-up
 (:func:`stewart.falsify.claim_setup`) are keywords of many functions, each described once in a table;
 the functions that take them carry a marker line (``%(run_settings)s``) where the entries go.
 """

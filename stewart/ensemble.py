@@ -23,9 +23,10 @@ from . import _engine as kernels
 from .disturbances import SinusoidalWind, UniformNoise
 from .metrics import ObserverMetrics
 from .model import LinearModel, to_seconds
-from .simulation import (Estimate, KernelInputs, RunSpec, gone_message, initial_state, memory_budget, noise_spec,
-                         nonlinear_kernels, one_run_kernel, run_settings, run_switches, wind_state,
-                         written_for_structure)
+from .runner import (KernelInputs, initial_state, noise_spec, nonlinear_kernels, one_run_kernel, run_switches,
+                     wind_state, written_for_structure)
+from .settings import RunSpec, memory_budget, run_settings
+from .simulation import Estimate
 from ._engine.generate import ensure_compiled, fused_lanes, generic
 
 __all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
@@ -138,8 +139,7 @@ class EnsembleResult:
     metrics : dict of str to ObserverMetrics
         Every observer's numbers keyed by the name the run gives it (the paper's two and the added
         ones), as :func:`stewart.metrics.observer_report` gives one run's: ``res.metrics["third"]
-        .identification`` (N, 3). The one shape: a field per observer (``identification_third``,
-        ...) is gone, and asking for one says what to use.
+        .identification`` (N, 3), the one shape of every observer.
     estimates : dict of str to Estimate
         With ``record_every``: every observer's records by the name the run gives it, as
         :attr:`Trajectory.estimates <stewart.simulation.Trajectory.estimates>` has them, ``xhat``
@@ -180,9 +180,6 @@ class EnsembleResult:
         """The divergence times in seconds (NaN for runs that did not diverge)."""
         return to_seconds(self.t_diverged, self.settings.get("params"))
 
-    def __getattr__(self, name):
-        raise AttributeError(gone_message("EnsembleResult", "res", name))
-
 
 _FIELDS = tuple(kernels.RECORD_FIELDS)
 
@@ -205,7 +202,7 @@ SMALL_NONLINEAR_BLOCK = 1
 def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     """Run one block of <= LANES runs; returns its raw outputs (rows x runs).
 
-    Long runs (:func:`~stewart.simulation.written_for_structure`) go FUSED_LANES at a time through the
+    Long runs (:func:`~stewart.runner.written_for_structure`) go FUSED_LANES at a time through the
     fused loop written for their structure (:func:`stewart._engine.generate.fused_lanes`), the others
     LANES at a time through the generic loop; a few runs go one lane at a time (:data:`SMALL_BLOCK`, :data:`SMALL_FUSED_BLOCK`).
     Every lane performs the same floating-point operations whichever loop runs it.

@@ -22,7 +22,7 @@ from . import _validate as check
 from .control import STRUCTURES
 from .model import MODELS, paper_model
 from .parameters import PhysicalLimits, PlatformParameters
-from .simulation import LOOP_SCHEMES, X0_PAPER, RunSpec
+from .settings import LOOP_SCHEMES, X0_PAPER, RunSpec
 
 __all__ = ["model", "observation", "identification", "minmax_control", "discretization", "robustness",
            "nonlinear", "platform", "explore", "DT_OPTIONS", "NOISE_OFF", "EHGO_OFF", "EHGO_EPS_MAX"]

@@ -22,7 +22,8 @@ from .control import printed_leg_gains
 from .metrics import observer_report
 from .model import LinearModel
 from .records import Record, unsaved
-from .simulation import X0_PAPER, simulate, spectral_abscissa
+from .settings import X0_PAPER, spectral_abscissa
+from .simulation import simulate
 
 __all__ = ["Rung", "UnstableRung", "rung", "unstable_rung", "ladder_rows", "counterexample_run", "both_plants"]
 

@@ -28,7 +28,9 @@ from . import _engine as kernels
 from . import _validate as check
 from . import kinematics, paths
 from .parameters import PlatformParameters
-from .simulation import X0_PAPER, RunSpec, nonlinear_kernels, trajectory_of
+from .runner import nonlinear_kernels
+from .settings import X0_PAPER, RunSpec
+from .simulation import trajectory_of
 
 __all__ = ["LEG_MASS", "SOLREF", "SOLIMP", "mjcf", "write_mjcf", "to_mujoco", "from_mujoco", "load", "condition",
            "accelerations", "euler_rates", "simulate_mujoco", "main"]

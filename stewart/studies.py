@@ -19,7 +19,8 @@ from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potentia
 from .ensemble import sample_ball, simulate_ensemble
 from .model import by_name, derived_model
 from .observers import ExtendedHighGainObserver, second_order_gains, theorem1
-from .simulation import X0_PAPER, SimulationDiverged, simulate, simulate_nonlinear
+from .settings import X0_PAPER
+from .simulation import SimulationDiverged, simulate, simulate_nonlinear
 
 __all__ = ["ERRORS", "LABELS", "THEORY", "Errors", "Chattering", "ErrorPoint", "error_point", "fit_slopes",
            "GainScaleRow", "gain_scale_rows", "MonteCarloSummary", "monte_carlo", "NonlinearPoint",

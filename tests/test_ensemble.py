@@ -4,7 +4,7 @@ import pytest
 
 from stewart import _engine as kernels
 from stewart import ensemble, metrics, model, simulation
-from stewart.disturbances import SinusoidalWind
+from stewart.disturbances import SinusoidalWind, UniformNoise
 from stewart.observers import ExtendedHighGainObserver
 
 PAPER = model.paper_model()
@@ -185,7 +185,7 @@ def test_a_small_block_one_lane_at_a_time_equals_the_lanes_block_to_the_bit(monk
     x0 = ensemble.sample_ball(0.5, 5, seed=4)
     x0[1, 1] = 9e5  # diverges (at tau = 2.6)
     kw = dict(T=3.0, dt=1e-3, record_every=7, wind=ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(5)),
-              noise=[simulation.UniformNoise(1e-3, seed=i) for i in range(5)],
+              noise=[UniformNoise(1e-3, seed=i) for i in range(5)],
               observers={"hg": ExtendedHighGainObserver(eps=0.1)})
     monkeypatch.setattr(ensemble, "SMALL_BLOCK", 16)
     one = ensemble.simulate_ensemble(PAPER, x0, **kw)

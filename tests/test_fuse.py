@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from stewart import _engine as kernels
-from stewart import ensemble, simulation
+from stewart import disturbances, ensemble, runner, simulation
 from stewart._engine.fuse import fuse_passes, fused_lanes_source
 from stewart.control import paper_gains
 from stewart.model import derived_model, paper_model
@@ -170,7 +170,7 @@ SCENARIOS = {
     # records, a wind in V per run (4 modes per axis), measurement noise per run, the third observer fed back
     "records, winds in V, noise, high-gain": (paper_model, dict(
         every=7, wind=ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(kernels.FUSED_LANES)),
-        noise=[simulation.UniformNoise(1e-3, seed=i) for i in range(kernels.FUSED_LANES)],
+        noise=[disturbances.UniformNoise(1e-3, seed=i) for i in range(kernels.FUSED_LANES)],
         observers={"hg": ExtendedHighGainObserver(eps=0.1)}, feedback="hg")),
     # the implicit scheme (its steps take work arrays: those passes stay apart) on the coupled derived model
     "implicit, derived model": (derived_model, dict(scheme="implicit", allow_unstable=True)),  # the printed gains
@@ -202,7 +202,7 @@ def test_a_long_ensemble_takes_the_fused_loop_and_gives_the_generic_loops_number
     # SMALL_FUSED_BLOCK); the generic loop (STEWART_SPECIALIZE=0) must agree to the bit
     x0 = ensemble.sample_ball(0.5, 22, seed=8)
     kw = dict(T=10.0, dt=1e-4)
-    assert round(kw["T"] / kw["dt"]) + 1 >= simulation.SPECIALIZE_MIN_STEPS
+    assert round(kw["T"] / kw["dt"]) + 1 >= runner.SPECIALIZE_MIN_STEPS
     calls = []
     real = ensemble._fused
     monkeypatch.setattr(ensemble, "_fused", lambda spec, inputs: calls.append(1) or real(spec, inputs))
@@ -218,7 +218,7 @@ def test_a_long_ensemble_takes_the_fused_loop_and_gives_the_generic_loops_number
 
 
 def test_the_paper_step_is_a_few_passes_where_unfused_it_is_over_a_hundred():
-    maps = simulation.linear_maps(PAPER, paper_gains(), lanes=kernels.FUSED_LANES)
+    maps = runner.linear_maps(PAPER, paper_gains(), lanes=kernels.FUSED_LANES)
     switches = dict(implicit=False, high_gain=False, recording=False, tracking=True, sampled_wind=False,
                     sampled_noise=False, uniform=False)
 

@@ -85,9 +85,7 @@ def test_adding_it_changes_no_number_of_the_paper_observers():
     hg = more.estimates["hg"]
     assert hg.xhat.shape == (base.t.size, 6) and hg.z.shape == (base.t.size, 3)
     assert more.settings["observers"] == {"hg": {"kind": "ehgo", "eps": 0.05, "alpha": [3.0, 3.0, 1.0]}}
-    with pytest.raises(AttributeError, match=r"Trajectory.xhat_third is gone \(one result shape\): use "
-                                             r"tr.estimates\['third'\].xhat"):
-        more.xhat_third  # noqa: B018
+    assert not hasattr(more, "xhat_third")  # one shape: an observer's records only under estimates
 
 
 def test_a_settling_perturbation_is_identified_with_error_3_eps_g_dot_and_then_exactly():

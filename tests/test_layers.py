@@ -21,7 +21,8 @@ LAYERS = [
     {"parameters", "_engine", "sweep"},
     {"symbolic", "kinematics"},
     {"model", "disturbances", "observers"},
-    {"control", "metrics"},
+    {"control", "metrics", "runner"},
+    {"settings"},
     {"simulation"},
     {"ensemble", "physics"},
     {"studies", "falsify", "errata", "comparison"},
@@ -75,6 +76,8 @@ def _imports(path: Path, inner: bool = False):
 
     def visit(node, local):
         for child in ast.iter_child_nodes(node):
+            if _type_checking_only(child):
+                continue  # names for annotations, never imported when the code runs
             if inner and isinstance(child, ast.ImportFrom) and child.level == 1:
                 targets = [child.module.split(".")[0]] if child.module else [a.name for a in child.names]
                 out.extend((("engine", t), child.lineno, local) for t in targets)
@@ -91,6 +94,12 @@ def _imports(path: Path, inner: bool = False):
             visit(child, local or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)))
     visit(ast.parse(path.read_text()), False)
     return out
+
+
+def _type_checking_only(node) -> bool:
+    """Is ``node`` the block ``if TYPE_CHECKING:`` (typing's constant, False at run time)?"""
+    return isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING" \
+        and not node.orelse
 
 
 MODULES = sorted([p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__"]

@@ -15,7 +15,7 @@ import pytest
 
 from stewart import _engine as kernels
 from stewart._engine import generate, layout, weave
-from stewart import model, simulation
+from stewart import model, runner, simulation
 from stewart.observers import ExtendedHighGainObserver
 
 PAPER = model.paper_model()
@@ -108,10 +108,10 @@ def test_the_one_lane_loop_gives_it_the_generic_loops_numbers(kind, monkeypatch)
     monkeypatch.delenv("STEWART_SPECIALIZE", raising=False)
     kw = dict(T=10.0, dt=1e-4, record_every=100, observers={"added": EXAMPLES[kind]}, feedback="added")
     spec = simulation.RunSpec.build(PAPER, **kw)
-    assert simulation.one_run_kernel(spec, spec.kernel_inputs()) is not generate.generic().run_linear
+    assert runner.one_run_kernel(spec, spec.kernel_inputs()) is not generate.generic().run_linear
     fast = simulation.simulate(PAPER, **kw)
     monkeypatch.setenv("STEWART_SPECIALIZE", "0")
-    assert simulation.one_run_kernel(spec, spec.kernel_inputs()) is generate.generic().run_linear
+    assert runner.one_run_kernel(spec, spec.kernel_inputs()) is generate.generic().run_linear
     slow = simulation.simulate(PAPER, **kw)
     np.testing.assert_array_equal(fast.x, slow.x)
     np.testing.assert_array_equal(fast.estimates["added"].xhat, slow.estimates["added"].xhat)

@@ -10,7 +10,7 @@ import inspect
 import numpy as np
 import pytest
 
-from stewart import ensemble, metrics, model, simulation
+from stewart import control, ensemble, metrics, model, simulation
 from stewart.observers import ExtendedHighGainObserver, third_order_gains
 
 PAPER = model.paper_model()
@@ -62,7 +62,7 @@ def test_an_unknown_keyword_is_refused_naming_the_function_and_the_keyword(fn, a
 def test_the_same_settings_give_one_run_and_the_ensemble_the_same_numbers():
     """Non-default values of every shared setting, passed as one dict to both entry points."""
     T, window = 3.0, (1.5, 3.0)
-    settings = dict(T=T, dt=1e-3, L=1.5, compensate=False, scheme="implicit", K=1.1 * simulation.paper_gains(),
+    settings = dict(T=T, dt=1e-3, L=1.5, compensate=False, scheme="implicit", K=1.1 * control.paper_gains(),
                     tau=0.04, feedback="hg", gains_second=(1.6, 1.2), gains_third=third_order_gains(2.0),
                     observers={"hg": ExtendedHighGainObserver(eps=0.05)}, memory_budget_bytes=10**9)
     x0 = ensemble.sample_ball(0.4, 2, seed=3)

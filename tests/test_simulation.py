@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from stewart import model, simulation as sim
+from stewart import disturbances, model, runner, simulation as sim
 from stewart.control import paper_gains
 from stewart.observers import ExtendedHighGainObserver
 
@@ -264,20 +264,20 @@ def test_the_divergence_test_on_bits_is_the_test_on_magnitudes():
 
 def test_linear_maps_are_keyed_on_values_and_owned_by_the_caller():
     K = paper_gains()
-    m1 = sim.linear_maps(PAPER, K)
+    m1 = runner.linear_maps(PAPER, K)
     m1.vals[:] = 0.0  # a caller's arrays are its own: the next call does not see this
-    m2 = sim.linear_maps(PAPER, K.copy())
+    m2 = runner.linear_maps(PAPER, K.copy())
     assert np.all(m2.vals != 0.0)
-    m3 = sim.linear_maps(PAPER, 2.0 * K)  # other values, same pattern: other triplet values
+    m3 = runner.linear_maps(PAPER, 2.0 * K)  # other values, same pattern: other triplet values
     np.testing.assert_array_equal(m3.dst, m2.dst)
     assert not np.array_equal(m3.vals, m2.vals)
-    fresh = sim._build_maps(PAPER, K, "third", True, "linear", 1, ("second", "third"))
+    fresh = runner._build_maps(PAPER, K, "third", True, "linear", 1, ("second", "third"))
     for a, b in zip(m2, fresh):
         np.testing.assert_array_equal(a, b)
-    assert len(sim._MAPS) <= sim._MAPS_KEPT
+    assert len(runner._MAPS) <= runner._MAPS_KEPT
 
 
-@pytest.mark.parametrize("kw", [dict(), dict(scheme="implicit"), dict(noise=sim.UniformNoise(1e-3, seed=1)),
+@pytest.mark.parametrize("kw", [dict(), dict(scheme="implicit"), dict(noise=disturbances.UniformNoise(1e-3, seed=1)),
                                 dict(feedback="second", compensate=False),
                                 dict(observers={"hg": ExtendedHighGainObserver(0.1)}, feedback="hg", scheme="implicit")],
                          ids=["euler", "implicit", "noise", "second", "ehgo"])

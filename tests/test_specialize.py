@@ -13,7 +13,7 @@ import pytest
 
 from stewart import _engine as kernels
 from stewart._engine import generate, sources, specialize, weave
-from stewart import control, simulation
+from stewart import control, runner, settings, simulation
 from stewart.disturbances import SinusoidalWind, UniformNoise
 from stewart.model import derived_model, paper_model
 from stewart.observers import ExtendedHighGainObserver
@@ -37,7 +37,7 @@ def _both(spec, metrics=False, switches=True):
         if not one:  # the generic loop that runs (its equality to closed_loop compiled as written: below)
             kern = generate.generic().run_linear
         elif switches:
-            kern = simulation._one_lane_kernel(spec, inp)
+            kern = runner._one_lane_kernel(spec, inp)
         else:
             kern = generate.one_lane(inp.maps, inp.wind.modes_per_axis)
         inp.run(kern, spec)
@@ -56,7 +56,7 @@ def _assert_identical(a, b, samples=None):
     assert np.array_equal(a.V[carried], b.V[carried], equal_nan=True)
     assert np.array_equal(a.status, b.status)
     assert np.array_equal(a.metrics.M, b.metrics.M)
-    for name, ra, rb, width in zip(kernels.RECORD_FIELDS, a.records, b.records, simulation.RECORD_WIDTHS):
+    for name, ra, rb, width in zip(kernels.RECORD_FIELDS, a.records, b.records, settings.RECORD_WIDTHS):
         if ra.size == rb.size == 0 and name.rsplit("_", 1)[-1] in kernels.ADDED_OBSERVERS:
             continue  # an observer the run did not add records nothing
         n = ra.size if samples is None else samples * width
@@ -107,7 +107,7 @@ def test_specialized_loop_reports_the_same_divergence():
 
 
 def test_the_source_has_no_array_state_and_one_term_per_triplet():
-    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    maps = runner.linear_maps(PAPER, control.paper_gains())
     src = specialize.one_lane_source(maps)
     fn = next(n for n in ast.parse(src).body if isinstance(n, ast.FunctionDef))
     loop = next(n for n in ast.walk(fn) if isinstance(n, ast.For) and getattr(n.target, "id", "") == "k")
@@ -123,11 +123,11 @@ def test_the_source_has_no_array_state_and_one_term_per_triplet():
 
 def test_a_different_zero_pattern_is_a_different_module_and_values_are_not_baked_in():
     K = control.paper_gains()
-    m1 = simulation.linear_maps(PAPER, K)
-    m2 = simulation.linear_maps(PAPER, 2.0 * K)  # same pattern, other values
+    m1 = runner.linear_maps(PAPER, K)
+    m2 = runner.linear_maps(PAPER, 2.0 * K)  # same pattern, other values
     K3 = K.copy()
     K3[0, 0] = 0.5  # one more triplet
-    m3 = simulation.linear_maps(PAPER, K3)
+    m3 = runner.linear_maps(PAPER, K3)
     assert generate.one_lane(m1) is generate.one_lane(m2)
     assert generate.one_lane(m1) is not generate.one_lane(m3)
     assert specialize.one_lane_source(m1) == specialize.one_lane_source(m2)
@@ -138,10 +138,10 @@ def test_simulate_takes_the_specialized_loop_only_for_long_runs(monkeypatch):
     monkeypatch.delenv("STEWART_SPECIALIZE", raising=False)  # the default choice, also in a suite run with it 0
     short = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-4)
     long = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
-    assert short.nsteps + 1 < simulation.SPECIALIZE_MIN_STEPS <= long.nsteps + 1
-    assert simulation.one_run_kernel(short, short.kernel_inputs()) is generate.generic().run_linear
+    assert short.nsteps + 1 < runner.SPECIALIZE_MIN_STEPS <= long.nsteps + 1
+    assert runner.one_run_kernel(short, short.kernel_inputs()) is generate.generic().run_linear
     inp = long.kernel_inputs()
-    assert simulation.one_run_kernel(long, inp) is simulation._one_lane_kernel(long, inp) is generate.one_lane(
+    assert runner.one_run_kernel(long, inp) is runner._one_lane_kernel(long, inp) is generate.one_lane(
         long.maps(), 1, implicit=False, high_gain=False, recording=True, tracking=False, sampled_wind=False,
         sampled_noise=False, uniform=False)
 
@@ -228,7 +228,7 @@ EDITS = {
 
 @pytest.mark.parametrize("rule", sorted(EDITS))
 def test_an_edit_it_cannot_prove_is_refused_by_name(rule):
-    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    maps = runner.linear_maps(PAPER, control.paper_gains())
     with pytest.raises(weave.SpecializationRefused, match=rule.split(" (")[0].replace("(", r"\(")) as err:
         specialize.one_lane_source(maps, 1, loop_source=EDITS[rule])
     assert rule.split(" (")[0] in err.value.rule
@@ -247,7 +247,7 @@ PHASE_EDITS = {
 
 @pytest.mark.parametrize("rule", sorted(PHASE_EDITS))
 def test_a_phase_it_cannot_substitute_exactly_is_refused_by_name(rule):
-    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    maps = runner.linear_maps(PAPER, control.paper_gains())
     with pytest.raises(weave.SpecializationRefused, match=rule) as err:
         specialize.one_lane_source(maps, 1, phase_sources={"inject": PHASE_EDITS[rule]})
     assert err.value.rule == rule
@@ -255,7 +255,7 @@ def test_a_phase_it_cannot_substitute_exactly_is_refused_by_name(rule):
 
 def test_a_woven_phase_whose_parameter_the_loop_lacks_is_refused_by_name():
     from stewart._engine import high_gain as _high_gain
-    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    maps = runner.linear_maps(PAPER, control.paper_gains())
     own = inspect.getsource(_high_gain.observe_explicit.py_func)
     edited = own.replace("def observe_explicit(V, lanes, dt, ke, xrow, zrow, frow):",
                          "def observe_explicit(V, lanes, dt, ke, xrow, zrow, frow, bogus):")
@@ -314,7 +314,7 @@ def test_the_woven_loop_names_no_added_observer_in_closed_loop_and_runs_each_und
 
 def test_a_phase_is_substituted_with_its_parameters_renamed_and_its_locals_its_own():
     # a phase of the loop's source given as an edited copy: the rewrite inlines exactly the copy
-    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    maps = runner.linear_maps(PAPER, control.paper_gains())
     doubled = _PHASE.replace("ks1)\n", "ks1 + ks1)\n")
     assert doubled != _PHASE
     text = specialize.one_lane_source(maps, 1, phase_sources={"inject": doubled})
@@ -327,7 +327,7 @@ def test_a_phase_is_substituted_with_its_parameters_renamed_and_its_locals_its_o
 
 
 def test_the_loop_as_written_is_accepted_from_its_own_source():
-    maps = simulation.linear_maps(PAPER, control.paper_gains())
+    maps = runner.linear_maps(PAPER, control.paper_gains())
     assert specialize.one_lane_source(maps, 1, loop_source=_LOOP) == specialize.one_lane_source(maps, 1)
 
 
@@ -342,12 +342,12 @@ def test_the_generated_loop_for_eq31_is_the_reviewed_snapshot():
     # what runs for simulate(paper_model()), kept for a reviewer; after an intended change of
     # closed_loop or the specializer, review the diff and write it again with
     #   python -c "from tests.test_specialize import write_snapshot; write_snapshot()"
-    got = specialize.one_lane_source(simulation.linear_maps(PAPER, control.paper_gains()), 1, DEFAULT_SWITCHES)
+    got = specialize.one_lane_source(runner.linear_maps(PAPER, control.paper_gains()), 1, DEFAULT_SWITCHES)
     assert got == SNAPSHOT.read_text(), "the generated one-lane loop changed: review it, then write_snapshot()"
 
 
 def write_snapshot():
-    SNAPSHOT.write_text(specialize.one_lane_source(simulation.linear_maps(PAPER, control.paper_gains()), 1,
+    SNAPSHOT.write_text(specialize.one_lane_source(runner.linear_maps(PAPER, control.paper_gains()), 1,
                                                    DEFAULT_SWITCHES))
 
 
@@ -355,10 +355,10 @@ def test_STEWART_SPECIALIZE_0_runs_the_generic_loop_with_the_same_numbers(monkey
     monkeypatch.delenv("STEWART_SPECIALIZE", raising=False)
     spec = simulation.RunSpec.build(PAPER, T=10.0, dt=1e-4)
     inp = spec.kernel_inputs()
-    assert simulation.one_run_kernel(spec, inp) is not generate.generic().run_linear
+    assert runner.one_run_kernel(spec, inp) is not generate.generic().run_linear
     fast = simulation.simulate(PAPER, T=10.0, dt=1e-4, record_every=100)
     monkeypatch.setenv("STEWART_SPECIALIZE", "0")
-    assert simulation.one_run_kernel(spec, inp) is generate.generic().run_linear
+    assert runner.one_run_kernel(spec, inp) is generate.generic().run_linear
     slow = simulation.simulate(PAPER, T=10.0, dt=1e-4, record_every=100)
     np.testing.assert_array_equal(fast.x, slow.x)
     np.testing.assert_array_equal(fast.estimates["third"].z, slow.estimates["third"].z)
@@ -370,7 +370,7 @@ def test_a_kernels_file_edited_since_import_is_refused_not_copied(monkeypatch):
     monkeypatch.setattr(sources, "_IMPORTED", {name: "0" * 64 for name in sources._IMPORTED})
     monkeypatch.setattr(weave, "_loop_tree", weave._loop_tree.__wrapped__)
     with pytest.raises(RuntimeError, match="changed since this process imported it.*restart"):
-        specialize.one_lane_source(simulation.linear_maps(PAPER, control.paper_gains()), 1)
+        specialize.one_lane_source(runner.linear_maps(PAPER, control.paper_gains()), 1)
 
 
 @pytest.mark.parametrize("lanes", [1, kernels.LANES])
@@ -382,16 +382,16 @@ def test_the_generic_loop_with_its_phases_substituted_equals_numba_inlining_them
     out = []
     for module in (generate.generic(), generate.generic(substitute=False)):
         run = module.run_linear if lanes == 1 else module.run_linear_lanes
-        V = simulation.initial_state(x0s)
+        V = runner.initial_state(x0s)
         M = np.zeros(kernels.NMET * lanes)
         met = kernels.Metrics(on=True, tol=1e-2, klo=1000, khi=3000, M=M)
         n_rec = spec.nsteps // 10 + 1
         rec = kernels.Records(*(np.empty(n_rec * w * lanes) for w in spec.record_widths()))
         status = np.zeros((3, lanes), dtype=np.int64)
-        winds = [simulation.SinusoidalWind.paper()] * lanes
+        winds = [SinusoidalWind.paper()] * lanes
         run(V, 0, spec.nsteps + 1, spec.config()._replace(every=10), spec.maps(lanes=lanes),
-            simulation.wind_state(winds, spec.dt),
-            simulation.noise_spec([simulation.UniformNoise(1e-3, seed=1)] * lanes), rec, met, status,
+            runner.wind_state(winds, spec.dt),
+            runner.noise_spec([UniformNoise(1e-3, seed=1)] * lanes), rec, met, status,
             kernels.work(lanes), 0)
         out.append((V, M, rec, status))
     for a, b in zip(out[0][:2] + (out[0][3],), out[1][:2] + (out[1][3],)):

@@ -219,7 +219,7 @@ def one_lane(maps: LinearMaps, modes_per_axis: int = 1, **switches):
     Examples
     --------
     >>> from stewart.model import paper_model
-    >>> from stewart.simulation import linear_maps
+    >>> from stewart.runner import linear_maps
     >>> from stewart.control import paper_gains
     >>> run = one_lane(linear_maps(paper_model(), paper_gains()), 1, implicit=False)
     >>> run.__name__
@@ -263,7 +263,7 @@ def fused_lanes(maps: LinearMaps, modes_per_axis: int = 1, lanes: int = FUSED_LA
     Examples
     --------
     >>> from stewart.model import paper_model
-    >>> from stewart.simulation import linear_maps
+    >>> from stewart.runner import linear_maps
     >>> from stewart.control import paper_gains
     >>> run = fused_lanes(linear_maps(paper_model(), paper_gains(), lanes=FUSED_LANES), 1, implicit=False)
     >>> run.__name__

@@ -16,7 +16,8 @@ from ..control import corrected_gains
 from ..ensemble import sample_ball
 from ..model import derived_model
 from ..records import Record, optional, unsaved
-from ..simulation import SimulationDiverged, simulate, whole_steps
+from ..settings import whole_steps
+from ..simulation import SimulationDiverged, simulate
 from .claims import CLAIMS, margins
 from .harness import Search, check_budget
 from .searches import FailureRadius, setup_settings, worst_initial_condition

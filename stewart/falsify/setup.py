@@ -23,7 +23,7 @@ from ..docfill import fill_parameters
 from ..ensemble import EnsembleResult, simulate_ensemble
 from ..model import LinearModel
 from ..parameters import PhysicalLimits, PlatformParameters
-from ..simulation import PLANTS, RunSpec, whole_steps
+from ..settings import PLANTS, RunSpec, whole_steps
 from .claims import CLAIMS, margins
 
 __all__ = ["ClaimSetup", "claim_setup", "SETUP_DOCS"]
@@ -68,7 +68,7 @@ SETUP_DOCS = {
 class ClaimSetup:
     """What every run of a claim shares, validated once (``TypeError``/``ValueError`` naming the setting).
 
-    Frozen, in the spirit of :class:`~stewart.simulation.RunSpec` and of diffrax's grouped options:
+    Frozen, in the spirit of :class:`~stewart.settings.RunSpec` and of diffrax's grouped options:
     a search takes one (or builds it from its keywords, :func:`claim_setup`) and its result keeps it
     (``.setup``), so that :func:`~stewart.falsify.recheck` and :func:`~stewart.falsify.longer_horizon`
     need nothing else.
