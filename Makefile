@@ -26,7 +26,7 @@ reproduce:
 	@exec $(PYTHON_BOOT) tools/stages.py --timings reproduce-stages kernel "run-notebooks $(if $(FORCE),FORCE=1)"
 
 run-notebooks: $(VENV)/.stamp
-	$(PY) -m stewart.pipeline reproduce $(if $(FORCE),--force) $(NOTEBOOKS)
+	$(PY) -m stewart.reproduction.pipeline reproduce $(if $(FORCE),--force) $(NOTEBOOKS)
 
 ## make test: unit tests, notebooks under nbval, one non-default run of each, the browser tests
 ## (stages in order, a time table at the end; the report the browser tests read is built from nbval's run).
@@ -65,11 +65,11 @@ nbval: $(VENV)/.stamp
 	    --nbval-current-env --nbval-sanitize-with notebooks/sanitize.cfg $(NOTEBOOKS)
 
 params: $(VENV)/.stamp
-	$(PY) -m stewart.pipeline params $(NOTEBOOKS)
+	$(PY) -m stewart.reproduction.pipeline params $(NOTEBOOKS)
 
 ## make report: build/report/index.html, offline (runs make reproduce first when its outputs are missing or stale)
 report: $(VENV)/.stamp
-	$(PY) -m stewart.report
+	$(PY) -m stewart.reproduction.report
 
 ## make bench [PARTS="ensemble ..."]: the engine against C and the searches against PSY-TaLiRo (all parts: about
 ## half an hour on 2 cores, most of it the falsification race; parts: paper derived ensemble search falsification startup)
@@ -82,7 +82,7 @@ mjcf: $(VENV)/.stamp
 
 ## make lab [PORT=8888]: JupyterLab on 127.0.0.1, token printed, repo-local settings (lab/overrides.json)
 lab: $(VENV)/.stamp
-	$(PY) -m stewart.lab --port $(or $(PORT),8888)
+	$(PY) -m stewart.reproduction.lab --port $(or $(PORT),8888)
 
 ## make lock: regenerate environment.lock from pyproject.toml (uv, with hashes)
 lock:
@@ -101,7 +101,7 @@ lock:
 
 ## make strip: clear figure outputs and metadata, keep the NBVAL_CHECK_OUTPUT number cells
 strip: $(VENV)/.stamp
-	$(PY) -m stewart.pipeline strip $(wildcard notebooks/*.ipynb)
+	$(PY) -m stewart.reproduction.pipeline strip $(wildcard notebooks/*.ipynb)
 
 ## make clean: every generated output and every compiled cache (Numba's __pycache__ included)
 clean:
@@ -110,7 +110,7 @@ clean:
 
 ## make record: execute the source notebooks in place and strip them (records the checked numbers)
 record: $(VENV)/.stamp
-	$(PY) -m stewart.pipeline record $(NOTEBOOKS)
+	$(PY) -m stewart.reproduction.pipeline record $(NOTEBOOKS)
 
 ## make test-browser: JupyterLab and the report in headless Chromium (Debian's chromium, chromium-driver);
 ## screenshots in build/screenshots/. test-lab: the notebooks and the explorer in Lab (LAB_JOBS workers);
@@ -132,5 +132,5 @@ test-lab: $(VENV)/.stamp
 
 test-report: $(VENV)/.stamp
 	@$(BROWSER_CHECK); \
-	$(PY) -m stewart.report $(if $(REPORT_FROM),--from $(REPORT_FROM)) && \
+	$(PY) -m stewart.reproduction.report $(if $(REPORT_FROM),--from $(REPORT_FROM)) && \
 	$(PY) -m pytest tests/browser/test_report_in_chromium.py -q -p no:cacheprovider

@@ -15,8 +15,9 @@ differentiate, lowpass, Theorem 1), ``settings`` (RunSpec: every run's settings,
 ``simulation`` (simulate, simulate_nonlinear, Trajectory),
 ``ensemble`` (simulate_ensemble), ``kinematics`` (the pose in closed form), ``physics`` (the platform in
 MuJoCo: its MJCF and the state map), ``control`` (nu_max, optimize_gains), ``metrics``, ``studies``,
-``sweep``, ``errata``, ``results``, ``paths``, ``plotting`` (the only module importing matplotlib),
-``falsify`` (worst cases of the claims), ``progress``. The engine's insides are private:
+``sweep``, ``errata``, ``paths``, ``plotting`` (the only module importing matplotlib),
+``falsify`` (worst cases of the claims), ``ladder`` (notebook 10's rungs), ``progress``. The reproduction
+tooling (staged outputs, ``make reproduce``, the report, ``make lab``) is ``reproduction/``, apart. The engine's insides are private:
 ``_engine/``, one file per concern (the paper's step equations, the elementary functions, the layout,
 the phases, the loop, the added observers' kernels, and the weaver, specializer and generator of the
 loops that run).
@@ -39,10 +40,8 @@ _API = {
 }
 #: The modules ``stewart.<module>`` gives.
 _MODULES = ("parameters", "symbolic", "kinematics", "model", "disturbances", "observers", "control", "settings",
-            "simulation",
-            "ensemble", "physics",
-            "metrics", "studies", "comparison", "falsify", "sweep", "errata", "results", "paths", "plotting",
-            "progress", "report", "pipeline", "executions")
+            "simulation", "ensemble", "physics", "metrics", "studies", "comparison", "falsify", "ladder", "sweep",
+            "errata", "paths", "plotting", "progress", "reproduction")
 _WHERE = {name: module for module, names in _API.items() for name in names}
 
 __all__ = sorted(_WHERE) + list(_MODULES) + ["__version__"]

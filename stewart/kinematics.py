@@ -58,7 +58,7 @@ def dependent(alpha: float, beta: float, b: float) -> tuple:
     Returns
     -------
     (float, float, float)
-        px, py [m] and psi [rad].
+        The centre's drift px, py [m] and the yaw psi [rad].
     """
     ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
     rest = 1.0 + ca * cb

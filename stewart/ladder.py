@@ -112,6 +112,7 @@ def rung(name: str, setup: falsify.ClaimSetup, *, mu: float, n_basin: int, radiu
     Returns
     -------
     Rung
+        The rung's numbers and the searches that gave them.
     """
     if not isinstance(setup, falsify.ClaimSetup):
         raise TypeError(f"setup must be a falsify.ClaimSetup, got {type(setup).__name__}")
@@ -190,6 +191,7 @@ def unstable_rung(name: str, model: LinearModel, *, T: float, dt: float, starts:
     Returns
     -------
     UnstableRung
+        The instability's numbers and the runs that show it.
     """
     K = printed_leg_gains()
     ev = np.linalg.eigvals(model.A + model.B @ K)
@@ -257,6 +259,7 @@ def counterexample_run(found: falsify.FailureRadius, *, record_every: int = 50, 
     Returns
     -------
     Trajectory
+        The recorded run (``throw=False``: diverged or not).
     """
     s = found.setup
     until = 2 * s.T if until is None else math.ceil(check.positive("until", until) / s.dt - 1e-9) * s.dt

@@ -11,7 +11,7 @@
   and keeps its compiled code in the user's cache directory.
 * Outputs are staged on the destination's own filesystem (:func:`staging_root`: ``build/staging/``
   for the repository, ``<destination>/.staging/`` elsewhere), so the final moves are renames, and
-  move into place only when the run completes (:class:`stewart.results.Run`);
+  move into place only when the run completes (:class:`stewart.reproduction.results.Run`);
   ``STEWART_STAGE_DIR`` makes a default run commit into a batch's own staging instead, which
   ``make reproduce`` moves into place once every notebook succeeded.
 * Wall times and dates are not reproduced numbers: they go to ``build/timings/`` (:func:`timings_file`),

@@ -251,7 +251,7 @@ def to_mujoco(x, params: PlatformParameters | None = None) -> tuple:
     Returns
     -------
     (ndarray (13,), ndarray (12,))
-        qpos and qvel (SI units, seconds).
+        MuJoCo's qpos and qvel (SI units, seconds).
     """
     p = _params(params)
     x = check.array("x", x, (6,))
@@ -333,6 +333,7 @@ def load(params: PlatformParameters | None = None, *, timestep: float | None = N
     Returns
     -------
     (mujoco.MjModel, mujoco.MjData)
+        The compiled model and its data, at rest.
     """
     import mujoco
 
@@ -384,7 +385,7 @@ def euler_rates(qvel, qacc, qpos, params: PlatformParameters | None = None) -> n
     Returns
     -------
     ndarray (3,)
-        alpha'', beta'' [rad/s^2] and h'' [m/s^2].
+        The accelerations alpha'', beta'' [rad/s^2] and h'' [m/s^2].
     """
     _params(params)
     R = F @ _matrix(qpos[3:7]) @ F
@@ -416,7 +417,7 @@ def accelerations(x, u, w, params: PlatformParameters | None = None, *, model=No
     Returns
     -------
     ndarray (6,)
-        d x / d tau, normalized as :func:`stewart._engine.nonlinear_rhs` gives it.
+        The state's derivative d x / d tau, normalized as :func:`stewart._engine.nonlinear_rhs` gives it.
     """
     import mujoco
 

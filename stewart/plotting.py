@@ -1,7 +1,7 @@
 """One function per figure: each takes the computed objects, draws, and returns the figure.
 
 Nothing here computes a result or writes a file: a notebook saves a figure with
-:meth:`stewart.results.Run.savefig`. Figures are drawn in this module's fixed :func:`style` (a
+:meth:`stewart.reproduction.results.Run.savefig`. Figures are drawn in this module's fixed :func:`style` (a
 ``matplotlib.style.context``), so they do not depend on a user's matplotlibrc, and importing the
 module changes no global setting. This is the only module that imports matplotlib.
 """
@@ -188,7 +188,7 @@ def model_coefficients(models):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, axes = plt.subplots(1, 2, figsize=(8.0, 3.2), constrained_layout=True)
     width = 0.8 / len(models)
@@ -230,7 +230,7 @@ def fig3_velocity_errors(traj, t_zoom=5.0, tol=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     s = _every(traj)
     t = traj.t[::s]
@@ -268,7 +268,7 @@ def fig4_identification(traj, t_zoom=(0.0, 10.0)):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     s = _every(traj)
     t = traj.t[::s]
@@ -301,7 +301,7 @@ def filter_tradeoff(trade):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, ax = plt.subplots(figsize=(5.5, 3.6), constrained_layout=True)
     ax.loglog(trade["tau"], trade["max"], "o-", label="measured max |g - z~| (worst channel)")
@@ -325,7 +325,7 @@ def fig5_compensation(runs: dict):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     rows = list(runs)
     fig, axes = plt.subplots(len(rows), 3, figsize=(10, 2.8 * len(rows)), constrained_layout=True,
@@ -361,7 +361,7 @@ def error_vs_dt(points, theory):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
 
     schemes = sorted({p.scheme for p in points})
@@ -418,7 +418,7 @@ def noise_scaling(points, theory):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
 
     eps = np.array([p.noise_eps for p in points])
@@ -465,7 +465,7 @@ def gain_scale(rows):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     L = np.array([r.L for r in rows])
     fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.5), constrained_layout=True)
@@ -514,7 +514,7 @@ def monte_carlo(*summaries, labels=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, axes = plt.subplots(1, len(summaries), figsize=(4.6 * len(summaries), 3.6), constrained_layout=True,
                              squeeze=False)
@@ -581,7 +581,7 @@ def explore_figure(traj, fig=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     if fig is None:
         fig = plt.figure(figsize=(10, 7))
@@ -633,7 +633,7 @@ def nonlinear_validity(points):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     ok = [p for p in points if not p.diverged]
     s = np.array([p.scale for p in ok])
@@ -678,7 +678,7 @@ def margin_slices(slices, titles, radii, points=None, mu=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, axes = plt.subplots(1, len(slices), figsize=(4.4 * len(slices) + 0.8, 3.9), constrained_layout=True,
                              squeeze=False)
@@ -729,7 +729,7 @@ def margin_profiles(profiles, labels, radii):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, ax = plt.subplots(figsize=(7.0, 3.8), constrained_layout=True)
     for k, (pr, label, r) in enumerate(zip(profiles, labels, radii)):
@@ -762,7 +762,7 @@ def wind_rate_bound(omegas, margins_by_omega, w0, assumption=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     om = np.asarray(omegas, dtype=float)
     m = np.asarray(margins_by_omega, dtype=float)
@@ -792,7 +792,7 @@ def high_gain_matching(matching, t_max=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     eps, t = (np.array(v, dtype=float) for v in zip(*sorted(matching.tried)))
     finite = np.isfinite(t) & (t < 1e3)
@@ -827,7 +827,7 @@ def high_gain_transient(traj, name="hg", channel=1, t_max=2.0):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     m = traj.t <= t_max
     t, j = traj.t[m], channel
@@ -862,7 +862,7 @@ def high_gain_noise(points_eps, points_noise, slopes):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.9), constrained_layout=True)
     eps = np.array([p.eps for p in points_eps])
@@ -905,7 +905,7 @@ def high_gain_closed_loop(rows, labels=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, ax = plt.subplots(figsize=(6.5, 3.6), constrained_layout=True)
     feedbacks = list(dict.fromkeys(row.feedback for row in rows))
@@ -941,7 +941,7 @@ def platform_frames(traj, instants, params=None, title=None):
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     A = kinematics.anchors(params)
     fig = plt.figure(figsize=(2.6 * len(instants), 3.2), constrained_layout=True)
@@ -983,7 +983,7 @@ def plants_side_by_side(ours, theirs, labels=("project's plant", "MuJoCo"), t_pa
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved: :meth:`stewart.results.Run.savefig` saves it.
+        Not saved: :meth:`stewart.reproduction.results.Run.savefig` saves it.
     """
     fig, axes = plt.subplots(3, 1, figsize=(6.4, 5.6), sharex=True, constrained_layout=True)
     for ax, i, name in zip(axes, (0, 2, 4), ("alpha [rad]", "beta [rad]", "(h - h0)/h0")):

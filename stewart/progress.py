@@ -19,7 +19,7 @@ from pathlib import Path
 
 __all__ = ["ENV", "Progress", "Board", "read"]
 
-#: The environment variable naming a kernel's progress file (set by :mod:`stewart.pipeline`).
+#: The environment variable naming a kernel's progress file (set by :mod:`stewart.reproduction.pipeline`).
 ENV = "STEWART_PROGRESS"
 
 

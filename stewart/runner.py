@@ -63,6 +63,28 @@ def linear_maps(model: LinearModel, K, *, feedback: str = "third", compensate: b
     The triplets of the last few (model, gains, settings) are kept, keyed on the matrices' values:
     built anew they cost about 0.1 ms, up to 0.5 ms right after a long run has streamed its records
     through the caches, 1.5 ns per step of a T = 35 run. Each call returns arrays of its own.
+
+    Parameters
+    ----------
+    model : LinearModel
+        A, B, Gw, Gwx of eqs. (2), (4) and the channel input of the compensation.
+    K : array_like (3, 6)
+        The nominal gains of u0 = K xhat.
+    feedback : str
+        The loop's name of the observer that feeds the control.
+    compensate : bool
+        Whether u1 = -B^+ zhat is applied.
+    plant : {"linear", "nonlinear"}
+        Whether the plant's triplets are the model's (the nonlinear plant computes its own dx).
+    lanes : int
+        The runs of the loop the row offsets are for.
+    kinds : tuple of str
+        The loop's names of the run's observers.
+
+    Returns
+    -------
+    LinearMaps
+        The triplets (destination, source and scale offsets, values) and their ranges' bounds.
     """
     if plant not in ("linear", "nonlinear"):
         raise ValueError(f"plant must be 'linear' or 'nonlinear', got {plant!r}")
@@ -173,7 +195,7 @@ def nonlinear_kernels(spec: RunSpec):
 
 
 def written_for_structure(spec: RunSpec) -> bool:
-    """Do the runs of ``spec`` take the loops written for their structure (one lane, or fused lanes)?
+    """Whether the runs of ``spec`` take the loops written for their structure (one lane, or fused lanes).
 
     They do when they are long (:data:`SPECIALIZE_MIN_STEPS`), unless ``STEWART_SPECIALIZE=0`` keeps
     the specializer out of the way (the generic loop only). :func:`~stewart.simulation.simulate` and
@@ -187,6 +209,7 @@ def written_for_structure(spec: RunSpec) -> bool:
     Returns
     -------
     bool
+        True for the loops written for the structure.
     """
     return os.environ.get("STEWART_SPECIALIZE", "1") != "0" and spec.nsteps + 1 >= SPECIALIZE_MIN_STEPS
 
@@ -233,8 +256,21 @@ def run_switches(spec: RunSpec, inputs: "KernelInputs") -> dict:
 
 
 def initial_state(x0s) -> np.ndarray:
-    """The loop's array V for one run per initial state: the plant at x0, the observers at y(0)
-    with zero velocities, z and filter at 0 (Section VI's conventions), the physical record empty."""
+    """The loop's array V for one run per initial state (Section VI's conventions).
+
+    The plant at x0, the observers at y(0) with zero velocities, z and filter at 0, the physical
+    record empty.
+
+    Parameters
+    ----------
+    x0s : sequence of array_like (6,)
+        One initial plant state per lane.
+
+    Returns
+    -------
+    ndarray (NV * lanes,)
+        V flat, indexed ``V[row * lanes + lane]``.
+    """
     R = kernels.STATE_ROWS
     V = np.zeros((kernels.NV, len(x0s)))
     V[R["physical"]] = np.inf  # the least physical slack so far (the nonlinear plant keeps it), none failed yet
@@ -248,7 +284,29 @@ def initial_state(x0s) -> np.ndarray:
 
 @dataclass
 class KernelInputs:
-    """The arguments of a compiled loop call, in order (see :func:`stewart._engine.loop.closed_loop`)."""
+    """The arguments of a compiled loop call, in order (see :func:`stewart._engine.loop.closed_loop`).
+
+    Attributes
+    ----------
+    V : ndarray
+        The loop's state, all lanes (:func:`initial_state`).
+    config : LoopConfig
+        The run's scalar settings and gains.
+    maps : LinearMaps
+        One step's linear algebra (:func:`linear_maps`).
+    wind : WindState
+        The wind's sinusoids, or its samples (:func:`wind_state`).
+    noise : NoiseSpec
+        The measurement noise (:func:`noise_spec`).
+    records : Records
+        The recorded arrays (empty: none).
+    metrics : Metrics
+        The metrics computed on the fly (:func:`no_metrics`: none).
+    status : ndarray (3, lanes) of int64
+        Per lane: the divergence code, its step and the diverged state's index.
+    work : Work
+        The loop's scratch rows.
+    """
 
     V: np.ndarray
     config: kernels.LoopConfig
@@ -261,7 +319,22 @@ class KernelInputs:
     work: kernels.Work
 
     def run(self, kernel, spec_or_specs, pdata=0) -> int:
-        """Call ``kernel`` over the run's chunks, sampling a callable or array wind/noise per chunk."""
+        """Call ``kernel`` over the run's chunks, sampling a callable or array wind/noise per chunk.
+
+        Parameters
+        ----------
+        kernel : callable
+            A compiled loop (:func:`one_run_kernel`).
+        spec_or_specs : RunSpec or sequence of RunSpec
+            The run (or a block's runs, which share their chunks: the first's are taken).
+        pdata : int or ndarray
+            The plant's data (:meth:`~stewart.settings.RunSpec.plant_data`).
+
+        Returns
+        -------
+        int
+            The loop's last return: 0 once every lane diverged.
+        """
         specs = spec_or_specs if isinstance(spec_or_specs, (list, tuple)) else [spec_or_specs]
         first = specs[0]
         alive = 1
@@ -300,7 +373,21 @@ def _sample(signal, name, k0, k1, spec, width):
 
 
 def wind_state(winds, dt) -> kernels.WindState:
-    """The loop's wind input for one run per entry of ``winds`` (lanes = len(winds))."""
+    """The loop's wind input for one run per entry of ``winds`` (lanes = len(winds)).
+
+    Parameters
+    ----------
+    winds : sequence
+        Per lane a :class:`~stewart.disturbances.SinusoidalWind` (advanced in the loop by rotation)
+        or anything else (a callable or an array, sampled per chunk: no sinusoids).
+    dt : float
+        The step, for each mode's rotation by omega dt.
+
+    Returns
+    -------
+    WindState
+        Offsets and modes (amplitude, omega, phase, cos and sin of omega dt) per lane.
+    """
     lanes = len(winds)
     sin = [w if isinstance(w, SinusoidalWind) else SinusoidalWind.zero() for w in winds]
     m = max(w.modes for w in sin)
@@ -318,7 +405,19 @@ def wind_state(winds, dt) -> kernels.WindState:
 
 
 def noise_spec(noises) -> kernels.NoiseSpec:
-    """The loop's noise input for one run per entry of ``noises`` (None or UniformNoise per lane)."""
+    """The loop's noise input for one run per entry of ``noises`` (None or UniformNoise per lane).
+
+    Parameters
+    ----------
+    noises : sequence
+        Per lane None, a :class:`~stewart.disturbances.UniformNoise` (drawn in the loop from its
+        seed) or a callable or array (sampled per chunk).
+
+    Returns
+    -------
+    NoiseSpec
+        Each lane's bound and seed (none when no lane draws noise in the loop).
+    """
     uni = [n if isinstance(n, UniformNoise) else None for n in noises]
     if all(n is None for n in uni):
         return kernels.NoiseSpec(eps=np.zeros(0), seed=np.zeros(0, dtype=np.int64), samples=np.zeros((0, 3)), k0=0)
@@ -328,5 +427,16 @@ def noise_spec(noises) -> kernels.NoiseSpec:
 
 
 def no_metrics(lanes) -> kernels.Metrics:
-    """Metrics switched off (a single run computes them afterwards from its records)."""
+    """Metrics switched off (a single run computes them afterwards from its records).
+
+    Parameters
+    ----------
+    lanes : int
+        The lanes of the loop (the same for any number: nothing is computed).
+
+    Returns
+    -------
+    Metrics
+        ``on`` False.
+    """
     return kernels.Metrics(on=False, tol=0.0, klo=0, khi=-1, M=np.zeros(0))

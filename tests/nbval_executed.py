@@ -11,10 +11,10 @@ one worker, and their executed copies kept for the report.
   (``stewart.test_parameters``), injected after its parameters cell as papermill injects it, and its
   checked cells are not compared (the summary names the notebooks that ran so): their recorded numbers
   are the paper-scale run's, which ``make reproduce`` compares cell by cell
-  (:func:`stewart.pipeline.checked_differences`). Every notebook still runs in ``make test``.
+  (:func:`stewart.reproduction.pipeline.checked_differences`). Every notebook still runs in ``make test``.
 * nbval keeps what the cells printed and drew only to compare it; here each notebook whose every
   cell passed is written with those outputs to ``build/nbval/build/notebooks/<name>.ipynb``, and
-  ``results/summary.md`` is collected there, so ``python -m stewart.report --from build/nbval``
+  ``results/summary.md`` is collected there, so ``python -m stewart.reproduction.report --from build/nbval``
   builds the report from this run instead of executing every notebook once more. A notebook with
   a failing cell leaves no copy.
 """
@@ -120,7 +120,8 @@ def pytest_sessionfinish(session, exitstatus):
     import nbformat
     from nbval.plugin import IPyNbCell
 
-    from stewart import paths, results
+    from stewart import paths
+    from stewart.reproduction import results
 
     root = _root()
     cells: dict = {}

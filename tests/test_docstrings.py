@@ -14,8 +14,12 @@ import re
 import pytest
 
 import stewart
+import stewart.reproduction
 
-MODULES = sorted(m.name for m in pkgutil.iter_modules(stewart.__path__) if m.name not in ("pipeline",))
+#: The package's modules, and those of the reproduction tooling's folder (whose __init__ exports nothing).
+MODULES = sorted([m.name for m in pkgutil.iter_modules(stewart.__path__)]
+                 + [f"reproduction.{m.name}" for m in pkgutil.iter_modules(stewart.reproduction.__path__)
+                    if m.name != "pipeline"])
 
 
 def _documented(doc: str, sections=("Parameters",)) -> set:

@@ -18,7 +18,8 @@ import nbformat
 import numpy as np
 import pytest
 
-from stewart import paths, results
+from stewart import paths
+from stewart.reproduction import results
 from test_outputs import _pipeline, _tree, project  # noqa: F401  (project is a fixture)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -162,7 +163,7 @@ def test_a_damaged_generated_module_is_written_again_and_said(damage, tmp_path, 
 
 # --- the report's inputs -------------------------------------------------------------------------------
 def _report_tree(root: Path):
-    from stewart import report
+    from stewart.reproduction import report
 
     (root / "notebooks").mkdir(parents=True)
     src = root / "notebooks" / "00_a.ipynb"
@@ -224,7 +225,7 @@ def test_the_report_refuses_damaged_inputs_by_name(damage, named, tmp_path):
 
 
 def test_a_missing_summary_makes_the_reproduction_stale(tmp_path):
-    from stewart import executions
+    from stewart.reproduction import executions
 
     report, sources, _ = _report_tree(tmp_path)
     for src in sources:  # the tree as a reproduction leaves it: each notebook's manifest
@@ -249,7 +250,7 @@ def test_make_report_with_a_corrupt_results_file_says_so_in_one_line(tmp_path):
     (proj / "results" / "02_identification.json").write_text("")  # ... but one results file is empty
     env = dict(os.environ, PYTHONPATH=str(proj))
     # from a given tree (--from): a reproduction's own tree with a damaged output is stale instead, and rerun
-    p = subprocess.run([sys.executable, "-m", "stewart.report", "--from", str(proj)], cwd=proj, env=env,
+    p = subprocess.run([sys.executable, "-m", "stewart.reproduction.report", "--from", str(proj)], cwd=proj, env=env,
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
     assert p.stderr.strip().splitlines() == [p.stderr.strip()]
@@ -285,7 +286,7 @@ def test_a_misspelled_knob_is_refused_by_name_before_any_work(project):  # noqa:
 
 def _patch_move(project: Path, hook: str) -> None:
     """Run ``hook`` inside move_tree, after its first file moved (the copy of the package only)."""
-    f = project / "stewart" / "results.py"
+    f = project / "stewart" / "reproduction" / "results.py"
     text = f.read_text()
     anchor = "            done.append((f, target, old))\n"
     assert anchor in text
@@ -361,7 +362,7 @@ def test_reproduce_help_is_help_and_touches_nothing(project):  # noqa: F811
     (project / "results").mkdir()
     (project / "results" / "INCOMPLETE").write_text("an earlier run's record\n")
     rc, out, err = _pipeline(project, "reproduce", "--help")
-    assert rc == 0 and out.startswith("usage: python -m stewart.pipeline reproduce"), err
+    assert rc == 0 and out.startswith("usage: python -m stewart.reproduction.pipeline reproduce"), err
     assert (project / "results" / "INCOMPLETE").read_text() == "an earlier run's record\n"  # was: overwritten
     rc, out, err = _pipeline(project, "reproduce", "notebooks/no_such.ipynb")
     assert rc == 1 and "not a notebook file: notebooks/no_such.ipynb" in err
@@ -372,7 +373,7 @@ def test_reproduce_help_is_help_and_touches_nothing(project):  # noqa: F811
 
 def test_a_cause_outside_the_cells_reaches_incomplete(project):  # noqa: F811
     # papermill's own write of the executed copy fails with a full disk: no cell to name, so the cause must
-    f = project / "stewart" / "pipeline.py"
+    f = project / "stewart" / "reproduction" / "pipeline.py"
     text = f.read_text()
     anchor = "    os.replace(partial, dst)\n    return time.perf_counter() - t0\n"
     assert anchor in text

@@ -1,6 +1,6 @@
 """Saved figures are legible: no two tick labels of an axis overlap or touch, no non-finite value drawn as a point.
 
-:meth:`stewart.results.Run.savefig` refuses a figure that fails :func:`stewart.plotting.legibility_problems`,
+:meth:`stewart.reproduction.results.Run.savefig` refuses a figure that fails :func:`stewart.plotting.legibility_problems`,
 so every figure of every notebook is checked whenever nbval or ``make reproduce`` runs it; these tests
 show the check catches each defect, and that notebook 05's gain-scale figure (which had both) passes.
 """
@@ -13,7 +13,8 @@ matplotlib.use("agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from stewart import paths, plotting, results  # noqa: E402
+from stewart import paths, plotting  # noqa: E402
+from stewart.reproduction import results
 from stewart.studies import GainScaleRow  # noqa: E402
 
 

@@ -3,7 +3,8 @@ import json
 
 import pytest
 
-from stewart import lab, paths
+from stewart import paths
+from stewart.reproduction import lab
 
 
 def test_root_gets_allow_root_and_a_user_does_not(monkeypatch):
@@ -52,7 +53,7 @@ def test_ports_that_are_not_numbers_or_taken_are_refused_in_one_line():
         with pytest.raises(ValueError, match=rf"port {taken} on 127.0.0.1 is in use"):
             lab.check_port(taken)
         for port in ("abc", str(taken)):  # as make lab PORT=... runs it: one line, no URL, no traceback
-            p = subprocess.run([sys.executable, "-m", "stewart.lab", "--port", port], capture_output=True, text=True,
+            p = subprocess.run([sys.executable, "-m", "stewart.reproduction.lab", "--port", port], capture_output=True, text=True,
                                cwd=paths.ROOT, timeout=60)
             assert p.returncode == 2 and "token=" not in p.stdout and "Traceback" not in p.stderr
             assert p.stderr.count("\n") == 1 and p.stderr.startswith("make lab: "), p.stderr
@@ -86,7 +87,7 @@ def test_lab_keeps_its_token_off_every_command_line_and_writes_nothing_under_hom
     with __import__("socket").socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    p = subprocess.Popen([sys.executable, "-m", "stewart.lab", "--port", str(port)], env=env, cwd=paths.ROOT,
+    p = subprocess.Popen([sys.executable, "-m", "stewart.reproduction.lab", "--port", str(port)], env=env, cwd=paths.ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True)
     try:
         url = p.stdout.readline().split(": ", 1)[1].strip()

@@ -28,9 +28,10 @@ LAYERS = [
     {"studies", "falsify", "errata", "comparison"},
     {"ladder"},
     {"plotting"},
-    {"results", "knobs", "executions"},
-    {"explorer", "pipeline", "lab"},
-    {"report"},
+    {"knobs"},
+    {"explorer"},
+    # the reproduction tooling, one unit (results, executions, pipeline, report, lab): the science never imports it
+    {"reproduction"},
 ]
 #: The engine's files, bottom to top: a file imports only from the layers below its own (``__init__``
 #: is the kernels' namespace, every file from sources to loop, which the weaver reads as one).

@@ -14,7 +14,8 @@ import sys
 import nbformat
 import pytest
 
-from stewart import paths, pipeline
+from stewart import paths
+from stewart.reproduction import pipeline
 
 
 def _git(repo, *args, **kw):
@@ -29,7 +30,7 @@ def repo(tmp_path):
     _git(tmp_path, "init", "-q")
     _git(tmp_path, "config", "user.email", "t@example.org")
     _git(tmp_path, "config", "user.name", "t")
-    _git(tmp_path, "config", "filter.stewart-notebook.clean", f"{sys.executable} -m stewart.pipeline clean-filter %f")
+    _git(tmp_path, "config", "filter.stewart-notebook.clean", f"{sys.executable} -m stewart.reproduction.pipeline clean-filter %f")
     _git(tmp_path, "add", ".")
     _git(tmp_path, "commit", "-qm", "clean")
     return tmp_path
@@ -99,7 +100,7 @@ def test_every_committed_notebook_is_a_fixed_point_of_the_filter(monkeypatch, ca
     # the filter as git runs it (a process, the notebook on stdin) for the first notebook; the same function
     # in this process for every notebook (a process each cost about 3 s of imports)
     first, *_ = notebooks = sorted(paths.NOTEBOOKS.glob("*.ipynb"))
-    out = subprocess.run([sys.executable, "-m", "stewart.pipeline", "clean-filter", str(first.relative_to(paths.ROOT))],
+    out = subprocess.run([sys.executable, "-m", "stewart.reproduction.pipeline", "clean-filter", str(first.relative_to(paths.ROOT))],
                          input=first.read_text(), capture_output=True, text=True, check=True, cwd=paths.ROOT).stdout
     assert out == first.read_text(), first.name
     monkeypatch.chdir(paths.ROOT)
@@ -143,7 +144,7 @@ def test_the_set_up_installs_the_filter_in_a_fresh_clone_with_its_venv_as_made(t
     spec.loader.exec_module(setup)
     setup.install_git_filter(clone / ".venv")
     assert _git(clone, "config", "filter.stewart-notebook.clean").strip() == \
-        ".venv/bin/python -m stewart.pipeline clean-filter %f"
+        ".venv/bin/python -m stewart.reproduction.pipeline clean-filter %f"
     # a notebook saved with outputs and counts, as Lab saves it: nothing to commit
     f = clone / "notebooks" / "explore.ipynb"
     nb = nbformat.read(f, as_version=4)

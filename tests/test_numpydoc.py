@@ -29,9 +29,11 @@ SKIPPED = {
     "GL03": "a blank line inside a section to group entries",
 }
 #: Modules whose public objects are the user's (the private engine and the test-only helpers aside).
-MODULES = ["parameters", "symbolic", "model", "disturbances", "observers", "control", "simulation", "ensemble",
-           "metrics", "studies", "comparison", "falsify", "sweep", "errata", "results", "paths", "plotting",
-           "progress", "executions", "records", "knobs", "explorer", "lab", "pipeline", "report", "_validate"]
+MODULES = ["parameters", "symbolic", "kinematics", "model", "disturbances", "observers", "control", "runner",
+           "settings", "simulation", "ensemble", "physics", "metrics", "studies", "comparison", "falsify", "ladder",
+           "sweep", "errata", "paths", "plotting", "progress", "records", "docfill", "knobs", "explorer", "_validate",
+           "reproduction.results", "reproduction.executions", "reproduction.lab", "reproduction.pipeline",
+           "reproduction.report"]
 
 
 def _public():

@@ -18,7 +18,8 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from stewart import paths, results
+from stewart import paths
+from stewart.reproduction import results
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -110,7 +111,7 @@ def _toy_notebook(path: Path, name: str, sleep_s: float = 0.0):
     nb.cells = [
         params,
         nbformat.v4.new_code_cell(f"import signal, time\nimport matplotlib\nmatplotlib.use('agg')\n"
-                                  f"import matplotlib.pyplot as plt\nfrom stewart import results\n"
+                                  f"import matplotlib.pyplot as plt\nfrom stewart.reproduction import results\n"
                                   "def asleep():  # tells the test that the sleep has begun\n"
                                   f"    open({str(path.parent.parent / 'build' / ('asleep_' + name))!r}, 'w').close()\n"
                                   "def deaf_sleep(s):  # SIGINT ignored meanwhile (ipykernel restores its handler after the cell)\n"
@@ -136,7 +137,7 @@ def _pipeline(project, *args, wait=True, **extra_env):
     env = {k: v for k, v in os.environ.items() if not k.startswith(("STEWART_", "NUMBA_"))}
     env.update(extra_env)
     env["PYTHONPATH"] = str(project)
-    cmd = [sys.executable, "-m", "stewart.pipeline", *args]
+    cmd = [sys.executable, "-m", "stewart.reproduction.pipeline", *args]
     p = subprocess.Popen(cmd, cwd=project, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if not wait:
         return p

@@ -8,14 +8,15 @@ for byte as it was.
 checks the same of its run (``tests/browser/test_lab_in_chromium.py``). Where the Lab stage will run
 (a browser is present: the Makefile sets ``STEWART_LAB_RUNS_TEST_SETS=1``), the suite leaves those runs
 to it instead of doing each twice; the notebooks Lab keeps at their defaults
-(:data:`stewart.pipeline.LAB_AT_DEFAULTS`) are run here either way. Where the destination logic of a
+(:data:`stewart.reproduction.pipeline.LAB_AT_DEFAULTS`) are run here either way. Where the destination logic of a
 non-default papermill run is tested on its own: ``tests/test_outputs.py``.
 """
 import os
 
 import pytest
 
-from stewart import paths, pipeline
+from stewart import paths
+from stewart.reproduction import pipeline
 
 
 @pytest.mark.parametrize("notebook", sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb")))

@@ -4,7 +4,7 @@ import re
 
 import nbformat
 
-from stewart import report
+from stewart.reproduction import report
 
 
 def test_a_page_asks_the_network_for_nothing():
@@ -25,7 +25,7 @@ def test_a_page_asks_the_network_for_nothing():
 def test_stale_is_decided_by_the_execution_key_and_the_bytes_never_by_modification_times(tmp_path):
     import nbformat
 
-    from stewart import executions
+    from stewart.reproduction import executions
 
     (tmp_path / "notebooks").mkdir()
     for name in ("01_a", "02_b", "03_c", "04_d"):

@@ -10,7 +10,7 @@ import os
 
 import nbformat
 
-from stewart import executions, pipeline
+from stewart.reproduction import executions, pipeline
 from test_outputs import _pipeline, _tree, project  # noqa: F401  (project is a fixture)
 
 NBS = ["notebooks/toy_a.ipynb", "notebooks/toy_b.ipynb"]
@@ -42,7 +42,7 @@ def test_an_edit_under_stewart_reruns_the_notebooks_and_makes_the_report_stale(p
         _toy_notebook(project / "notebooks" / f"{name}.ipynb", name)
     nbs = ["notebooks/01_toy.ipynb", "notebooks/02_toy.ipynb"]
     assert _pipeline(project, "reproduce", *nbs)[0] == 0
-    check = ("import sys; sys.path.insert(0, {root!r}); from stewart import report; from pathlib import Path; "
+    check = ("import sys; sys.path.insert(0, {root!r}); from stewart.reproduction import report; from pathlib import Path; "
              "print(report.stale(Path({root!r})))").format(root=str(project))
     env = {k: v for k, v in os.environ.items() if not k.startswith("STEWART_")}
     import subprocess
@@ -84,7 +84,7 @@ def _record(project, nb):
 
     env = {k: v for k, v in os.environ.items() if not k.startswith("STEWART_")}
     env["PYTHONPATH"] = str(project)
-    p = subprocess.run([sys.executable, "-c", f"import sys; from stewart import pipeline; sys.exit(pipeline.record([{nb!r}]))"],
+    p = subprocess.run([sys.executable, "-c", f"import sys; from stewart.reproduction import pipeline; sys.exit(pipeline.record([{nb!r}]))"],
                        cwd=project, env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     return p.stdout

@@ -61,7 +61,7 @@ def test_a_basin_on_a_local_cluster_equals_this_process_to_the_bit():
 
 def test_a_run_s_scheduler_is_not_asked_of_its_results(monkeypatch, tmp_path):
     # the Lab stage and make params check that a run's results record its test set; where it ran is not recorded
-    from stewart import pipeline
+    from stewart.reproduction import pipeline
 
     monkeypatch.setattr(pipeline, "read_results", lambda nb, where: {"results": {"parameters": {"mu": 2.6}}})
     assert pipeline.parameters_not_honoured("09_worst_case", tmp_path, {"mu": 2.6, "scheduler": "local"}) == []

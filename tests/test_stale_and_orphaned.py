@@ -18,7 +18,7 @@ import pytest
 
 from test_outputs import _pipeline, _toy_notebook, project  # noqa: F401  (project is a fixture)
 
-from stewart import executions, pipeline
+from stewart.reproduction import executions, pipeline
 
 NBS = ["notebooks/toy_a.ipynb", "notebooks/toy_b.ipynb"]
 

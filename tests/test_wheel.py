@@ -15,7 +15,8 @@ import zipfile
 import nbformat
 import pytest
 
-from stewart import paths, results
+from stewart import paths
+from stewart.reproduction import results
 
 UV = paths.ROOT / "build" / "bootstrap" / "bin" / "uv"
 
@@ -50,7 +51,7 @@ def test_the_wheel_holds_the_package_and_its_templates(installed):
     wheel, _, _ = installed
     names = zipfile.ZipFile(wheel).namelist()
     assert "stewart/simulation.py" in names and "stewart/_engine/loop.py" in names
-    assert any(n.startswith("stewart/templates/report/") for n in names)  # was: left out, make report broke
+    assert any(n.startswith("stewart/reproduction/templates/report/") for n in names)  # was: left out, make report broke
     assert not any(n.startswith(("notebooks/", "tests/")) for n in names)
 
 
@@ -60,7 +61,7 @@ def test_installed_outside_the_checkout_it_simulates_and_refuses_an_output_witho
                              "dt=1e-3); print(tr.x.shape, p.INSTALLED, str(p.CACHE).startswith(%r))" % str(where))
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == ["(1001,", "6)", "True", "True"]  # compiled into the scratch cache, not site-packages
-    p = _python(venv, where, "from stewart import results; results.start('00_model', {})")
+    p = _python(venv, where, "from stewart.reproduction import results; results.start('00_model', {})")
     assert p.returncode != 0 and "installed outside a checkout" in p.stderr and "STEWART_ROOT" in p.stderr
 
 
@@ -81,7 +82,7 @@ def test_installed_it_builds_a_report_under_an_explicit_root(installed, tmp_path
     from PIL import Image
 
     Image.new("RGB", (64, 48), "white").save(root / "figures" / "fig_toy.png")
-    p = _python(venv, where, "import sys; from stewart import report; sys.exit(report.main(['--from', %r]))" % str(root),
+    p = _python(venv, where, "import sys; from stewart.reproduction import report; sys.exit(report.main(['--from', %r]))" % str(root),
                 STEWART_ROOT=str(root))
     assert p.returncode == 0, p.stderr
     index = root / "build" / "report" / "index.html"
@@ -96,7 +97,7 @@ def test_installed_the_key_covers_the_installed_package_and_the_report_says_what
     nb = nbformat.v4.new_notebook()
     nb.cells = [nbformat.v4.new_code_cell("x = 1")]
     nbformat.write(nb, root / "notebooks" / "00_toy.ipynb")
-    code = ("from pathlib import Path; from stewart import executions; import stewart; "
+    code = ("from pathlib import Path; from stewart.reproduction import executions; import stewart; "
             "print(executions.execution_key(Path(%r))); print(Path(stewart.__file__).parent)") % str(root / "notebooks" / "00_toy.ipynb")
     first = _python(venv, where, code, STEWART_ROOT=str(root))
     assert first.returncode == 0, first.stderr
@@ -110,5 +111,5 @@ def test_installed_the_key_covers_the_installed_package_and_the_report_says_what
         assert second.stdout.split()[0] != key  # before, only <root>/environment.lock was hashed: the key stood still
     finally:
         target.write_text(original)
-    p = _python(venv, where, "import sys; from stewart import report; sys.exit(report.main([]))")
+    p = _python(venv, where, "import sys; from stewart.reproduction import report; sys.exit(report.main([]))")
     assert p.returncode == 2 and "STEWART_ROOT" in p.stderr and "Traceback" not in p.stderr

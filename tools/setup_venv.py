@@ -108,7 +108,7 @@ def install_git_filter(venv: Path) -> None:
     except ValueError:
         return
     _run(["git", "-C", ROOT, "config", "filter.stewart-notebook.clean",
-          f"{py} -m stewart.pipeline clean-filter %f"])
+          f"{py} -m stewart.reproduction.pipeline clean-filter %f"])
 
 
 def main(argv=None) -> int:

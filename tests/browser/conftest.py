@@ -23,7 +23,8 @@ from pathlib import Path
 
 import pytest
 
-from stewart import lab, paths, pipeline
+from stewart import paths
+from stewart.reproduction import lab, pipeline
 
 CHROMIUM = Path(os.environ.get("STEWART_CHROMIUM", "/usr/bin/chromium"))
 CHROMEDRIVER = Path(os.environ.get("STEWART_CHROMEDRIVER", "/usr/bin/chromedriver"))

@@ -19,7 +19,8 @@ import urllib.request
 import nbformat
 import pytest
 
-from stewart import paths, pipeline
+from stewart import paths
+from stewart.reproduction import pipeline
 
 NOTEBOOKS = sorted(p.name for p in paths.NOTEBOOKS.glob("*.ipynb"))
 LATENCY_FILE = paths.BUILD / "browser" / "latency.json"
@@ -150,7 +151,7 @@ def scroll_through(driver, shot):
 
 
 def _parameters_not_honoured(name, out) -> list:
-    """What :func:`stewart.pipeline.param_run` checks of a run with the test set, for Lab's run into ``out``."""
+    """What :func:`stewart.reproduction.pipeline.param_run` checks of a run with the test set, for Lab's run into ``out``."""
     wanted = pipeline.test_parameters(paths.NOTEBOOKS / name, json.loads(pipeline.TEST_PARAMETERS_FILE.read_text()))
     return pipeline.parameters_not_honoured(name.removesuffix(".ipynb"), out, wanted)
 

@@ -10,7 +10,7 @@ from urllib.parse import unquote, urlparse
 
 import pytest
 
-from stewart import report
+from stewart.reproduction import report
 
 PAGES = sorted(report.OUT.glob("*.html")) if report.OUT.exists() else []
 

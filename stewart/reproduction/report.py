@@ -5,7 +5,7 @@
 environment (Python, key packages, the lock's sha256, the CPU) and when and how long each notebook
 ran. Each executed notebook (``build/notebooks/``, written by ``make reproduce``) becomes one page
 with its figures embedded. Pages are nbconvert's JupyterLab template with its scripts removed
-(``stewart/templates/report``); the math is converted to MathML by latex2mathml, which browsers
+(``stewart/reproduction/templates/report``); the math is converted to MathML by latex2mathml, which browsers
 render natively, so there is no MathJax to fetch. When a notebook's outputs are missing or are not
 those of a run of its current execution key (:func:`stale`), ``make reproduce``'s batch runs first.
 
@@ -30,7 +30,8 @@ from pathlib import Path
 
 from PIL import Image
 
-from . import executions, paths
+from .. import paths
+from . import executions
 from . import pipeline
 from .results import schema_errors
 
@@ -66,7 +67,7 @@ def notebook_sources(root: Path = paths.ROOT) -> list[Path]:
 def stale(root: Path = paths.ROOT) -> list[str]:
     """Notebooks whose outputs in ``root`` are not those of a run of their current execution key.
 
-    The test of ``make reproduce`` (:func:`stewart.executions.reusable`): a notebook's code cells,
+    The test of ``make reproduce`` (:func:`stewart.reproduction.executions.reusable`): a notebook's code cells,
     every file under ``stewart/``, the lock and the kernel make its key, and its outputs must be the
     bytes that run left; a modification time decides nothing.
 
@@ -440,7 +441,7 @@ def build(out: Path = OUT, root: Path = paths.ROOT, made_by: str = "`make reprod
 
 
 def main(argv=None) -> int:
-    """``python -m stewart.report [--from DIR]``: reproduce what is stale, build the report, print its size.
+    """``python -m stewart.reproduction.report [--from DIR]``: reproduce what is stale, build the report, print its size.
 
     Parameters
     ----------
@@ -456,13 +457,13 @@ def main(argv=None) -> int:
     """
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m stewart.report", description="the offline HTML report")
+    ap = argparse.ArgumentParser(prog="python -m stewart.reproduction.report", description="the offline HTML report")
     ap.add_argument("--from", dest="source", default=None, help="outputs of another default run (build/nbval)")
     args = ap.parse_args(argv)
     try:
         paths.check_root("the report")
     except RuntimeError as exc:  # a wheel without STEWART_ROOT: one line that says what to set, no traceback
-        print(f"python -m stewart.report: {exc}", file=sys.stderr)
+        print(f"python -m stewart.reproduction.report: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
     root, made_by = paths.ROOT, "`make reproduce`"

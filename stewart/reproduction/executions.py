@@ -21,7 +21,7 @@ from pathlib import Path
 
 import nbformat
 
-from . import paths
+from .. import paths
 
 __all__ = ["KEY_VERSION", "PACKAGE", "source_files", "source_digest", "execution_key", "read_notebook", "manifest_file",
            "write_manifest", "read_manifest", "reusable"]
@@ -32,7 +32,7 @@ KEY_VERSION = 2
 
 
 #: The package the kernels import: wherever it lives (a checkout, or an installed wheel's site-packages).
-PACKAGE = Path(__file__).resolve().parent
+PACKAGE = Path(__file__).resolve().parent.parent
 
 
 def source_files(root: Path = paths.ROOT) -> list[Path]:
@@ -68,8 +68,8 @@ def _shown(f: Path, root: Path) -> str:
 def source_digest(root: Path = paths.ROOT) -> str:
     """The sha256 of every source file (:func:`source_files`), names and bytes, as they are on disk now.
 
-    A run records it when its kernel starts and when it commits (:func:`stewart.results.Run.commit`), and
-    ``make reproduce`` refuses a run whose sources changed under it (:func:`stewart.pipeline.reproduce`).
+    A run records it when its kernel starts and when it commits (:func:`stewart.reproduction.results.Run.commit`), and
+    ``make reproduce`` refuses a run whose sources changed under it (:func:`stewart.reproduction.pipeline.reproduce`).
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """Batch runner behind ``make reproduce``, ``make test`` (parameter runs), ``make record`` and ``make strip``.
 
-Usage: ``python -m stewart.pipeline {reproduce|params|record|strip} NOTEBOOK...``;
-``python -m stewart.pipeline clean-filter PATH`` is git's clean filter for notebooks (stdin to stdout);
+Usage: ``python -m stewart.reproduction.pipeline {reproduce|params|record|strip} NOTEBOOK...``;
+``python -m stewart.reproduction.pipeline clean-filter PATH`` is git's clean filter for notebooks (stdin to stdout);
 ``--help`` after any of them says more.
 
 ``reproduce`` is all-or-nothing: every notebook commits its outputs into one staging directory
@@ -25,8 +25,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from . import executions, paths
-from .progress import Board
+from .. import paths
+from . import executions
+from ..progress import Board
 from .results import atomic_write, move_tree, read_results, summary_text
 
 KERNEL = "stewart"
@@ -337,7 +338,7 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     ``build/notebooks/`` with the outputs, so they always describe what ``figures/`` and
     ``results/`` hold; a failed notebook's copy is ``<name>.failed.ipynb``.
 
-    A notebook whose execution key (:func:`stewart.executions.execution_key`: its code cells, every
+    A notebook whose execution key (:func:`stewart.reproduction.executions.execution_key`: its code cells, every
     file under ``stewart/``, the lock, the kernel) is that of the run whose outputs are in place, and
     whose outputs are still those bytes, is reused, not run again (``force``: every notebook runs).
     Every notebook's checked cells (``NBVAL_CHECK_OUTPUT``), run or reused, must print what the
@@ -1021,7 +1022,7 @@ COMMANDS = {"reproduce": reproduce, "params": params, "record": record, "strip":
 
 
 def parser():
-    """The command line of ``python -m stewart.pipeline``: one subcommand per batch, each with ``--help``.
+    """The command line of ``python -m stewart.reproduction.pipeline``: one subcommand per batch, each with ``--help``.
 
     Returns
     -------
@@ -1029,7 +1030,7 @@ def parser():
     """
     import argparse
 
-    top = argparse.ArgumentParser(prog="python -m stewart.pipeline", description=__doc__.split("\n\n")[0],
+    top = argparse.ArgumentParser(prog="python -m stewart.reproduction.pipeline", description=__doc__.split("\n\n")[0],
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = top.add_subparsers(dest="command", required=True, metavar="COMMAND")
     helps = {"reproduce": "run every notebook with its defaults; move figures/, results/ and the summary into place "
@@ -1068,7 +1069,7 @@ def main(argv: list[str]) -> int:
             paths.check_root(f"make {args.command}'s outputs")
         return _command(args)
     except (ValueError, RuntimeError) as exc:  # a bad knob, a damaged notebook, no root: one line, no traceback
-        print(f"python -m stewart.pipeline {args.command}: {exc}", file=sys.stderr)
+        print(f"python -m stewart.reproduction.pipeline {args.command}: {exc}", file=sys.stderr)
         return 2
 
 
@@ -1077,7 +1078,7 @@ def _command(args) -> int:
         return clean_filter([args.path] if args.path else [])
     bad = [nb for nb in args.notebooks if not nb.endswith(".ipynb") or not Path(nb).is_file()]
     if bad:
-        raise SystemExit(f"python -m stewart.pipeline {args.command}: not a notebook file: {', '.join(bad)}")
+        raise SystemExit(f"python -m stewart.reproduction.pipeline {args.command}: not a notebook file: {', '.join(bad)}")
     if args.command == "reproduce":
         return reproduce(args.notebooks, force=args.force)
     return COMMANDS[args.command](args.notebooks)

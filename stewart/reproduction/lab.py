@@ -4,7 +4,7 @@ Bound to localhost with a fresh token (printed with the URL), the ``stewart`` ke
 and this repository's own settings (``lab/overrides.json``: no news pop-up, no update check, no
 extension manager), with Lab's user settings and workspaces under ``build/lab/`` rather than the
 user's home. ``--allow-root`` is passed only when the uid is 0. The committed notebooks stay clean
-whatever is saved: see :func:`stewart.pipeline.clean_filter`.
+whatever is saved: see :func:`stewart.reproduction.pipeline.clean_filter`.
 
 The token travels in the environment (``JUPYTER_TOKEN``, which only the process's owner can read
 in ``/proc``), never on the command line (``/proc/<pid>/cmdline`` is world-readable). Nothing is
@@ -14,7 +14,7 @@ that is not a number or is already taken is refused in one line before any URL i
 Terminals are off (``ServerApp.terminals_enabled=False``): the notebooks and the explorer need no
 shell, so the token opens kernels and files, never ``/api/terminals``.
 
-Usage: ``python -m stewart.lab [--port N] [--root DIR] [--token T]``
+Usage: ``python -m stewart.reproduction.lab [--port N] [--root DIR] [--token T]``
 """
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ import socket
 import sys
 from pathlib import Path
 
-from . import _validate as check
-from . import paths
+from .. import _validate as check
+from .. import paths
 
 __all__ = ["command", "check_port", "state_dirs", "main"]
 
@@ -129,7 +129,7 @@ def command(*, port: int = 8888, root: Path = paths.NOTEBOOKS, token: str | None
 
 
 def main(argv=None) -> int:
-    """``python -m stewart.lab``: print the URL and become JupyterLab (the process is replaced).
+    """``python -m stewart.reproduction.lab``: print the URL and become JupyterLab (the process is replaced).
 
     Parameters
     ----------

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import paths
-from .paths import atomic_write
-from .records import Record
+from .. import paths
+from ..paths import atomic_write
+from ..records import Record
 
 __all__ = ["Record", "Claim", "Run", "start", "atomic_write", "move_tree", "results_json", "read_results",
            "summary_table", "summary_text", "write_summary", "markdown_table", "FIGURE_METADATA", "CheckFailed",
@@ -338,7 +338,7 @@ class Run:
         name : str
             Its name (the files' stem).
         """
-        from . import plotting  # Matplotlib: imported when a figure is saved
+        from .. import plotting  # Matplotlib: imported when a figure is saved
 
         problems = plotting.legibility_problems(fig)
         if problems:  # every saved figure is checked, so nbval and make reproduce test them all
