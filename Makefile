@@ -39,7 +39,7 @@ test:
 	@exec $(PYTHON_BOOT) tools/stages.py kernel "suite $(if $(HAVE_BROWSER),LAB_RUNS_TEST_SETS=1)" test-lab \
 	    "test-report REPORT_FROM=build/nbval"
 
-# unit tests, doctests, nbval and the parameter runs (tests/test_parameter_runs.py: make params) in one
+# unit tests, doctests, nbval and the parameter runs (tests/pipeline/test_parameter_runs.py: make params) in one
 # pool of workers, without a wait between them; a notebook's cells stay on one worker (tests/nbval_executed.py)
 suite: $(VENV)/.stamp
 	rm -rf build/nbval

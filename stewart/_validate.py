@@ -26,7 +26,7 @@ __all__ = ["scheduler", "real", "positive", "nonnegative", "in_range", "integer"
 
 
 # Each check's docstring repeats the same two Parameters entries (name, value): numpydoc, help() and
-# tests/test_docstrings.py read each function's own docstring, so the repetition is deliberate.
+# tests/conventions/test_docstrings.py read each function's own docstring, so the repetition is deliberate.
 
 
 def _finite(name, value, ok, what: str) -> float:

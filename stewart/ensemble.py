@@ -190,7 +190,7 @@ _FIELDS = tuple(kernels.RECORD_FIELDS)
 #: lane at a time, in the loop written for the run's structure (:func:`~stewart.simulation.simulate`'s).
 #: Measured on eq. (31) to 2T = 70 at dt = 1e-4 with metrics, one thread, 2026-12-21: one run 0.056-0.073 s
 #: (the generic one-lane loop 0.097-0.13 s), a block of LANES lanes 2.05 s whatever it holds: crossover
-#: near 32 runs. A lane performs the same floating-point operations either way (tests/test_ensemble.py).
+#: near 32 runs. A lane performs the same floating-point operations either way (tests/unit/test_ensemble.py).
 SMALL_BLOCK = 32
 #: The same crossover for long runs' blocks of FUSED_LANES lanes in the fused loop (:func:`_block`). Measured
 #: the same way, 2026-12-22 (AMD EPYC, AVX2): a block of 16 lanes 0.32 s whatever it holds, one run 0.057 s.

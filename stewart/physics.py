@@ -38,12 +38,12 @@ __all__ = ["LEG_MASS", "SOLREF", "SOLIMP", "mjcf", "write_mjcf", "to_mujoco", "f
 #: The flip between the project's base frame (z down) and MuJoCo's world (z up).
 F = np.diag([1.0, -1.0, -1.0])
 #: Each leg's mass [kg]: the paper's legs are massless, MuJoCo needs a moving body to have some.
-#: tests/test_physics.py shows that 1e-6 kg moves the accelerations by less than the tolerance used.
+#: tests/unit/test_physics.py shows that 1e-6 kg moves the accelerations by less than the tolerance used.
 LEG_MASS = 1e-6
 #: The connect constraints' reference (time constant [s], damping ratio): MuJoCo's default.
 SOLREF = (0.02, 1.0)
 #: The connect constraints' impedance (d0, d_width, width, midpoint, power): d = 0.9999 at every violation,
-#: so a constraint's acceleration is enforced to within 1 - d = 1e-4 of itself (tests/test_physics.py).
+#: so a constraint's acceleration is enforced to within 1 - d = 1e-4 of itself (tests/unit/test_physics.py).
 SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 
 
@@ -350,7 +350,7 @@ def condition(model) -> None:
     ``connect``. A leg of 1e-6 kg makes that estimate a million times the top's, so the radial plane's
     normal, which the hinge holds and only the top's inertia resists, turns soft: accelerations 175 %
     off the project's plant. Set to the top's inverse weight, the legs' rows are regularized as the
-    top's: 1.8e-4 (tests/test_physics.py). The model's dynamics are unchanged; only the solver's
+    top's: 1.8e-4 (tests/unit/test_physics.py). The model's dynamics are unchanged; only the solver's
     regularization is.
 
     Parameters

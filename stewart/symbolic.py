@@ -31,7 +31,7 @@ Three routes from the same kinematics and loads:
 * :func:`compiled_nonlinear`, the plant the simulations step, solves the constraints in closed form
   (:func:`dependent_coordinates`: (px, py, psi) are functions of (alpha, beta)) and projects the free
   body's equations onto them, three equations in the minimal coordinates (alpha, beta, h), generated
-  into compiled code; the multipliers' route checks it (tests/test_nonlinear.py).
+  into compiled code; the multipliers' route checks it (tests/unit/test_nonlinear.py).
 """
 from __future__ import annotations
 
@@ -580,7 +580,7 @@ def _minimal_equations():
     """The reduced equations in (alpha, beta, h): (J' M6 J) q'' = J' (F6 - M6 J' q') with q6 = phi(q), J = d phi/d q.
 
     J spans the constraints' tangent space, so the constraint forces drop out of the projection: the
-    same motion as the multipliers' 9x9 system (tests/test_nonlinear.py compares them), in three
+    same motion as the multipliers' 9x9 system (tests/unit/test_nonlinear.py compares them), in three
     equations. The sines and cosines of alpha and beta are the symbols ``sa``, ``ca``, ``sb``, ``cb``
     (the compiled plant takes them once per step), and psi's through the yaw closure.
 

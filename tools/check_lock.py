@@ -12,7 +12,7 @@ package's ``Requires-Dist`` from the environment installed from the lock and rep
 * a locked package missing from the environment, or installed at another version.
 
 Usage: ``python tools/check_lock.py [--lock environment.lock]`` with the environment's python;
-exit 1 with one line per problem. :func:`problems` is what ``tests/test_setup.py`` calls.
+exit 1 with one line per problem. :func:`problems` is what ``tests/pipeline/test_setup.py`` calls.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The compiled engine: the paper's step equations, the closed loop, and the loops generated from it.
 
-One file per concern, bottom to top (``tests/test_layers.py`` declares the order):
+One file per concern, bottom to top (``tests/conventions/test_layers.py`` declares the order):
 
 * :mod:`~stewart._engine.sources`: the engine's files, their hash, and Numba's cache keyed on all
   of them (an edit of any file recompiles every cached kernel);

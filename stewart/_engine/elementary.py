@@ -162,7 +162,7 @@ def cbrt(x):
 
     Bruce Evans' algorithm of FreeBSD's msun ``s_cbrt.c``: a 5-bit estimate from the exponent
     bits, a degree-4 polynomial to 23 bits (evaluated with :func:`fma`), one Newton step to 53
-    bits (error < 0.667 ulp; tests/test_kernels.py checks it against libm).
+    bits (error < 0.667 ulp; tests/engine/test_kernels.py checks it against libm).
     Unlike libm's ``cbrt`` it has no branches and no calls, so the ensemble kernel vectorizes it
     across runs; :func:`~stewart.simulation.simulate` uses it too, so both give the same numbers.
 

@@ -24,7 +24,7 @@ the compiler does not assume it, and checks at run time before it vectorizes a p
 reads another.
 
 Within a lane the operations and their order are those of ``closed_loop``, so the result is the
-generic loop's to the last bit (``tests/test_fuse.py``). What breaks a rule is not fused, and
+generic loop's to the last bit (``tests/engine/test_fuse.py``). What breaks a rule is not fused, and
 what the rewrite cannot handle at all it refuses by name
 (:class:`~stewart._engine.weave.SpecializationRefused`).
 """

@@ -131,7 +131,7 @@ def inlined_loop_source(substitute: bool = True) -> str:
     ----------
     substitute : bool
         False leaves the phases as calls, for Numba to inline: the same loop inlined independently
-        (tests/test_specialize.py compares the two to the last bit).
+        (tests/engine/test_specialize.py compares the two to the last bit).
 
     Returns
     -------

@@ -94,7 +94,7 @@ NSTATE = STATE_ROWS["physical"]
 NV = sum(height for _, height in _STATE_BLOCKS + _RECORD_BLOCKS + _WORK_BLOCKS)
 #: Rows that every call writes before it reads them (y(k + 1), u, w, the ones, g, dx): nothing
 #: carries them from one call to the next, so the one-lane loop keeps them in registers and does
-#: not write them back (tests/test_simulation.py poisons them between chunks). The rest of V, the
+#: not write them back (tests/unit/test_simulation.py poisons them between chunks). The rest of V, the
 #: state and the pending y(k) and F_j, is what a call leaves for the next.
 SCRATCH_ROWS = tuple(range(STATE_ROWS["y_next"], STATE_ROWS["dx"] + NX))
 #: The wind's sinusoids are advanced by rotation and recomputed exactly every RESYNC steps, so
@@ -111,7 +111,7 @@ STATUS_OF = {"second": 2, "third": 3, **{kind: 5 + i for i, kind in enumerate(AD
 #: A state (plant or observer) beyond this magnitude counts as divergence.
 BLOWUP = 1e6
 #: All but the sign bit of a float64, and the bits of BLOWUP: |x| <= BLOWUP exactly when
-#: ``float_bits(x) & ABS_BITS <= BLOWUP_BITS``, NaN included (tests/test_simulation.py).
+#: ``float_bits(x) & ABS_BITS <= BLOWUP_BITS``, NaN included (tests/unit/test_simulation.py).
 ABS_BITS = 0x7FFFFFFFFFFFFFFF
 BLOWUP_BITS = 0x412E848000000000
 

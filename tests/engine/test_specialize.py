@@ -49,7 +49,7 @@ def _assert_identical(a, b, samples=None):
     """Same state, status, metrics and records (the first ``samples`` of them: the rest is unwritten).
 
     V's scratch rows are left out: the one-lane loop does not write them back (no call reads them
-    from the last; tests/test_simulation.py checks that).
+    from the last; tests/unit/test_simulation.py checks that).
     """
     carried = np.setdiff1d(np.arange(kernels.NV), kernels.SCRATCH_ROWS)
     assert set(range(kernels.NSTATE)) <= set(carried)  # the state is always compared

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parent.parent / "stewart"
+PACKAGE = Path(__file__).resolve().parents[2] / "stewart"
 ENGINE = PACKAGE / "_engine"
 
 #: Bottom to top. A module may import only from layers below its own.

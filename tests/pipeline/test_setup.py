@@ -3,7 +3,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools"))
 import check_lock  # noqa: E402
 import setup_venv  # noqa: E402
@@ -17,7 +17,7 @@ def _git_filter() -> str:
 def test_two_setups_at_once_both_succeed_and_build_once(tmp_path):
     # the part of the lock the set-up itself needs (the kernel's registration, the editable install): the
     # serialization is the same for 31 packages as for 162, and the whole lock is what CI's own set-up installs
-    # (and tests/test_wheel.py into a scratch venv); the whole of it here cost 27 s of a worker
+    # (and tests/pipeline/test_wheel.py into a scratch venv); the whole of it here cost 27 s of a worker
     lock = tmp_path / "environment.lock"
     lock.write_text(check_lock.closure((ROOT / "environment.lock").read_text(), ["ipykernel", "setuptools", "wheel"]))
     venv = tmp_path / ".venv"

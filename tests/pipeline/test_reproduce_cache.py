@@ -1,6 +1,6 @@
 """make reproduce computes each notebook once: reused while its execution key holds, rerun when it changes.
 
-On a copy of the package with toy notebooks (``tests/test_outputs.py``'s ``project`` fixture): a second
+On a copy of the package with toy notebooks (``tests/pipeline/test_outputs.py``'s ``project`` fixture): a second
 reproduction runs nothing and changes no file; an edit under ``stewart/`` reruns them and makes the
 report's inputs stale; ``--force`` reruns everything; a checked cell whose output changed fails the
 reproduction by name, and ``make record`` takes its numbers from the run that found it.

@@ -2,7 +2,7 @@
 replaced, no staging left, one clear line naming the cause.
 
 Each test reproduces one fault found from a fresh clone (issue 18); the pipeline ones run on a copy of
-the package with toy notebooks (``tests/test_outputs.py``'s ``project`` fixture).
+the package with toy notebooks (``tests/pipeline/test_outputs.py``'s ``project`` fixture).
 """
 import errno
 import hashlib
@@ -22,7 +22,7 @@ from stewart import paths
 from stewart.reproduction import results
 from test_outputs import _pipeline, _tree, project  # noqa: F401  (project is a fixture)
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _mount_tmpfs(where: Path, size: str) -> bool:

@@ -21,7 +21,7 @@ import pytest
 from stewart import paths
 from stewart.reproduction import results
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 # --- the Run object, in process --------------------------------------------------------------------
@@ -97,7 +97,7 @@ def test_a_failing_check_fails_the_run():
 
 
 # --- the pipeline, on a copy of the project -------------------------------------------------------------
-TOY = '''# toy notebook for tests/test_outputs.py
+TOY = '''# toy notebook for tests/pipeline/test_outputs.py
 '''
 
 

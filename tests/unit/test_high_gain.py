@@ -4,7 +4,7 @@ The independent truths: the characteristic polynomial of its error dynamics; the
 its perturbation estimate, e_3 -> (alpha_2 / alpha_3) eps g' for a slowly varying g (first order in
 eps) and 0 for a constant one; superposition (with it feeding the control, the closed loop is
 linear, so the noise's effect is linear in the noise's amplitude); and that adding it changes no
-number of the paper's two observers. The pure-Python reference of tests/test_simulation.py checks
+number of the paper's two observers. The pure-Python reference of tests/unit/test_simulation.py checks
 its step equations to 1e-10.
 """
 import math

@@ -9,7 +9,7 @@ checks the same of its run (``tests/browser/test_lab_in_chromium.py``). Where th
 (a browser is present: the Makefile sets ``STEWART_LAB_RUNS_TEST_SETS=1``), the suite leaves those runs
 to it instead of doing each twice; the notebooks Lab keeps at their defaults
 (:data:`stewart.reproduction.pipeline.LAB_AT_DEFAULTS`) are run here either way. Where the destination logic of a
-non-default papermill run is tested on its own: ``tests/test_outputs.py``.
+non-default papermill run is tested on its own: ``tests/pipeline/test_outputs.py``.
 """
 import os
 
