@@ -15,6 +15,7 @@ from scipy import linalg, optimize
 
 from . import _validate as check
 from .model import LinearModel, derived_model
+from .records import Record
 
 __all__ = [
     "paper_gains",
@@ -32,11 +33,13 @@ __all__ = [
     "gains_from_theta",
     "theta_from_gains",
     "in_Q_tilde",
+    "QTildeMembership",
     "optimize_gains",
     "OptimizationResult",
     "optimal_ranges",
-    "worst_initial_condition",
+    "costliest_initial_condition",
     "check_worst_case",
+    "WorstCaseCheck",
     "per_channel_gains",
     "channel_optimum",
     "q_tilde_virtual_gains",
@@ -375,7 +378,23 @@ def theta_from_gains(structure: str, K, atol: float = 1e-9) -> ThetaFit:
     return ThetaFit(theta, resid <= atol, resid)
 
 
-def in_Q_tilde(K, atol: float = 1e-9) -> dict:
+@dataclass(frozen=True)
+class QTildeMembership(Record):
+    """Whether gains belong to Q~ (:func:`in_Q_tilde`).
+
+    Attributes
+    ----------
+    residuals : dict of str to float
+        Each condition of Q~ (and the zero position columns of (19)) by its formula: its residual.
+    member : bool
+        Every residual within the tolerance.
+    """
+
+    residuals: dict
+    member: bool
+
+
+def in_Q_tilde(K, atol: float = 1e-9) -> QTildeMembership:
     """The three conditions of Q~ for K (3x6) with k_ij = K[i-1, 2j-1], and the zero pattern of (19).
 
     Parameters
@@ -387,8 +406,8 @@ def in_Q_tilde(K, atol: float = 1e-9) -> dict:
 
     Returns
     -------
-    dict
-        Each condition's verdict and residual, and whether all hold.
+    QTildeMembership
+        Each condition's residual, and whether all hold.
     """
     K = _check_K(K)
     k = K[:, 1::2]
@@ -399,7 +418,7 @@ def in_Q_tilde(K, atol: float = 1e-9) -> dict:
         "k23 = k33": float(k[1, 2] - k[2, 2]),
         "position columns zero (19)": float(np.max(np.abs(K[:, 0::2]))),
     }
-    return {"residuals": c, "member": all(abs(v) <= atol for v in c.values())}
+    return QTildeMembership(residuals=c, member=all(abs(v) <= atol for v in c.values()))
 
 
 # --- optimization ----------------------------------------------------------------------------
@@ -618,8 +637,11 @@ def optimal_ranges(model: LinearModel, result: OptimizationResult, *, rel: float
     return out
 
 
-def worst_initial_condition(model: LinearModel, K, *, mu: float = 1.0, G=None):
-    """The initial condition x0* = mu v_top(P) on |x0| = mu that attains J = mu^2 nu_max (eq. (27)).
+def costliest_initial_condition(model: LinearModel, K, *, mu: float = 1.0, G=None):
+    """The initial condition x0* = mu v_top(P) on |x0| = mu that attains J = mu^2 nu_max (eq. (27)): the costliest.
+
+    Closed form, for the cost J of eq. (21) on the linear loop; the search for a failing initial
+    condition of the closed loop with observers is :func:`stewart.falsify.worst_initial_condition`.
 
     Parameters
     ----------
@@ -645,8 +667,36 @@ def worst_initial_condition(model: LinearModel, K, *, mu: float = 1.0, G=None):
     return mu * v * np.sign(v[np.argmax(np.abs(v))])
 
 
+@dataclass(frozen=True)
+class WorstCaseCheck(Record):
+    """Section V's argument checked by integration (:func:`check_worst_case`).
+
+    Attributes
+    ----------
+    integral : float
+        int_0^T x' G x dt from x0*.
+    predicted : float
+        mu^2 nu_max (eq. (27)).
+    tail_bound : float
+        What [T, inf) can still add: x(T)' P x(T).
+    T : float
+        The horizon integrated.
+    x0 : ndarray (6,)
+        The costliest initial condition x0* = mu v_top(P).
+    random_starts : list of float
+        The integrals from five random points of the sphere |x0| = mu, which must not exceed ``predicted``.
+    """
+
+    integral: float
+    predicted: float
+    tail_bound: float
+    T: float
+    x0: np.ndarray
+    random_starts: list
+
+
 def check_worst_case(model: LinearModel, K, *, mu: float = 1.0, G=None, T: float | None = None,
-                     rtol: float = 1e-10, atol: float = 1e-13) -> dict:
+                     rtol: float = 1e-10, atol: float = 1e-13) -> WorstCaseCheck:
     """Section V's argument checked by integration: from x0* = mu v_top(P), int_0^T x'Gx dt -> mu^2 nu_max.
 
     The closed loop x' = (A + B K) x and the running integral are integrated with
@@ -669,10 +719,8 @@ def check_worst_case(model: LinearModel, K, *, mu: float = 1.0, G=None, T: float
 
     Returns
     -------
-    dict
-        ``integral``, ``predicted`` (mu^2 nu_max), ``tail_bound`` (what [T, inf) can still add, from
-        |x(T)|^2 nu_max / lambda_min(G) style bound x(T)' P x(T)), ``T`` and random-start integrals
-        that must not exceed the prediction.
+    WorstCaseCheck
+        The integral from x0*, its prediction, the tail bound and the random starts.
     """
     from scipy.integrate import solve_ivp
 
@@ -683,7 +731,7 @@ def check_worst_case(model: LinearModel, K, *, mu: float = 1.0, G=None, T: float
     if not abscissa < 0:
         raise ValueError(f"K is not stabilizing: max Re(lambda) = {abscissa:.4g}")
     T = float(T) if T is not None else 40.0 / -abscissa
-    x0 = worst_initial_condition(model, K, mu=mu, G=G)
+    x0 = costliest_initial_condition(model, K, mu=mu, G=G)
     P = lyapunov_P(A1, G)
 
     def rhs(t, s):
@@ -700,8 +748,8 @@ def check_worst_case(model: LinearModel, K, *, mu: float = 1.0, G=None, T: float
     for _ in range(5):
         d = rng.normal(size=6)
         others.append(integral(mu * d / np.linalg.norm(d))[0])
-    return {"integral": val, "predicted": float(mu**2 * np.linalg.eigvalsh(P)[-1]),
-            "tail_bound": float(xT @ P @ xT), "T": T, "x0": x0, "random_starts": others}
+    return WorstCaseCheck(integral=val, predicted=float(mu**2 * np.linalg.eigvalsh(P)[-1]),
+                          tail_bound=float(xT @ P @ xT), T=T, x0=x0, random_starts=others)
 
 
 def channel_optimum(a: float, b: float) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 from . import kinematics
 
 __all__ = ["STYLE", "style", "model_coefficients", "fig3_velocity_errors", "fig4_identification",
-           "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo",
+           "filter_tradeoff", "fig5_compensation", "error_vs_dt", "noise_scaling", "gain_scale", "monte_carlo_outcomes",
            "explore_figure", "nonlinear_validity", "margin_slices", "margin_profiles", "wind_rate_bound", "high_gain_matching",
            "high_gain_transient", "high_gain_noise", "high_gain_closed_loop", "detached_figure", "png_bytes",
            "legibility_problems", "IllegibleFigure"]
@@ -501,7 +501,7 @@ def gain_scale(rows):
 
 
 @_styled
-def monte_carlo(*summaries, labels=None):
+def monte_carlo_outcomes(*summaries, labels=None):
     """Monte Carlo outcomes: identification error against |x1(0)|, success in colour, per summary.
 
     Parameters

@@ -19,7 +19,7 @@ from .disturbances import SinusoidalWind, UniformNoise, wind_in_V, wind_potentia
 from .ensemble import sample_ball, simulate_ensemble
 from .model import by_name, derived_model
 from .observers import ExtendedHighGainObserver, second_order_gains, theorem1
-from .settings import X0_PAPER
+from .settings import LOOP_SCHEMES, X0_PAPER
 from .simulation import SimulationDiverged, simulate, simulate_nonlinear
 
 __all__ = ["ERRORS", "LABELS", "THEORY", "Errors", "Chattering", "ErrorPoint", "error_point", "fit_slopes",
@@ -119,9 +119,6 @@ class ErrorPoint(Record):
     max_gdot: float
 
 
-SCHEMES = ("euler", "implicit")
-
-
 def _horizon(T, dt, window=None):
     """T > 0, 0 < dt < T and a window inside [0, T], named in the message: checked before any work."""
     T = check.positive("T", T)
@@ -165,7 +162,7 @@ def error_point(dt: float, scheme: str, *, T: float = 20.0, window=(8.0, 20.0), 
         The errors, chattering and convergence times of both observers.
     """
     T, dt, window = _horizon(T, dt, window)
-    check.choice("scheme", scheme, SCHEMES)
+    check.choice("scheme", scheme, LOOP_SCHEMES)
     check.positive("L", L), check.positive("tol", tol), check.integer("seed", seed, minimum=0)
     noise = UniformNoise(noise_eps, seed) if check.nonnegative("noise_eps", noise_eps) > 0 else None
     tr = simulate(by_name(model_name), T=T, dt=dt, L=L, x0=x0, scheme=scheme, noise=noise)
@@ -394,7 +391,7 @@ def monte_carlo_point(i: int, *, mu: float, v0: float, w0: float, seed: int = 0,
     i, seed = check.integer("i", i, minimum=0), check.integer("seed", seed, minimum=0)
     mu, v0, w0 = check.positive("mu", mu), check.positive("v0", v0), check.positive("w0", w0)
     T, dt, window = _horizon(T, dt, window)
-    check.choice("scheme", scheme, SCHEMES), check.positive("tol", tol)
+    check.choice("scheme", scheme, LOOP_SCHEMES), check.positive("tol", tol)
     x0 = sample_ball(mu, 1, seed=seed * 100003 + i)[0]
     w = SinusoidalWind.in_V(v0=v0, w0=w0, seed=seed * 100003 + i)
     tr = simulate(by_name("paper"), T=T, dt=dt, x0=x0, wind=w, scheme=scheme, record_every=10)
@@ -443,7 +440,7 @@ def explore_run(*, L: float = 1.0, dt: float = 1e-4, scheme: str = "euler", wind
         The run (:class:`~stewart.simulation.SimulationDiverged` where it diverges).
     """
     T, dt, _ = _horizon(T, dt)
-    check.positive("L", L), check.choice("scheme", scheme, SCHEMES), check.boolean("compensate", compensate)
+    check.positive("L", L), check.choice("scheme", scheme, LOOP_SCHEMES), check.boolean("compensate", compensate)
     wind_scale = check.nonnegative("wind_scale", wind_scale)
     noise_eps = check.nonnegative("noise_eps", noise_eps)
     seed = check.integer("seed", seed, minimum=0)
@@ -511,7 +508,7 @@ def nonlinear_point(scale: float, K, *, T: float = 20.0, dt: float = 1e-4, windo
 
     scale, K = check.positive("scale", scale), check.array("K", K, (3, 6))
     T, dt, window = _horizon(T, dt, window)
-    check.choice("scheme", scheme, SCHEMES), check.positive("tol", tol)
+    check.choice("scheme", scheme, LOOP_SCHEMES), check.positive("tol", tol)
     x0 = scale * np.asarray(X0_PAPER)
     D = derived_model()
     lin = simulate(D, T=T, dt=dt, x0=x0, K=K, scheme=scheme, record_every=10)

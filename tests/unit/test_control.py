@@ -52,13 +52,14 @@ def test_gradient_matches_finite_differences(structure):
                 assert grad[i, j] == pytest.approx(fd, rel=1e-5, abs=1e-7)
 
 
-def test_worst_initial_condition_identity():
+def test_costliest_initial_condition_identity():
     wc = c.check_worst_case(P31, KP, mu=2.0)
-    assert wc["integral"] == pytest.approx(wc["predicted"], rel=1e-8)
-    assert wc["tail_bound"] < 1e-12 * wc["predicted"]
-    assert np.linalg.norm(wc["x0"]) == pytest.approx(2.0)
-    assert all(v < wc["predicted"] for v in wc["random_starts"])
-    assert wc["predicted"] == pytest.approx(4.0 * c.nu_max(P31, KP))
+    assert wc.integral == pytest.approx(wc.predicted, rel=1e-8)
+    assert wc.tail_bound < 1e-12 * wc.predicted
+    assert np.linalg.norm(wc.x0) == pytest.approx(2.0)
+    assert all(v < wc.predicted for v in wc.random_starts)
+    assert wc.predicted == pytest.approx(4.0 * c.nu_max(P31, KP))
+    assert list(wc.as_dict()) == ["integral", "predicted", "tail_bound", "T", "x0", "random_starts"]
 
 
 @pytest.mark.parametrize("k0", [0.0, 0.2])
@@ -94,9 +95,9 @@ def test_optimal_set_is_not_a_point():
 def test_virtual_inputs_and_Q_tilde_membership():
     # B of eq. (2) is eq. (31)'s B times T, to eq. (31)'s rounding
     np.testing.assert_allclose(F2.channel_input(), P31.channel_input() @ c.VIRTUAL_INPUTS, atol=2e-4)
-    assert not c.in_Q_tilde(KP, atol=1e-3)["member"]
+    assert not c.in_Q_tilde(KP, atol=1e-3).member
     legs = np.linalg.solve(c.VIRTUAL_INPUTS, KP)
-    assert c.in_Q_tilde(legs, atol=1e-3)["member"]
+    assert c.in_Q_tilde(legs, atol=1e-3).member
     # the same closed loop on eq. (2) with the leg gains (up to a2 and the rounding of B)
     np.testing.assert_allclose((F2.B @ legs)[1::2], (P31.B @ KP)[1::2], atol=2e-3)
 
