@@ -58,11 +58,11 @@ def _toolchain() -> bytes:
     return b"\0".join([gcc, *(line.encode() for line in cpu)])
 
 
-def _lib(name: str, flags: list[str]):
-    """``<name>.c`` built with ``flags``, once: the library is named by a hash of its source, the flags, the
-    compiler and the CPU (an mtime alone served a build for another CPU, or by another gcc), and written
-    under another name first, so a build interrupted or racing another is never loaded half written."""
-    src = HERE / f"{name}.c"
+def _lib(name: str, flags: list[str], src: Path | None = None):
+    """``<name>.c`` (or ``src``) built with ``flags``, once: the library is named by a hash of its source, the
+    flags, the compiler and the CPU (an mtime alone served a build for another CPU, or by another gcc), and
+    written under another name first, so a build interrupted or racing another is never loaded half written."""
+    src = HERE / f"{name}.c" if src is None else src
     key = hashlib.sha256(b"\0".join([src.read_bytes(), " ".join(flags).encode(), _toolchain()])).hexdigest()[:16]
     out = paths.BUILD / "bench" / f"{name}-{key}.so"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -71,7 +71,8 @@ def _lib(name: str, flags: list[str]):
         subprocess.run(["gcc", *flags, "-shared", "-fPIC", "-o", str(part), str(src), "-lm"], check=True)
         os.replace(part, out)
     lib = ctypes.CDLL(str(out))
-    lib.closed_loop.restype = ctypes.c_long
+    if hasattr(lib, "closed_loop"):
+        lib.closed_loop.restype = ctypes.c_long
     if hasattr(lib, "closed_loop_metrics"):
         lib.closed_loop_metrics.restype = ctypes.c_long
     return lib
@@ -264,6 +265,38 @@ def _simd_on_all_cores(lib, prm, dt, n, x0s, cores, repeat=3, metrics=None) -> f
     return best
 
 
+#: The SIMD C baseline of issue 40, run where it lives (never copied into the project): ``fast_lanes.c``
+#: (8 runs per AVX-512 register, the state in registers) or its AVX2 port; ``STEWART_SIMD_BASELINE`` moves it.
+SIMD_BASELINE = Path(os.environ.get("STEWART_SIMD_BASELINE", paths.ROOT.parent / "shared" / "baselines" / "simd"))
+
+
+@functools.lru_cache(maxsize=None)
+def _baseline_lib():
+    """The shared baseline built for this CPU (``lib.source`` its file), or a string saying why there is none."""
+    flags = set(Path("/proc/cpuinfo").read_text().split())
+    name = "fast_lanes.c" if "avx512f" in flags else "fast_lanes_avx2.c" if "avx2" in flags else None
+    if name is None:
+        return "this CPU has neither AVX-512 nor AVX2"
+    src = SIMD_BASELINE / name
+    if not src.is_file():
+        return f"{src} is not here (STEWART_SIMD_BASELINE names its folder)"
+    lib = _lib(src.stem, ["-O3", "-march=native", "-fopenmp"], src=src)
+    lib.ensemble.restype = ctypes.c_long
+    lib.source = src
+    return lib
+
+
+def _baseline_runs(lib, prm, x0, dt, n, tol, klo, khi, threads):
+    """The baseline's ensemble (its ``ensemble`` entry, as its common.py calls it): final states, status."""
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    N = x0.shape[0]
+    xf, M, st = np.empty((N, 6)), np.empty((N, 30)), np.empty((N, 3), dtype=np.int64)
+    pl = ctypes.POINTER(ctypes.c_long)
+    lib.ensemble(_ptr(prm), _ptr(x0), ctypes.c_long(N), ctypes.c_double(dt), ctypes.c_long(n), ctypes.c_double(tol),
+                 ctypes.c_long(klo), ctypes.c_long(khi), ctypes.c_int(threads), _ptr(xf), _ptr(M), st.ctypes.data_as(pl))
+    return xf, st
+
+
 def _race(cands: dict, repeat: int) -> dict:
     """Minimum wall time of each candidate over ``repeat`` interleaved rounds (after one warm-up)."""
     for f in cands.values():
@@ -370,14 +403,20 @@ def _search_lines(T: float = 35.0, dt: float = 1e-4, mu: float = 0.67) -> list[s
     t_search = time.perf_counter() - t0
     generations = len(s.history) - 1  # one entry per population: the first, then CMA-ES's of 16
     sizes = [s.runs - 16 * generations] + [16] * generations
-    t0 = time.perf_counter()
-    for k, n in enumerate(sizes):
+    t_raw, t_all = 0.0, 0.0
+    for k, n in enumerate(sizes):  # the same work as the search's (margins only), then every metric
         x0 = ensemble.sample_ball(mu, n, seed=100 + k)
+        t0 = time.perf_counter()
+        ensemble.simulate_ensemble(m, x0, T=2 * T, dt=dt, window=(T / 2, T), metrics="margins")
+        t_raw += time.perf_counter() - t0
+        t0 = time.perf_counter()
         ensemble.simulate_ensemble(m, x0, T=2 * T, dt=dt, window=(T / 2, T))
-    t_raw = time.perf_counter() - t0
+        t_all += time.perf_counter() - t0
     return [f"worst-case search (worst_initial_condition, |x0| <= {mu}, T = {T} to 2T, dt = {dt}, CMA-ES generations of 16):",
             f"  inside the search          {s.runs / t_search:7.1f} runs/s   ({s.runs} runs, {t_search:.1f} s)",
-            f"  simulate_ensemble, same populations, random x0 {sum(sizes) / t_raw:7.1f} runs/s   ({t_raw:.1f} s)",
+            f"  simulate_ensemble, same populations, random x0, margins only {sum(sizes) / t_raw:7.1f} runs/s   "
+            f"({t_raw:.1f} s); every metric {sum(sizes) / t_all:7.1f} runs/s ({t_all:.1f} s): margins only / every "
+            f"metric {t_raw / t_all:.2f}",
             f"  -> search overhead: {t_search / t_raw - 1:+.1%} (target <= +10%)"]
 
 
@@ -505,6 +544,39 @@ def part_ensemble() -> None:
               f"in the fused loop): {t_ens:.2f} s, {per(t_ens):.1f} ns per lane-step per core")
         print(f"  -> ensemble / SIMD C on both cores, the same work (metrics in both): {t_ens / t_simd_m:.2f} "
               f"(target <= 1.25, goal 1.0); against the C without metrics: {t_ens / t_simd:.2f}")
+    print("\n".join(_baseline_lines(m, prm, T, dt, n, steps, cores)))
+
+
+def _baseline_lines(m, prm, T, dt, n, steps, cores) -> list[str]:
+    """simulate_ensemble against the shared SIMD C baseline (issue 40), 256 runs, interleaved, and the margin-only
+    mode a search runs (the same 256 runs, only what a margin reads)."""
+    lib = _baseline_lib()
+    if isinstance(lib, str):
+        return [f"  shared SIMD baseline: not timed ({lib})"]
+    N = 256
+    x0 = ensemble.sample_ball(1.0, N, seed=0)
+    klo, khi = ensemble._window_steps((T / 2, T), dt, n)
+    out = {}
+    t = _race({"C": lambda: out.__setitem__("C", _baseline_runs(lib, prm, x0, dt, n, 1e-2, klo, khi, cores)),
+               "all": lambda: out.__setitem__("all", ensemble.simulate_ensemble(m, x0, T=T, dt=dt)),
+               **{mode: (lambda mode=mode: out.__setitem__(mode, ensemble.simulate_ensemble(m, x0, T=T, dt=dt,
+                                                                                               metrics=mode)))
+                  for mode in ("margins", "peak")}}, 3)
+    xf, st = out["C"]
+    res = out["all"]
+    div = st[:, 0] != 0
+    per = lambda s: s / (N * steps) * 1e9 * cores  # noqa: E731
+    agree = (np.array_equal(res.diverged, div) and np.array_equal(res.t_diverged[div], st[div, 1] * dt))
+    gap = float(np.max(np.abs(res.x_final[~div] - xf[~div]))) if (~div).any() else 0.0
+    return [f"  shared SIMD baseline ({lib.source}: its state in registers, {cores} threads), {N} runs: "
+            f"{t['C']:.3f} s, {per(t['C']):.1f} ns per lane-step per core; the same runs diverge at the same "
+            f"steps: {agree}; final states within {gap:.1g} (other fused multiply-adds, chattering-amplified)",
+            f"  simulate_ensemble, the same {N} runs, every metric: {t['all']:.3f} s, {per(t['all']):.1f} ns per "
+            f"lane-step per core; a search's runs, only what its margin reads: {t['margins']:.3f} s (metrics="
+            f"'margins', the identification claim), {t['peak']:.3f} s ('peak', the stabilization and physical claims)",
+            f"  -> ensemble / shared SIMD baseline: {t['all'] / t['C']:.2f} (target <= 1.25, goal 1.0); a search's "
+            f"runs: {t['margins'] / t['C']:.2f} and {t['peak'] / t['C']:.2f}; against every metric: "
+            f"{t['margins'] / t['all']:.2f} and {t['peak'] / t['all']:.2f}"]
 
 
 def part_search() -> None:

@@ -15,6 +15,7 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,7 +30,12 @@ from .settings import RunSpec, memory_budget, run_settings
 from .simulation import Estimate
 from ._engine.generate import ensure_compiled, fused_lanes, generic
 
-__all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball"]
+__all__ = ["simulate_ensemble", "EnsembleResult", "WindInV", "sample_ball", "METRICS"]
+
+#: What an ensemble tracks of each run (:func:`simulate_ensemble`'s ``metrics``): every metric; what any
+#: claim's margin reads (the peak and observer (14)'s identification errors); what the stabilization and
+#: physical claims read (the peak).
+METRICS = ("all", "margins", "peak")
 
 
 @dataclass(frozen=True)
@@ -199,7 +205,17 @@ SMALL_FUSED_BLOCK = 5
 SMALL_NONLINEAR_BLOCK = 1
 
 
-def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
+class _Take(NamedTuple):
+    """What each block takes of its runs besides their state: the metrics' tolerance and window, the records."""
+
+    tol: float
+    klo: int
+    khi: int
+    every: int | None
+    metrics: str  # what is tracked (METRICS)
+
+
+def _block(spec: RunSpec, x0s, winds, take: _Take, noises):
     """Run one block of <= LANES runs; returns its raw outputs (rows x runs).
 
     Long runs (:func:`~stewart.runner.written_for_structure`) go FUSED_LANES at a time through the
@@ -208,22 +224,22 @@ def _block(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
     Every lane performs the same floating-point operations whichever loop runs it.
     """
     def one(xs, ws, ns):  # a run at a time, each in the loop simulate() takes for it
-        return [_lanes(spec, [x], [w], tol, klo, khi, every, [nz], 1, None) for x, w, nz in zip(xs, ws, ns)]
+        return [_lanes(spec, [x], [w], take, [nz], 1, None) for x, w, nz in zip(xs, ws, ns)]
     if spec.plant == "nonlinear":  # blocks of NONLINEAR_LANES lanes: the mechanism's arithmetic vectorizes over them
         F, parts = kernels.NONLINEAR_LANES, []
         for i in range(0, len(x0s), F):
             xs, ws, ns = x0s[i:i + F], winds[i:i + F], noises[i:i + F]
             parts += one(xs, ws, ns) if len(xs) <= SMALL_NONLINEAR_BLOCK else [
-                _lanes(spec, xs, ws, tol, klo, khi, every, ns, F, _nonlinear)]
+                _lanes(spec, xs, ws, take, ns, F, _nonlinear)]
         return _joined(parts)
     if not written_for_structure(spec):
         if len(x0s) <= SMALL_BLOCK:
             return _joined(one(x0s, winds, noises))
-        return _lanes(spec, x0s, winds, tol, klo, khi, every, noises, kernels.LANES, _generic)
+        return _lanes(spec, x0s, winds, take, noises, kernels.LANES, _generic)
     F, parts = kernels.FUSED_LANES, []
     for i in range(0, len(x0s), F):
         xs, ws, ns = x0s[i:i + F], winds[i:i + F], noises[i:i + F]
-        parts += one(xs, ws, ns) if len(xs) <= SMALL_FUSED_BLOCK else [_lanes(spec, xs, ws, tol, klo, khi, every, ns, F, _fused)]
+        parts += one(xs, ws, ns) if len(xs) <= SMALL_FUSED_BLOCK else [_lanes(spec, xs, ws, take, ns, F, _fused)]
     return _joined(parts)
 
 
@@ -250,7 +266,7 @@ def _nonlinear(spec: RunSpec, inputs: KernelInputs):
     return nonlinear_kernels(spec).run_lanes
 
 
-def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, kernel):
+def _lanes(spec: RunSpec, x0s, winds, take: _Take, noises, L, kernel):
     """Run <= L runs through a loop of L lanes, ``kernel(spec, inputs)``; returns its raw outputs.
 
     ``kernel`` None (one lane): the loop :func:`~stewart.simulation.simulate` would take for the run, the
@@ -264,7 +280,9 @@ def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, kernel):
     Vv = initial_state(x0s)
     M = np.zeros(kernels.NMET * L)
     M[kernels.MET_LAST_BAD * kernels.NQ * L:(kernels.MET_LAST_BAD + 1) * kernels.NQ * L] = -1.0
-    met = kernels.Metrics(on=True, tol=float(tol), klo=int(klo), khi=int(khi), M=M)
+    met = kernels.Metrics(on=True, tol=float(take.tol), klo=int(take.klo), khi=int(take.khi), M=M,
+                          full=take.metrics == "all", window=take.metrics != "peak")
+    every = take.every
     n_rec = (spec.nsteps // every + 1) if every else 0
     widths = spec.record_widths()
     rec = kernels.Records(*(np.empty(n_rec * w * L) for w in widths))
@@ -285,10 +303,10 @@ def _lanes(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises, L, kernel):
     return out
 
 
-def _chunk(spec: RunSpec, x0s, winds, tol, klo, khi, every, noises):
+def _chunk(spec: RunSpec, x0s, winds, take: _Take, noises):
     """Blocks of one chunk of runs, in order (a task of an executor: module-level, picklable)."""
     L = kernels.LANES
-    return [_block(spec, x0s[i:i + L], winds[i:i + L], tol, klo, khi, every, noises[i:i + L])
+    return [_block(spec, x0s[i:i + L], winds[i:i + L], take, noises[i:i + L])
             for i in range(0, len(x0s), L)]
 
 
@@ -308,7 +326,7 @@ def _window_steps(window, dt, nsteps):
 
 @run_settings
 def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_every=None, tol=1e-2, window=None,
-                      workers=None, executor=None, chunk_runs=None, **settings) -> EnsembleResult:
+                      metrics="all", workers=None, executor=None, chunk_runs=None, **settings) -> EnsembleResult:
     """N closed loops of :func:`~stewart.simulation.simulate` at once, with their metrics.
 
     Takes the run settings of :func:`~stewart.simulation.simulate`, shared by every run, except the
@@ -335,6 +353,12 @@ def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_e
         Velocity-error tolerance of the convergence times.
     window : (float, float), optional
         Window of the steady errors; the second half of the horizon by default.
+    metrics : {"all", "margins", "peak"}
+        "all": every observer metric. "margins": only what the claims' margins read
+        (:func:`stewart.falsify.margins`: the peak, observer (14)'s identification errors, the divergence
+        and the physical record, the same numbers as with "all"); "peak": the same without the
+        identification errors (what the stabilization and physical claims read). What is not tracked is NaN. A search
+        runs the least its claim reads, for less work per step (:data:`METRICS`).
     workers : int, optional
         Threads (one block of runs each at a time); the machine's cores by default.
     executor : concurrent.futures.Executor, optional
@@ -372,6 +396,7 @@ def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_e
     spec = RunSpec.build(model, x0=x0[0], memory_budget_bytes=1 << 62, **settings)
     noises = _noises(noise, N)
     tol = check.positive("tol", tol)
+    metrics = check.choice("metrics", metrics, METRICS)
     window = (0.5 * spec.T, spec.T) if window is None else check.interval("window", window, within=(0.0, spec.T))
     klo, khi = _window_steps(window, spec.dt, spec.nsteps)
     every = None if record_every is None else check.integer("record_every", record_every, minimum=1)
@@ -393,8 +418,9 @@ def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_e
         chunk = math.ceil(check.integer("chunk_runs", chunk_runs, minimum=1) / LN) * LN
     generic()  # the loop generated and imported here, before any worker thread asks for it
     starts = list(range(0, N, chunk))
-    args = [(spec, [x0[i] for i in range(s, min(s + chunk, N))], winds[s:s + chunk], tol, klo, khi, every,
-             noises[s:s + chunk]) for s in starts]
+    take = _Take(tol, klo, khi, every, metrics)
+    args = [(spec, [x0[i] for i in range(s, min(s + chunk, N))], winds[s:s + chunk], take, noises[s:s + chunk])
+            for s in starts]
     if executor is not None:
         futures = [executor.submit(_chunk, *a) for a in args]
         blocks = [b for f in futures for b in f.result()]
@@ -403,8 +429,7 @@ def simulate_ensemble(model: LinearModel, x0, *, wind=None, noise=None, record_e
     else:
         with cf.ThreadPoolExecutor(max_workers=workers) as pool:
             blocks = [b for chunk_blocks in pool.map(lambda a: _chunk(*a), args) for b in chunk_blocks]
-    return _assemble(blocks, spec, x0, tol, window, every, workers if executor is None else None,
-                     time.perf_counter() - t0)
+    return _assemble(blocks, spec, x0, take, window, workers if executor is None else None, time.perf_counter() - t0)
 
 
 #: Bytes one run holds without records and with a wind shared by every run: its slice of every metric
@@ -501,7 +526,7 @@ def _winds(wind, N):
                     f"{type(wind).__name__}")
 
 
-def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
+def _assemble(blocks, spec, x0, take, window, workers, wall):
     R = kernels.STATE_ROWS
     Vall = np.concatenate([b["V"] for b in blocks], axis=1)
     M = np.concatenate([b["M"] for b in blocks], axis=1)
@@ -524,12 +549,18 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
     conv = np.where(last >= nsteps, np.nan, conv)
     conv[:, diverged] = np.nan
     vel, pos, ide, sq = (q(r) for r in (kernels.MET_VEL, kernels.MET_POS, kernels.MET_ID, kernels.MET_ID_SQ))
+    if take.metrics != "all":  # not tracked: never numbers that look like metrics
+        conv, vel, pos, sq = (np.full_like(a, np.nan) for a in (conv, vel, pos, sq))
+    if take.metrics != "all":  # the identification claim reads observer (14)'s; "peak" no identification at all
+        others = [o for o in range(kernels.NOBS) if o != kernels.ID_OBSERVER or take.metrics == "peak"]
+        ide[others] = np.nan
     peak = M[kernels.MET_PEAK * nq:(kernels.MET_PEAK + 1) * nq].max(axis=0)
     peak[diverged] = np.inf
     x_final = Vall[R["x"]:R["x"] + 6].T.copy()
     x_final[diverged] = np.nan
     t_div = np.where(diverged, status[1] * dt, np.nan)
     records = None
+    every, tol = take.every, take.tol
     if every:
         parts = [b["records"] for b in blocks]
         records = {"t": np.arange(0, nsteps + 1, every) * dt}
@@ -543,6 +574,8 @@ def _assemble(blocks, spec, x0, tol, window, every, workers, wall):
     settings = dict(spec.settings(), tol=tol, window=tuple(window), n_runs=N, lanes=kernels.LANES, workers=workers,
                     wall_seconds=wall)
     settings.pop("x0", None)
+    if take.metrics != "all":
+        settings["metrics"] = take.metrics
     rms = np.sqrt(sq / n_in)
     params = spec.model.params
     metrics = {name: ObserverMetrics(convergence_t=conv[o], convergence_t_seconds=to_seconds(conv[o], params),

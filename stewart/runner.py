@@ -251,6 +251,7 @@ def run_switches(spec: RunSpec, inputs: "KernelInputs") -> dict:
     return dict(implicit=bool(inputs.config.implicit),
                 **{a.switch: bool(getattr(inputs.config, a.switch)) for a in kernels.ADDED_OBSERVERS.values()},
                 recording=inputs.records.x.shape[0] > 0, tracking=bool(inputs.metrics.on),
+                all_metrics=bool(inputs.metrics.full), window_metrics=bool(inputs.metrics.window),
                 sampled_wind=spec.wind_sampled, sampled_noise=spec.noise_sampled,
                 uniform=inputs.noise.eps.size > 0)
 
@@ -439,4 +440,4 @@ def no_metrics(lanes) -> kernels.Metrics:
     Metrics
         ``on`` False.
     """
-    return kernels.Metrics(on=False, tol=0.0, klo=0, khi=-1, M=np.zeros(0))
+    return kernels.Metrics(on=False, tol=0.0, klo=0, khi=-1, M=np.zeros(0), full=True, window=True)

@@ -13,7 +13,7 @@ from collections import namedtuple
 import numpy as np
 
 
-__all__ = ["ABS_BITS", "ADDED_OBSERVERS", "AddedObserver", "BLOWUP", "BLOWUP_BITS", "CHANNELS", "DIVERGENCE_ROWS", "FUSED_LANES", "LANES", "LinearMaps", "LoopConfig", "MAP_CONTROL", "MAP_KNOWN", "MAP_OWN", "MAP_PLANT", "MAP_WIND", "MET_FIELDS", "MET_ID", "MET_ID_SQ", "MET_LAST_BAD", "MET_PEAK", "MET_POS", "MET_VEL", "Metrics", "NMET", "NOBS", "NONLINEAR_LANES", "NPAPER", "NQ", "NSTATE", "NV", "NX", "NoiseSpec", "OBSERVERS", "PAPER_OBSERVERS", "PLANT_FAILED", "RECORD_FIELDS", "RESYNC", "ROW_PHYS", "ROW_DX", "ROW_FS", "ROW_FT", "ROW_G", "ROW_ONE", "ROW_U", "ROW_W", "ROW_X", "ROW_XS", "ROW_XT", "ROW_Y", "ROW_YNEW", "ROW_ZEQ", "ROW_ZS", "ROW_ZT", "Records", "SCRATCH_ROWS", "STATE_ROWS", "STATUS", "STATUS_OF", "WIND_AMP", "WIND_CD", "WIND_COS", "WIND_OMEGA", "WIND_PHASE", "WIND_SD", "WIND_SIN", "WindState", "Work", "work"]
+__all__ = ["ABS_BITS", "ADDED_OBSERVERS", "AddedObserver", "BLOWUP", "BLOWUP_BITS", "CHANNELS", "DIVERGENCE_ROWS", "FUSED_LANES", "ID_OBSERVER", "LANES", "LinearMaps", "LoopConfig", "MAP_CONTROL", "MAP_KNOWN", "MAP_OWN", "MAP_PLANT", "MAP_WIND", "MET_FIELDS", "MET_ID", "MET_ID_SQ", "MET_LAST_BAD", "MET_PEAK", "MET_POS", "MET_VEL", "Metrics", "NMET", "NOBS", "NONLINEAR_LANES", "NPAPER", "NQ", "NSTATE", "NV", "NX", "NoiseSpec", "OBSERVERS", "PAPER_OBSERVERS", "PLANT_FAILED", "RECORD_FIELDS", "RESYNC", "ROW_PHYS", "ROW_DX", "ROW_FS", "ROW_FT", "ROW_G", "ROW_ONE", "ROW_U", "ROW_W", "ROW_X", "ROW_XS", "ROW_XT", "ROW_Y", "ROW_YNEW", "ROW_ZEQ", "ROW_ZS", "ROW_ZT", "Records", "SCRATCH_ROWS", "STATE_ROWS", "STATUS", "STATUS_OF", "WIND_AMP", "WIND_CD", "WIND_COS", "WIND_OMEGA", "WIND_PHASE", "WIND_SD", "WIND_SIN", "WindState", "Work", "work"]
 
 
 #: Runs advanced in lock-step by the generic ensemble loop (short runs). The innermost loops run over them
@@ -55,6 +55,8 @@ OBSERVERS = PAPER_OBSERVERS + tuple(ADDED_OBSERVERS)
 NOBS = len(OBSERVERS)
 #: How many of OBSERVERS are the paper's, run by every loop (o = 0 .. NPAPER - 1).
 NPAPER = len(PAPER_OBSERVERS)
+#: The observer whose identification error the identification claim judges (observer (14)): its index.
+ID_OBSERVER = OBSERVERS.index("third")
 #: Channels: the legs, one measured position y_j = x_(2j) each.
 CHANNELS = 3
 #: Coordinates of the plant's state (position and velocity of each channel).
@@ -150,8 +152,10 @@ Records = namedtuple("Records", ["x", "u", "g", "w", "xs", "zs", "zeq", "xt", "z
 #: |velocity error| > tol (-1: none), MET_VEL/MET_POS/MET_ID the max velocity, position and
 #: identification errors and MET_ID_SQ the summed squared identification errors over steps klo..khi,
 #: and MET_PEAK the largest |x_i| or |xhat_i| of the channel over the whole run: what the divergence
-#: test bounds by BLOWUP, so a run that survives has every MET_PEAK <= BLOWUP.
-Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M"])
+#: test bounds by BLOWUP, so a run that survives has every MET_PEAK <= BLOWUP. ``full`` False keeps only
+#: what the claims' margins read (a search's runs): MET_PEAK, and MET_ID too with ``window``; the other
+#: rows stay as they start.
+Metrics = namedtuple("Metrics", ["on", "tol", "klo", "khi", "M", "full", "window"])
 MET_LAST_BAD, MET_VEL, MET_POS, MET_ID, MET_ID_SQ, MET_PEAK = range(6)
 
 

@@ -125,6 +125,8 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
     rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt = rec.x, rec.u, rec.g, rec.w, rec.xs, rec.zs, rec.zeq, rec.xt, rec.zt
     recording = rx.shape[0] > 0
     tracking, tol, klo, khi, met_M = met.on, met.tol, met.klo, met.khi, met.M
+    all_metrics = met.full
+    window_metrics = met.window
     pred2, z2, pred3, z3, c2, h3, c3, h4 = wk.pred2, wk.z2, wk.pred3, wk.z3, wk.c2, wk.h3, wk.c3, wk.h4
     fail, T = wk.fail, wk.T
     sampled_wind = w_samples.shape[0] > 0
@@ -187,7 +189,7 @@ def closed_loop(lanes, V, k_start, k_stop, cfg, maps, wind, noise, rec, met, sta
             record(V, k, lanes, every, rx, ru, rg, rw, rxs, rzs, rzeq, rxt, rzt)
             added_observers("record_estimates")
         if tracking:
-            track(V, k, lanes, tol, klo, khi, met_M)
+            track(V, k, lanes, tol, klo, khi, met_M, all_metrics, window_metrics)
             added_observers("track_observer")
         if k == nsteps or alive == 0:
             break

@@ -14,7 +14,7 @@ import numba
 
 from .sources import _JIT
 from .elementary import fma
-from .layout import CHANNELS, MAP_KNOWN, MAP_OWN, MET_ID, MET_ID_SQ, MET_LAST_BAD, MET_PEAK, MET_POS, MET_VEL, NPAPER, NQ, NX, RESYNC, ROW_DX, ROW_FS, ROW_FT, ROW_G, ROW_U, ROW_W, ROW_X, ROW_XS, ROW_XT, ROW_Y, ROW_YNEW, ROW_ZEQ, ROW_ZS, ROW_ZT, WIND_AMP, WIND_CD, WIND_COS, WIND_OMEGA, WIND_PHASE, WIND_SD, WIND_SIN
+from .layout import CHANNELS, ID_OBSERVER, MAP_KNOWN, MAP_OWN, MET_ID, MET_ID_SQ, MET_LAST_BAD, MET_PEAK, MET_POS, MET_VEL, NPAPER, NQ, NX, RESYNC, ROW_DX, ROW_FS, ROW_FT, ROW_G, ROW_U, ROW_W, ROW_X, ROW_XS, ROW_XT, ROW_Y, ROW_YNEW, ROW_ZEQ, ROW_ZS, ROW_ZT, WIND_AMP, WIND_CD, WIND_COS, WIND_OMEGA, WIND_PHASE, WIND_SD, WIND_SIN
 from .equations import euler, injection, lowpass_step, rotate, super_twisting_implicit_step, super_twisting_step, third_order_implicit_step, third_order_step
 from .signals import uniform_noise
 
@@ -319,7 +319,7 @@ def record_estimates(V, k, lanes, every, rxa, rza, xrow, zrow):
 
 
 @numba.njit(inline="always", **_JIT)
-def track(V, k, lanes, tol, klo, khi, met_M):
+def track(V, k, lanes, tol, klo, khi, met_M, all_metrics, window_metrics):
     """The metrics of step k (:class:`Metrics`) of the paper's two observers (:func:`track_observer`).
 
     Parameters
@@ -331,19 +331,26 @@ def track(V, k, lanes, tol, klo, khi, met_M):
     klo, khi : int
     met_M : ndarray
         :attr:`Metrics.M`, flat.
+    all_metrics : bool
+        Every metric (:attr:`Metrics.full`), or only the peak (and with ``window_metrics`` the
+        identification error).
+    window_metrics : bool
+        The identification error over the window, when not every metric (:attr:`Metrics.window`).
     """
     for o in range(NPAPER):
-        track_observer(V, k, lanes, tol, klo, khi, met_M, o)
+        track_observer(V, k, lanes, tol, klo, khi, met_M, o, all_metrics, window_metrics)
 
 
 @numba.njit(inline="always", **_JIT)
-def track_observer(V, k, lanes, tol, klo, khi, met_M, o):
+def track_observer(V, k, lanes, tol, klo, khi, met_M, o, all_metrics, window_metrics):
     """The metrics of step k of observer o, branch-free per lane so that the lanes vectorize.
 
     For each channel: the last step with |velocity error| > tol and the largest |x| or |xhat| of the
     channel so far (the run's peak, which the divergence test bounds), and over the window
     klo <= k <= khi the largest velocity, position and identification (z against g) errors and the sum
-    of the squared identification errors.
+    of the squared identification errors. Without ``all_metrics`` only what the claims' margins read
+    (:func:`stewart.falsify.margins`): the peak, and with ``window_metrics`` the largest identification
+    error of observer (14) (:data:`ID_OBSERVER`), the same numbers as with every metric.
 
     Parameters
     ----------
@@ -356,6 +363,10 @@ def track_observer(V, k, lanes, tol, klo, khi, met_M, o):
         :attr:`Metrics.M`, flat.
     o : int
         The observer's index in :data:`OBSERVERS` (its rows of V and of ``met_M``).
+    all_metrics : bool
+        Track every metric (a switch: decided in the source of a generated loop).
+    window_metrics : bool
+        Without every metric, still observer (14)'s identification error over the window (a switch too).
     """
     inwin = klo <= k <= khi
     xh = ROW_XS + NX * o  # the estimates xhat and z of the observers are blocks in their order
@@ -363,25 +374,27 @@ def track_observer(V, k, lanes, tol, klo, khi, met_M, o):
     for j in range(CHANNELS):
         q = o * CHANNELS + j
         for l in range(lanes):
-            ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-            i_last = (MET_LAST_BAD * NQ + q) * lanes + l
-            met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
+            if all_metrics:
+                ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+                i_last = (MET_LAST_BAD * NQ + q) * lanes + l
+                met_M[i_last] = met_M[i_last] if ev <= tol else float(k)
             i_peak = (MET_PEAK * NQ + q) * lanes + l
             met_M[i_peak] = max(met_M[i_peak], abs(V[(ROW_X + 2 * j) * lanes + l]),
                                 abs(V[(ROW_X + 2 * j + 1) * lanes + l]), abs(V[(xh + 2 * j) * lanes + l]),
                                 abs(V[(xh + 2 * j + 1) * lanes + l]))
-        if inwin:
+        if inwin and (all_metrics or (window_metrics and o == ID_OBSERVER)):
             for l in range(lanes):
-                ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
-                ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
                 ez = abs(V[(ROW_G + 2 * j + 1) * lanes + l] - V[(zh + j) * lanes + l])
-                i_vel = (MET_VEL * NQ + q) * lanes + l
-                i_pos = (MET_POS * NQ + q) * lanes + l
                 i_id = (MET_ID * NQ + q) * lanes + l
-                met_M[i_vel] = max(met_M[i_vel], ev)
-                met_M[i_pos] = max(met_M[i_pos], ep)
                 met_M[i_id] = max(met_M[i_id], ez)
-                met_M[(MET_ID_SQ * NQ + q) * lanes + l] += ez * ez
+                if all_metrics:
+                    ev = abs(V[(ROW_X + 2 * j + 1) * lanes + l] - V[(xh + 2 * j + 1) * lanes + l])
+                    ep = abs(V[(ROW_X + 2 * j) * lanes + l] - V[(xh + 2 * j) * lanes + l])
+                    i_vel = (MET_VEL * NQ + q) * lanes + l
+                    i_pos = (MET_POS * NQ + q) * lanes + l
+                    met_M[i_vel] = max(met_M[i_vel], ev)
+                    met_M[i_pos] = max(met_M[i_pos], ep)
+                    met_M[(MET_ID_SQ * NQ + q) * lanes + l] += ez * ez
 
 
 @numba.njit(inline="always", **_JIT)

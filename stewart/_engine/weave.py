@@ -59,7 +59,8 @@ def _loop_tree():
 
 #: The closed loop's run-time switches that a one-lane loop may have fixed (see :func:`one_lane_source`):
 #: the scheme, each added observer's (:data:`stewart._engine.ADDED_OBSERVERS`), the outputs and the inputs.
-SWITCHES = ("implicit", *(a.switch for a in ADDED_OBSERVERS.values()), "recording", "tracking",
+SWITCHES = ("implicit", *(a.switch for a in ADDED_OBSERVERS.values()), "recording", "tracking", "all_metrics",
+            "window_metrics",
             "sampled_wind", "sampled_noise", "uniform")
 
 

@@ -170,6 +170,10 @@ class ClaimSetup:
              record_every=None) -> EnsembleResult:
         """The runs the claim is judged on: from each x0, to ``horizon`` T, steady window (T/2, T).
 
+        They track only what the claim's margin reads (``metrics="margins"`` of
+        :func:`~stewart.ensemble.simulate_ensemble` for the identification claim, ``"peak"`` for the
+        others): a search pays for nothing it does not read.
+
         Parameters
         ----------
         x0s : array_like (N, 6)
@@ -188,9 +192,10 @@ class ClaimSetup:
         Returns
         -------
         EnsembleResult
-            The runs, with their metrics (and the physical record on the mechanism).
+            The runs, with what the margins read (and the physical record on the mechanism).
         """
         return simulate_ensemble(self.model, x0s, T=horizon * self.T, dt=self.dt if dt is None else dt,
+                                 metrics="margins" if self.claim == "identification" else "peak",
                                  wind=self.wind if winds is None else winds, compensate=self.compensate, K=self.K,
                                  plant=self.plant, params=self.params, limits=self.limits,
                                  allow_unstable=self.allow_unstable, window=(self.T / 2, self.T), scheme=scheme,

@@ -152,14 +152,14 @@ def test_passes_that_may_not_run_as_one_stay_apart_and_say_why(name):
 def _block(model, x0, *, fused: bool, T=2.0, dt=1e-3, **kw):
     """The raw outputs of one block of FUSED_LANES runs through the fused loop or the generic loop."""
     spec = simulation.RunSpec.build(model, x0=x0[0], memory_budget_bytes=1 << 62, T=T, dt=dt,
-                                    **{k: v for k, v in kw.items() if k not in ("wind", "noise", "every")})
+                                    **{k: v for k, v in kw.items() if k not in ("wind", "noise", "every", "metrics")})
     klo, khi = ensemble._window_steps((T / 2, T), dt, spec.nsteps)
     n = len(x0)
     winds, noises = ensemble._winds(kw.get("wind"), n), ensemble._noises(kw.get("noise"), n)
-    every = kw.get("every")
+    take = ensemble._Take(1e-2, klo, khi, kw.get("every"), kw.get("metrics", "all"))
     if fused:
-        return ensemble._lanes(spec, list(x0), winds, 1e-2, klo, khi, every, noises, kernels.FUSED_LANES, ensemble._fused)
-    return ensemble._lanes(spec, list(x0), winds, 1e-2, klo, khi, every, noises, kernels.LANES, ensemble._generic)
+        return ensemble._lanes(spec, list(x0), winds, take, noises, kernels.FUSED_LANES, ensemble._fused)
+    return ensemble._lanes(spec, list(x0), winds, take, noises, kernels.LANES, ensemble._generic)
 
 
 # each with its model's maker: the derived model is built when its test runs, not at collection (a cold
@@ -174,6 +174,9 @@ SCENARIOS = {
         observers={"hg": ExtendedHighGainObserver(eps=0.1)}, feedback="hg")),
     # the implicit scheme (its steps take work arrays: those passes stay apart) on the coupled derived model
     "implicit, derived model": (derived_model, dict(scheme="implicit", allow_unstable=True)),  # the printed gains
+    # a search's runs: only what the margins read (the other metrics' rows as they start)
+    "margins only, diverging lanes": (paper_model, dict(metrics="margins")),
+    "peak only, diverging lanes": (paper_model, dict(metrics="peak")),
 }
 
 
@@ -182,7 +185,7 @@ def test_the_fused_loop_equals_the_generic_loop_to_the_bit(name):
     make_model, kw = SCENARIOS[name]
     model = make_model()
     x0 = ensemble.sample_ball(0.5, kernels.FUSED_LANES, seed=5)
-    if name == "paper, diverging lanes":
+    if "diverging lanes" in name:
         x0[3, 1], x0[9, 1] = 2e5, 9e5  # diverge, at two steps
     fused, generic = _block(model, x0, fused=True, **kw), _block(model, x0, fused=False, **kw)
     keep = slice(0, kernels.FUSED_LANES)
@@ -191,7 +194,7 @@ def test_the_fused_loop_equals_the_generic_loop_to_the_bit(name):
     np.testing.assert_array_equal(fused["M"], generic["M"][:, keep])
     for a, b in zip(fused.get("records", []), generic.get("records", [])):
         np.testing.assert_array_equal(a, b[keep])
-    if name == "paper, diverging lanes":
+    if "diverging lanes" in name:
         assert (fused["status"][0] != 0).sum() == 2
     if "every" in kw:
         assert len(fused["records"]) > 0
@@ -219,7 +222,7 @@ def test_a_long_ensemble_takes_the_fused_loop_and_gives_the_generic_loops_number
 
 def test_the_paper_step_is_a_few_passes_where_unfused_it_is_over_a_hundred():
     maps = runner.linear_maps(PAPER, paper_gains(), lanes=kernels.FUSED_LANES)
-    switches = dict(implicit=False, high_gain=False, recording=False, tracking=True, sampled_wind=False,
+    switches = dict(implicit=False, high_gain=False, recording=False, tracking=True, all_metrics=True, window_metrics=True, sampled_wind=False,
                     sampled_noise=False, uniform=False)
 
     def passes(text):  # loops over the lanes inside the step loop
@@ -237,7 +240,7 @@ def test_the_paper_step_is_a_few_passes_where_unfused_it_is_over_a_hundred():
 def test_an_added_observers_step_is_known_pure_and_fuses_with_the_paper_observers():
     # its equations live in its own kernels module (stewart._engine.high_gain), which the fusion resolves too
     spec = simulation.RunSpec.build(PAPER, T=1.0, dt=1e-3, observers={"hg": ExtendedHighGainObserver(eps=0.1)})
-    switches = dict(implicit=False, high_gain=True, recording=False, tracking=True, sampled_wind=False,
+    switches = dict(implicit=False, high_gain=True, recording=False, tracking=True, all_metrics=True, window_metrics=True, sampled_wind=False,
                     sampled_noise=False, uniform=False)
     text = fused_lanes_source(spec.maps(lanes=kernels.FUSED_LANES), 1, switches, kernels.FUSED_LANES)
     passes, reasons = eval(next(line for line in text.splitlines() if line.startswith("FUSION = ")).split(" = ", 1)[1])

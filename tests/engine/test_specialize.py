@@ -33,7 +33,7 @@ def _both(spec, metrics=False, switches=True):
         if metrics:
             M = np.zeros(kernels.NMET)
             M[kernels.MET_LAST_BAD * kernels.NQ:(kernels.MET_LAST_BAD + 1) * kernels.NQ] = -1.0
-            inp.metrics = kernels.Metrics(on=True, tol=1e-2, klo=spec.nsteps // 2, khi=spec.nsteps, M=M)
+            inp.metrics = kernels.Metrics(on=True, tol=1e-2, klo=spec.nsteps // 2, khi=spec.nsteps, M=M, full=True, window=True)
         if not one:  # the generic loop that runs (its equality to closed_loop compiled as written: below)
             kern = generate.generic().run_linear
         elif switches:
@@ -142,8 +142,8 @@ def test_simulate_takes_the_specialized_loop_only_for_long_runs(monkeypatch):
     assert runner.one_run_kernel(short, short.kernel_inputs()) is generate.generic().run_linear
     inp = long.kernel_inputs()
     assert runner.one_run_kernel(long, inp) is runner._one_lane_kernel(long, inp) is generate.one_lane(
-        long.maps(), 1, implicit=False, high_gain=False, recording=True, tracking=False, sampled_wind=False,
-        sampled_noise=False, uniform=False)
+        long.maps(), 1, implicit=False, high_gain=False, recording=True, tracking=False, all_metrics=True, window_metrics=True,
+        sampled_wind=False, sampled_noise=False, uniform=False)
 
 
 def test_a_loop_written_for_one_wind_refuses_another():
@@ -334,14 +334,14 @@ def test_the_loop_as_written_is_accepted_from_its_own_source():
 SNAPSHOT = Path(__file__).parent / "snapshots" / "one_lane_eq31.py"
 #: simulate()'s switches for Section VI's run on eq. (31) (Euler, every step recorded, no metrics); the added
 #: observers' switches are left to run time, so that the snapshot shows their woven code too.
-DEFAULT_SWITCHES = dict(implicit=False, recording=True, tracking=False, sampled_wind=False, sampled_noise=False,
+DEFAULT_SWITCHES = dict(implicit=False, recording=True, tracking=False, all_metrics=True, window_metrics=True, sampled_wind=False, sampled_noise=False,
                         uniform=False)
 
 
 def test_the_generated_loop_for_eq31_is_the_reviewed_snapshot():
     # what runs for simulate(paper_model()), kept for a reviewer; after an intended change of
     # closed_loop or the specializer, review the diff and write it again with
-    #   python -c "from tests.test_specialize import write_snapshot; write_snapshot()"
+    #   python -c "from tests.engine.test_specialize import write_snapshot; write_snapshot()"
     got = specialize.one_lane_source(runner.linear_maps(PAPER, control.paper_gains()), 1, DEFAULT_SWITCHES)
     assert got == SNAPSHOT.read_text(), "the generated one-lane loop changed: review it, then write_snapshot()"
 
@@ -384,7 +384,7 @@ def test_the_generic_loop_with_its_phases_substituted_equals_numba_inlining_them
         run = module.run_linear if lanes == 1 else module.run_linear_lanes
         V = runner.initial_state(x0s)
         M = np.zeros(kernels.NMET * lanes)
-        met = kernels.Metrics(on=True, tol=1e-2, klo=1000, khi=3000, M=M)
+        met = kernels.Metrics(on=True, tol=1e-2, klo=1000, khi=3000, M=M, full=True, window=True)
         n_rec = spec.nsteps // 10 + 1
         rec = kernels.Records(*(np.empty(n_rec * w * lanes) for w in spec.record_widths()))
         status = np.zeros((3, lanes), dtype=np.int64)

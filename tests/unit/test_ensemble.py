@@ -136,6 +136,7 @@ def test_one_wind_for_all_and_sequences_of_winds():
     (dict(window=(0.0, 9.0)), ValueError, "window must lie in"),
     (dict(tol=0.0), ValueError, "tol must be a finite number > 0"),
     (dict(workers=0), ValueError, "workers must be an integer >= 1"),
+    (dict(metrics="some"), ValueError, r"metrics must be one of \('all', 'margins', 'peak'\)"),
     (dict(dt="0.1"), TypeError, "dt must be a real number"),
 ])
 def test_bad_input_is_refused_before_work(kw, error, match):
@@ -221,3 +222,35 @@ def test_one_metrics_shape_for_one_run_and_for_many(observers):
                                            err_msg=f"{name}.{f}")
             assert np.all(np.abs(res.metrics[name].convergence_t[i] - m.convergence_t) <= dt * (1 + 1e-9))
             assert getattr(m, "identification").shape == (3,) and res.metrics[name].identification.shape == (3, 3)
+
+
+@pytest.mark.parametrize("mode", ["margins", "peak"])
+@pytest.mark.parametrize("T, dt, small", [(3.0, 1e-3, 16), (3.0, 1e-3, 0), (10.0, 1e-4, 0)],
+                         ids=["one lane", "generic lanes", "fused lanes"])
+def test_a_searchs_runs_track_what_its_margin_reads_to_the_bit_and_nothing_else(T, dt, small, mode, monkeypatch):
+    # a search's runs (metrics="margins", or "peak" for the stabilization and physical claims) skip what no
+    # margin of theirs reads: every number it reads (peak, divergence, identification, final state) is the
+    # full run's to the bit, on every loop that runs them (one lane, LANES lanes, the fused FUSED_LANES), and
+    # what is not tracked is NaN, never stale zeros
+    from stewart.falsify import margins
+
+    x0 = ensemble.sample_ball(0.8, 20, seed=5)
+    x0[3, 1] = 9e5  # diverges at once
+    kw = dict(T=T, dt=dt, wind=ensemble.WindInV(v0=0.6, w0=0.6, seeds=np.arange(20)), window=(T / 4, T / 2),
+              observers={"hg": ExtendedHighGainObserver(eps=0.1)})
+    monkeypatch.setattr(ensemble, "SMALL_BLOCK", small)
+    full = ensemble.simulate_ensemble(PAPER, x0, **kw)
+    part = ensemble.simulate_ensemble(PAPER, x0, metrics=mode, **kw)
+    assert full.diverged[3] and part.settings["metrics"] == mode and "metrics" not in full.settings
+    for f in ("x_final", "peak", "diverged", "t_diverged", "diverged_state"):
+        np.testing.assert_array_equal(getattr(full, f), getattr(part, f), err_msg=f)
+    untracked = ("convergence_t", "identification_rms", "max_velocity_error", "max_position_error")
+    for name in ("second", "third", "hg"):
+        judged = mode == "margins" and name == "third"  # the identification claim judges observer (14)
+        if judged:
+            np.testing.assert_array_equal(full.metrics[name].identification, part.metrics[name].identification)
+        assert np.isfinite(full.metrics[name].max_velocity_error[~full.diverged]).all()
+        for f in untracked + (() if judged else ("identification",)):
+            assert np.isnan(getattr(part.metrics[name], f)).all(), (name, f)
+    for claim in ("stabilization", "identification") if mode == "margins" else ("stabilization",):
+        np.testing.assert_array_equal(margins(full, T / 2, claim), margins(part, T / 2, claim))

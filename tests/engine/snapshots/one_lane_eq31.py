@@ -74,6 +74,10 @@ def run(V, k_start, k_stop, cfg, maps, wind, noise, rec, met, status, wk, pdata)
     tol, klo, khi, met_M = (met.tol, met.klo, met.khi, met.M)
     if met.on != False:
         raise ValueError('this loop was written for tracking = False')
+    if met.full != True:
+        raise ValueError('this loop was written for all_metrics = True')
+    if met.window != True:
+        raise ValueError('this loop was written for window_metrics = True')
     pred2, z2, pred3, z3, c2, h3, c3, h4 = (wk.pred2, wk.z2, wk.pred3, wk.z3, wk.c2, wk.h3, wk.c3, wk.h4)
     fail, T = (wk.fail, wk.T)
     if (w_samples.shape[0] > 0) != False:
