@@ -13,6 +13,8 @@ mean anything on a noisy machine.
   the generic one-body loop (``generate.generic().run_linear``: closed_loop, its phases substituted) is
   the line below it;
 * ``simulate_ensemble``: 1,000 runs of T = 35 against the fastest C loop on all cores;
+* the platform: the mechanism's lanes against the linear derived model's with the same gains, and a
+  2,000-run nonlinear basin to 2T;
 * the worst-case search (:func:`stewart.falsify.worst_initial_condition`): its runs per second against
   ``simulate_ensemble`` on populations of the same size;
 * the falsification race (:mod:`benchmarks.falsification`): ours, random sampling and PSY-TaLiRo's
@@ -579,6 +581,39 @@ def _baseline_lines(m, prm, T, dt, n, steps, cores) -> list[str]:
             f"{t['margins'] / t['all']:.2f} and {t['peak'] / t['all']:.2f}"]
 
 
+def part_platform() -> None:
+    """The mechanism's lanes against the linear derived model's with the same gains (issue 39's 10x goal), the
+    margin modes on both, and a 2,000-run nonlinear basin to 2T (its 3-minute goal)."""
+    from stewart import falsify
+
+    T, dt = T_BENCH, DT_BENCH
+    n, steps = _steps()
+    cores = os.cpu_count() or 1
+    D, K = derived_model(), control.corrected_gains()
+    N = 256
+    x0 = ensemble.sample_ball(0.5, N, seed=0)
+    runs = {f"{plant} {mode}": (lambda plant=plant, mode=mode: ensemble.simulate_ensemble(
+        D, x0, T=T, dt=dt, K=K, plant=plant, metrics=mode)) for plant in ("linear", "nonlinear")
+        for mode in ("all", "peak")}
+    t = _race(runs, 3)
+    per = lambda s: s / (N * steps) * 1e9 * cores  # noqa: E731
+    print(f"the platform: the derived model with the corrected gains (control.corrected_gains), {N} runs from "
+          f"|x0| <= 0.5 to T = {T} at dt = {dt}, {cores} threads, interleaved")
+    for k, v in t.items():
+        print(f"  {k:18s} {v:7.3f} s   {per(v):7.1f} ns per run-step per core")
+    print(f"  -> mechanism / linear derived model, the same gains and runs: every metric "
+          f"{t['nonlinear all'] / t['linear all']:.2f}, a search's runs ('peak') "
+          f"{t['nonlinear peak'] / t['linear peak']:.2f} (goal <= 10); the mechanism's 'peak' against every "
+          f"metric: {t['nonlinear peak'] / t['nonlinear all']:.2f}")
+    setup = falsify.ClaimSetup(D, K=K, T=T, dt=dt, plant="nonlinear")
+    t0 = time.perf_counter()
+    b = falsify.basin(setup, 0.9, 2000, seed=0, also=("physical",))
+    wall = time.perf_counter() - t0
+    print(f"  a nonlinear basin, 2,000 runs from |x0| <= 0.9 to 2T = {2 * T:g} (the divergence and the physical "
+          f"claims): {wall:.1f} s (goal <= 180 s on 2 cores); fails {b.n_failed} of {b.n}, physically "
+          f"{b.others['physical'].n_failed}")
+
+
 def part_search() -> None:
     """The worst-case search's runs per second against simulate_ensemble on the same populations."""
     print("\n".join(_search_lines(T_BENCH, DT_BENCH)))
@@ -598,8 +633,8 @@ def part_startup() -> None:
 
 
 #: The parts of the bench, in the order a whole run prints them (``make bench PARTS="ensemble"``: some of them).
-PARTS = {"paper": part_paper, "derived": part_derived, "ensemble": part_ensemble, "search": part_search,
-         "falsification": part_falsification, "startup": part_startup}
+PARTS = {"paper": part_paper, "derived": part_derived, "ensemble": part_ensemble, "platform": part_platform,
+         "search": part_search, "falsification": part_falsification, "startup": part_startup}
 
 
 def main(argv: list[str] | None = None) -> int:

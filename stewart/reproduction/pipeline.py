@@ -396,6 +396,35 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     return 0
 
 
+def heavy(src: Path) -> bool:
+    """Whether a notebook's default run fills the machine by itself (``"heavy": true`` in its ``stewart``
+    metadata): ``make test`` runs it at its test set, and ``make reproduce`` never beside another heavy one."""
+    import nbformat
+
+    return bool(nbformat.read(src, as_version=4).metadata.get("stewart", {}).get("heavy", False))
+
+
+def _startable(waiting: list[Path], running, slots: int, heavies: set) -> list[Path]:
+    """The next notebooks to start, in order, on ``slots`` free slots: any light one, and one of ``heavies``
+    only while no other of them runs.
+
+    Two heavy notebooks side by side share both cores between four threads of ensembles and searches, and
+    cost more than one after the other (measured on 2 cores: notebooks 09 and 10 took 472 s beside each
+    other with the others, 863 CPU-s; 258 s and 146 s apart, 711 CPU-s).
+    """
+    busy = any(src in heavies for src in running)
+    out = []
+    for src in waiting:
+        if len(out) == slots:
+            break
+        if src in heavies:
+            if busy:
+                continue
+            busy = True
+        out.append(src)
+    return out
+
+
 class _Batch:
     """One reproduction's notebooks run in their stage: each step returns an exit code to stop with, or None.
 
@@ -439,14 +468,20 @@ class _Batch:
         try:
             with Board() as board, _kernel_environment():
                 try:
-                    futures = {pool.submit(self.one, src, board): src for src in todo}
-                    for f in cf.as_completed(futures):
-                        src, seconds = f.result()
-                        self.times[src.stem] = seconds
-                        self.done.append(src.stem)
-                        book = self.stage / src.stem / "build" / "notebooks" / src.name
-                        self.changed += checked_differences(src, book)
-                        board.say(f"{src.name:32s} {seconds:7.1f} s (wall)")
+                    waiting, running, heavies = list(todo), {}, {src for src in todo if heavy(src)}
+                    while waiting or running:
+                        for src in _startable(waiting, running.values(), self.jobs - len(running), heavies):
+                            waiting.remove(src)
+                            running[pool.submit(self.one, src, board)] = src
+                        finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                        for f in finished:
+                            del running[f]
+                            src, seconds = f.result()
+                            self.times[src.stem] = seconds
+                            self.done.append(src.stem)
+                            book = self.stage / src.stem / "build" / "notebooks" / src.name
+                            self.changed += checked_differences(src, book)
+                            board.say(f"{src.name:32s} {seconds:7.1f} s (wall)")
                 except (NotebookFailed, KeyboardInterrupt) as exc:
                     _on_interrupt(None, None)  # stop the other notebooks' cells too
                     pool.shutdown(wait=True, cancel_futures=True)

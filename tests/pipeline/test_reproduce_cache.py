@@ -164,3 +164,23 @@ def test_checked_differences_compares_the_sanitized_text_cell_by_cell(tmp_path):
     diff = pipeline.checked_differences(tmp_path / "src.ipynb", tmp_path / "other.ipynb")
     assert [(d[0], d[1], d[2]) for d in diff] == [("src", 2, "print(x)")]
     assert json.dumps(diff)  # plain data: said on the terminal and in INCOMPLETE
+
+
+def test_heavy_notebooks_never_start_beside_each_other_and_light_ones_fill_the_slots():
+    a, b, c, d, e = (pipeline.Path(f"{n}.ipynb") for n in "abcde")
+    heavies = {b, d}
+    # two free slots, nothing running: the first light one and the first heavy one, in order
+    assert pipeline._startable([a, b, c, d, e], [], 2, heavies) == [a, b]
+    # a heavy one running: the next heavy is passed over for the light ones behind it
+    assert pipeline._startable([c, d, e], [b], 1, heavies) == [c]
+    assert pipeline._startable([d, e], [b], 1, heavies) == [e]
+    assert pipeline._startable([d], [b], 1, heavies) == []
+    # only light ones running: a heavy one may start, but one at a time
+    assert pipeline._startable([b, d, e], [a], 1, heavies) == [b]
+    assert pipeline._startable([b, d, e], [], 3, heavies) == [b, e]
+    assert pipeline._startable([a, c], [a], 0, heavies) == []
+
+
+def test_the_notebooks_flagged_heavy_are_those_whose_default_run_fills_the_machine():
+    flagged = {src.stem for src in sorted(pipeline.paths.NOTEBOOKS.glob("*.ipynb")) if pipeline.heavy(src)}
+    assert flagged == {"05_robustness", "09_worst_case", "10_platform"}
