@@ -1,23 +1,23 @@
-"""The falsification race of ``make bench``: a counterexample in |x0| <= mu, run for run and second for second.
+"""The falsification race of ``make bench``: a counterexample in |x0| <= mu, counted run by run.
 
 The problem is Section VI's compensated loop (eq. (31), T = 35, dt = 1e-4, every run to 2T) and the
-question a falsification tool asks: is there an x0 in the ball |x0| <= mu whose run diverges? For
-each mu and seed, each method spends at most ``BUDGET`` runs and stops at its first counterexample:
+question a falsification tool asks: is there an x0 in the ball |x0| <= mu whose run diverges? The race
+is held where the hints cannot win it: at radii where none of the 36 channel-plane directions
+(:func:`stewart.falsify.structure_directions`) fails, so that a counterexample takes a descent. Both tools
+run with and without the same hints, for ``TRIALS`` seeds each, at most ``BUDGET`` runs each, and stop at
+their first counterexample:
 
 * ours: :func:`stewart.falsify.worst_initial_condition` with ``stop_at_counterexample=True`` (CMA-ES on
-  the peak margin from a first population that follows the plant's channels,
-  :func:`stewart.falsify.structure_directions`; every population is one batched ensemble);
-* ours without that structure (``seeds`` empty: the first population is uniform draws only), so
-  the table shows what the search itself does and what the model's structure adds;
-* uniform random sampling of the ball, in batches of the same ensemble engine;
-* PSY-TaLiRo (``psy-taliro``) with its optimizers, one simulation per sample, as it asks for them: the
-  same margin (:func:`stewart.falsify.margins`) of the same run (an ensemble of one run, which takes the
-  one-lane loop written for it), x0 = :func:`stewart.falsify.ball_point` of u in [-1.5, 1.5]^6. Its trials
-  run one per core in parallel processes, so its wall time per trial is that of one core.
+  the peak margin; every population one batched ensemble), its first population the hints and 12
+  uniform draws, or (no hints) uniform draws only;
+* PSY-TaLiRo (``psy-taliro``) DualAnnealing, one simulation per sample, as it asks for them: the same
+  margin (:func:`stewart.falsify.margins`) of the same run, x0 = :func:`stewart.falsify.ball_point` of u
+  in [-1.5, 1.5]^6; with the hints, it runs them first, one by one, then SciPy's dual annealing as
+  PSY-TaLiRo calls it, from the best of them. Its trials run one per core in parallel processes.
 
-A trial that finds nothing within the budget counts as a failure; the median runs to the first
-counterexample is over all trials with failures counted above the budget (so it is "> BUDGET" when
-fewer than half succeed), the median wall time over all trials.
+Runs are counted the same way for both: one by one, up to the first that fails (ours counts within a
+population in the order drawn). A trial that finds nothing counts above the budget; each cell gives the
+successes with a Clopper-Pearson interval and the median runs with an order-statistics interval.
 """
 from __future__ import annotations
 
@@ -28,43 +28,51 @@ import time
 
 import numpy as np
 
-MUS = (0.62, 0.65, 0.67, 0.70)
-SEEDS = (0, 1, 2, 3, 4)
+#: Radii where no hint fails: the 36 structure directions fail from 0.6094 at best (channel 1's plane at
+#: 150 degrees), and the smallest failure radius found is 0.6029, so only the descent can win there.
+MUS = (0.607,)
+#: Trials per method and radius (each its own seed).
+TRIALS = tuple(range(20))
 BUDGET = 2000
 T, DT = 35.0, 1e-4
-#: Random sampling's batch: two blocks of 64 lanes, one per core.
-BATCH = 128
+
+
+def hints() -> np.ndarray:
+    """The hints both tools get: the plant's channel planes all round (:func:`stewart.falsify.structure_directions`)."""
+    from stewart import falsify
+    from stewart.model import paper_model
+
+    return falsify.structure_directions(paper_model())
+
+
+def hints_fail(mu: float) -> int:
+    """How many hints fail at radius mu (the race is run only where none does)."""
+    from stewart import ensemble, falsify
+    from stewart.model import paper_model
+
+    res = ensemble.simulate_ensemble(paper_model(), mu * hints(), T=2 * T, dt=DT, window=(T / 2, T))
+    return int(np.sum(falsify.margins(res, T) < 0))
 
 
 def ours(mu: float, seed: int, structure: bool = True) -> tuple[int | None, float]:
-    """Runs to the first counterexample (None: none within the budget) and the wall time."""
+    """Runs to the first counterexample, counted run by run (None: none within the budget), and the wall time."""
     from stewart import falsify
     from stewart.model import paper_model
 
     t0 = time.perf_counter()
     s = falsify.worst_initial_condition(paper_model(), mu, T=T, dt=DT, budget=BUDGET, seed=seed,
-                                        stop_at_counterexample=True, seeds=None if structure else np.empty((0, 6)))
+                                        stop_at_counterexample=True, seeds=hints() if structure else np.empty((0, 6)))
     return s.runs_to_counterexample, time.perf_counter() - t0
 
 
-def random_sampling(mu: float, seed: int) -> tuple[int | None, float]:
-    from stewart import ensemble, falsify
-    from stewart.model import paper_model
+def taliro(mu: float, seed: int, structure: bool = False) -> tuple[int | None, float]:
+    """PSY-TaLiRo's DualAnnealing on the same margin, one run per sample; with ``structure``, the same hints first.
 
-    m = paper_model()
-    t0 = time.perf_counter()
-    x0 = ensemble.sample_ball(mu, BUDGET, seed=seed)
-    for k in range(0, BUDGET, BATCH):
-        res = ensemble.simulate_ensemble(m, x0[k:k + BATCH], T=2 * T, dt=DT, window=(T / 2, T))
-        bad = np.flatnonzero(falsify.margins(res, T) < 0)
-        if bad.size:
-            return k + int(bad[0]) + 1, time.perf_counter() - t0
-    return None, time.perf_counter() - t0
-
-
-def taliro(optimizer: str, mu: float, seed: int) -> tuple[int | None, float]:
-    """PSY-TaLiRo's ``optimizer`` ("DualAnnealing" or "UniformRandom") on the same margin, one run per sample."""
+    Given the hints, it runs them one by one (each counted), then SciPy's dual annealing, as PSY-TaLiRo
+    calls it, from the best of them (``x0``) with the budget left.
+    """
     import staliro
+    from scipy import optimize
     from staliro import optimizers
 
     from stewart import ensemble, falsify
@@ -86,21 +94,50 @@ def taliro(optimizer: str, mu: float, seed: int) -> tuple[int | None, float]:
             raise Found  # the first counterexample ends the trial, as ours ends
         return costs[-1]
 
+    @optimizers.UserOptimizer
+    def hinted(func, params):
+        seeds = hints()
+        values = [func.eval_sample(optimizers.Sample(u)) for u in seeds]
+        optimize.dual_annealing(lambda u: func.eval_sample(optimizers.Sample(u)),
+                                bounds=[b.as_tuple() for b in params.input_bounds], rng=params.seed,
+                                maxfun=params.budget - len(seeds), no_local_search=True,
+                                x0=seeds[int(np.argmin(values))])
+
     opts = staliro.TestOptions(static_inputs={k: (-1.5, 1.5) for k in names}, iterations=BUDGET, runs=1,
                                seed=seed + 1)  # PSY-TaLiRo's seeds start at 1
     ensemble.simulate_ensemble(m, np.zeros((1, 6)), T=10 * DT, dt=DT)  # compiled before the clock starts
     t0 = time.perf_counter()
     try:
-        staliro.staliro(margin, getattr(optimizers, optimizer)(), opts)
+        staliro.staliro(margin, hinted if structure else optimizers.DualAnnealing(), opts)
     except Found:
         pass
     return (len(costs) if costs and costs[-1] < 0 else None), time.perf_counter() - t0
 
 
-def _median_runs(found: list) -> str:
-    runs = sorted(BUDGET + 1 if r is None else r for r in found)
+def _counts(found: list) -> list[int]:
+    """Runs to the first counterexample, a trial that found none counted above the budget."""
+    return [BUDGET + 1 if r is None else r for r in found]
+
+
+def _cell(found: list, secs: list) -> str:
+    """Successes with their 95 % interval (Clopper-Pearson), the median runs with its 95 % interval (order
+    statistics, :func:`scipy.stats.quantile_test`), the median wall time."""
+    from scipy.stats import binomtest, quantile_test
+
+    ok = sum(r is not None for r in found)
+    ci = binomtest(ok, len(found)).proportion_ci()
+    runs = _counts(found)
     med = float(np.median(runs))
-    return f">{BUDGET}" if med > BUDGET else f"{med:.0f}"
+    lo, hi = quantile_test(runs, q=med, p=0.5).confidence_interval(0.95)
+    show = lambda r: f">{BUDGET}" if r > BUDGET else f"{r:.0f}"  # noqa: E731
+    return (f"{ok:2d}/{len(found)} [{ci.low:.2f}, {ci.high:.2f}]   {show(med):>6} [{show(lo)}, {show(hi)}]   "
+            f"{np.median(secs):6.1f} s")
+
+
+#: The race's entrants: (name, runner, hinted), each run on every radius and trial.
+METHODS = (("ours (CMA-ES, batched), with the hints", "ours", True), ("ours, no hints", "ours", False),
+           ("PSY-TaLiRo {v} DualAnnealing, with the same hints", "taliro", True),
+           ("PSY-TaLiRo {v} DualAnnealing, no hints", "taliro", False))
 
 
 def table() -> tuple[list[str], dict]:
@@ -109,34 +146,27 @@ def table() -> tuple[list[str], dict]:
     from stewart.model import paper_model
 
     ensemble.simulate_ensemble(paper_model(), np.zeros((1, 6)), T=10 * DT, dt=DT)  # compiled before any clock
-    out: dict = {"ours (CMA-ES, batched)": {}, "ours, no structure seeds": {}, "uniform random sampling": {}}
-    for mu in MUS:
-        out["ours (CMA-ES, batched)"][mu] = list(zip(*(ours(mu, s) for s in SEEDS)))
-        out["ours, no structure seeds"][mu] = list(zip(*(ours(mu, s, structure=False) for s in SEEDS)))
-        out["uniform random sampling"][mu] = list(zip(*(random_sampling(mu, s) for s in SEEDS)))
     version = importlib.metadata.version("psy-taliro")
-    with cf.ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
-        for opt in ("DualAnnealing", "UniformRandom"):
-            name = f"PSY-TaLiRo {version} {opt}"
-            futures = {mu: [pool.submit(taliro, opt, mu, s) for s in SEEDS] for mu in MUS}
-            out[name] = {mu: list(zip(*(f.result() for f in fs))) for mu, fs in futures.items()}
-    lines = [f"falsification at |x0| <= mu (eq. (31), T = {T} to 2T, dt = {DT}), budget {BUDGET} runs, "
-             f"{len(SEEDS)} seeds; each cell: successes, median runs to the first counterexample, median wall time",
-             f"  {'method':34s}" + "".join(f"   mu = {mu:<17}" for mu in MUS)]
-    for name, by_mu in out.items():
-        cells = []
-        for mu in MUS:
-            found, secs = by_mu[mu]
-            ok = sum(r is not None for r in found)
-            cells.append(f"{ok}/{len(SEEDS)} {_median_runs(found):>6} {np.median(secs):6.1f} s")
-        lines.append(f"  {name:34s}" + "".join(f"   {c:22s}" for c in cells))
-    mine = out["ours (CMA-ES, batched)"]
+    out: dict = {}
+    failing_hints = {mu: hints_fail(mu) for mu in MUS}
+    for name, runner, hinted in METHODS:
+        name = name.format(v=version)
+        if runner == "ours":
+            out[name] = {mu: list(zip(*(ours(mu, s, structure=hinted) for s in TRIALS))) for mu in MUS}
+        else:  # one trial per core, each one run at a time
+            with cf.ProcessPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+                futures = {mu: [pool.submit(taliro, mu, s, hinted) for s in TRIALS] for mu in MUS}
+                out[name] = {mu: list(zip(*(f.result() for f in fs))) for mu, fs in futures.items()}
+    lines = [f"falsification at |x0| <= mu (eq. (31), T = {T} to 2T, dt = {DT}), budget {BUDGET} runs, {len(TRIALS)} "
+             "trials; the hints: the 36 directions of the channel planes (falsify.structure_directions), failing at mu: "
+             + ", ".join(f"{failing_hints[mu]} at {mu}" for mu in MUS),
+             "  each cell: successes [95 % CI], median runs to the first counterexample, counted run by run "
+             "[95 % CI], median wall time"]
     for mu in MUS:
-        best_runs = min((float(np.median([BUDGET + 1 if r is None else r for r in by_mu[mu][0]])), name)
-                        for name, by_mu in out.items() if name.startswith("PSY"))
-        best_wall = min(float(np.median(by_mu[mu][1])) for name, by_mu in out.items() if name.startswith("PSY"))
-        my_runs = float(np.median([BUDGET + 1 if r is None else r for r in mine[mu][0]]))
-        lines.append(f"  -> mu = {mu}: ours / PSY-TaLiRo's best, median runs {my_runs / best_runs[0]:.2f} (aim <= 0.5; "
-                     f"its best: {best_runs[1].split()[-1]}), median wall {np.median(mine[mu][1]) / best_wall:.2f} "
-                     f"(aim <= 0.2); ours found one in every seed: {all(r is not None for r in mine[mu][0])}")
+        lines.append(f"  mu = {mu}")
+        for name, by_mu in out.items():
+            lines.append(f"    {name:52s} {_cell(*by_mu[mu])}")
+        hinted = [name for name in out if "with" in name]
+        mine, theirs = (float(np.median(_counts(out[n][mu][0]))) for n in hinted)
+        lines.append(f"  -> mu = {mu}, both with the hints: ours / PSY-TaLiRo, median runs {mine / theirs:.2f}")
     return lines, out

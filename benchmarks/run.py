@@ -17,8 +17,8 @@ mean anything on a noisy machine.
   2,000-run nonlinear basin to 2T;
 * the worst-case search (:func:`stewart.falsify.worst_initial_condition`): its runs per second against
   ``simulate_ensemble`` on populations of the same size;
-* the falsification race (:mod:`benchmarks.falsification`): ours, random sampling and PSY-TaLiRo's
-  optimizers, for a counterexample in |x0| <= mu at four radii and five seeds;
+* the falsification race (:mod:`benchmarks.falsification`): ours and PSY-TaLiRo's DualAnnealing, each
+  with and without the same hints, at a radius where no hint fails, over 20 trials, counted run by run;
 * ``solve_ivp``, Levant's differentiator against per-sample Python loops, and the first-call time.
 """
 from __future__ import annotations
@@ -620,7 +620,7 @@ def part_search() -> None:
 
 
 def part_falsification() -> None:
-    """The falsification race (benchmarks.falsification): ours, random sampling, PSY-TaLiRo; most of the bench's time."""
+    """The falsification race (benchmarks.falsification): ours and PSY-TaLiRo, with and without the same hints."""
     print("\n".join(falsification.table()[0]))
 
 

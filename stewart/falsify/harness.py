@@ -42,7 +42,8 @@ class Search(Record):
     history : list of float
         Best margin after each population.
     runs_to_counterexample : int or None
-        Simulations spent when the margin first went negative.
+        Simulations spent up to the first run whose margin went negative, counted run by run in the order
+        each population was drawn (not whole populations), as a tool that runs one simulation at a time counts.
     seconds : float
         Wall time of the search (not saved: build/timings/).
     interrupted : bool
@@ -120,8 +121,8 @@ class Budget:
             if self.best is None or margin[i] < self.best[0]:
                 self.best = (float(margin[i]), x0s[i].copy(), bool(res.diverged[i]), float(res.t_diverged[i]),
                              None if winds is None else winds[i])
-            if self.first is None and self.best[0] < 0:
-                self.first = self.runs
+            if self.first is None and self.best[0] < 0:  # counted run by run, as a one-run-at-a-time tool counts
+                self.first = self.runs - len(margin) + int(np.flatnonzero(np.asarray(margin) < 0)[0]) + 1
             self.history.append(self.best[0])
         self.bar.update(len(margin), "" if self.best is None else f"best margin {self.best[0]:.3g}")
 

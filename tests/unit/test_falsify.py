@@ -137,9 +137,24 @@ def test_the_first_population_holds_the_structure_and_fails_where_a_bisection_sa
     assert np.isfinite(r).any() and np.nanmin(r) < mu * (1 - 1e-3)
     s = falsify.worst_initial_condition(m, mu, wind=MILD, T=T, dt=DT, budget=64, popsize=16, seed=0,
                                         stop_at_counterexample=True)
-    assert s.runs_to_counterexample == 48  # 36 directions and 12 uniform draws: the first population
+    # counted run by run: the first of the 36 structure directions whose failure radius is below mu
+    assert not np.any(np.abs(r / mu - 1) < 2e-3)  # no direction too near mu for the bisection to tell
+    assert s.runs_to_counterexample == 1 + int(np.flatnonzero(r < mu)[0]) <= 36
     assert s.counterexample and np.linalg.norm(s.x0) == pytest.approx(mu)
     assert falsify.failure_radius(m, s.x0[None] / mu, wind=MILD, T=T, dt=DT, r_max=1.5, rtol=1e-3)[0] <= mu * 1.001
+
+
+def test_the_first_counterexample_is_counted_run_by_run_in_the_order_drawn():
+    from stewart.falsify.harness import Budget
+
+    b = Budget(100, False, "count")
+    res = SimpleNamespace(diverged=np.zeros(4, bool), t_diverged=np.full(4, np.nan))
+    b.take(np.array([3.0, 2.0, 1.0, 0.5]), np.zeros((4, 6)), res)
+    assert b.first is None
+    b.take(np.array([1.0, 2.0, -1.0, -3.0]), np.zeros((4, 6)), res)  # the 7th run is the first to fail
+    assert b.first == 7 and b.runs == 8
+    b.take(np.array([-5.0] * 4), np.zeros((4, 6)), res)
+    assert b.first == 7
 
 
 def test_worst_initial_condition_returns_a_counterexample_that_diverges_on_its_own_and_at_half_dt():
