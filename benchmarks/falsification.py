@@ -148,9 +148,12 @@ def table() -> tuple[list[str], dict]:
     ensemble.simulate_ensemble(paper_model(), np.zeros((1, 6)), T=10 * DT, dt=DT)  # compiled before any clock
     version = importlib.metadata.version("psy-taliro")
     out: dict = {}
+    with_hints = []  # ours, then PSY-TaLiRo's, both given the hints
     failing_hints = {mu: hints_fail(mu) for mu in MUS}
     for name, runner, hinted in METHODS:
         name = name.format(v=version)
+        if hinted:
+            with_hints.append(name)
         if runner == "ours":
             out[name] = {mu: list(zip(*(ours(mu, s, structure=hinted) for s in TRIALS))) for mu in MUS}
         else:  # one trial per core, each one run at a time
@@ -166,7 +169,6 @@ def table() -> tuple[list[str], dict]:
         lines.append(f"  mu = {mu}")
         for name, by_mu in out.items():
             lines.append(f"    {name:52s} {_cell(*by_mu[mu])}")
-        hinted = [name for name in out if "with" in name]
-        mine, theirs = (float(np.median(_counts(out[n][mu][0]))) for n in hinted)
+        mine, theirs = (float(np.median(_counts(out[n][mu][0]))) for n in with_hints)
         lines.append(f"  -> mu = {mu}, both with the hints: ours / PSY-TaLiRo, median runs {mine / theirs:.2f}")
     return lines, out

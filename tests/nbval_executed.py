@@ -83,7 +83,9 @@ def _gate(nb):
     """A heavy notebook as ``make test`` runs it: its test set injected, its checked cells unchecked."""
     import nbformat
 
-    if not _heavy(nb):
+    from stewart.reproduction.pipeline import heavy
+
+    if not heavy(nb):
         return nb
     own = nb.metadata["stewart"]
     at = next(i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", []))
@@ -121,7 +123,7 @@ def pytest_sessionfinish(session, exitstatus):
     from nbval.plugin import IPyNbCell
 
     from stewart import paths
-    from stewart.reproduction import results
+    from stewart.reproduction import pipeline, results
 
     root = _root()
     cells: dict = {}
@@ -143,12 +145,8 @@ def pytest_sessionfinish(session, exitstatus):
         results.atomic_write(target, nbformat.writes(nbfile.nb) + "\n")
     if not hasattr(session.config, "workerinput") and (root / "results").is_dir():  # the controller, once
         sources = (paths.NOTEBOOKS / f"{r.stem}.ipynb" for r in sorted((root / "results").glob("*.json")))
-        heavy = [src.stem for src in sources if src.is_file() and _heavy(nbformat.read(src, as_version=4))]
+        heavy = [src.stem for src in sources if src.is_file() and pipeline.heavy(nbformat.read(src, as_version=4))]
         at = f"; at their test sets: {', '.join(heavy)}" if heavy else ""
         results.write_summary(root, made_by=f"nbval in `make test` (the notebooks at their defaults{at})")
 
-
-def _heavy(nb) -> bool:
-    """Is notebook ``nb`` flagged heavy (``"heavy": true`` in its ``stewart`` metadata: run here at its test set)?"""
-    return bool(nb.metadata.get("stewart", {}).get("heavy"))
 

@@ -396,12 +396,11 @@ def reproduce(notebooks: list[str], jobs: int | None = None, force: bool = False
     return 0
 
 
-def heavy(src: Path) -> bool:
-    """Whether a notebook's default run fills the machine by itself (``"heavy": true`` in its ``stewart``
-    metadata): ``make test`` runs it at its test set, and ``make reproduce`` never beside another heavy one."""
-    import nbformat
-
-    return bool(nbformat.read(src, as_version=4).metadata.get("stewart", {}).get("heavy", False))
+def heavy(nb) -> bool:
+    """Whether notebook ``nb`` (an ``nbformat`` notebook) fills the machine by itself at its defaults (``"heavy":
+    true`` in its ``stewart`` metadata): ``make test`` runs it at its test set, and ``make reproduce`` never
+    beside another heavy one."""
+    return bool(nb.metadata.get("stewart", {}).get("heavy", False))
 
 
 def _startable(waiting: list[Path], running, slots: int, heavies: set) -> list[Path]:
@@ -463,12 +462,14 @@ class _Batch:
         """Execute ``todo`` in a thread pool of kernels; a failure or an interrupt stops them all."""
         import concurrent.futures as cf
 
+        import nbformat
+
         previous = {sig: signal.signal(sig, _on_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
         pool = cf.ThreadPoolExecutor(max_workers=self.jobs)
         try:
             with Board() as board, _kernel_environment():
                 try:
-                    waiting, running, heavies = list(todo), {}, {src for src in todo if heavy(src)}
+                    waiting, running, heavies = list(todo), {}, {src for src in todo if heavy(nbformat.read(src, as_version=4))}
                     while waiting or running:
                         for src in _startable(waiting, running.values(), self.jobs - len(running), heavies):
                             waiting.remove(src)

@@ -182,5 +182,5 @@ def test_heavy_notebooks_never_start_beside_each_other_and_light_ones_fill_the_s
 
 
 def test_the_notebooks_flagged_heavy_are_those_whose_default_run_fills_the_machine():
-    flagged = {src.stem for src in sorted(pipeline.paths.NOTEBOOKS.glob("*.ipynb")) if pipeline.heavy(src)}
+    flagged = {src.stem for src in sorted(pipeline.paths.NOTEBOOKS.glob("*.ipynb")) if pipeline.heavy(nbformat.read(src, as_version=4))}
     assert flagged == {"05_robustness", "09_worst_case", "10_platform"}
