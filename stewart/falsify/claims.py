@@ -234,25 +234,46 @@ def structure_directions(model: LinearModel, n_angles: int = 12) -> np.ndarray:
         Unit vectors, channel by channel, angle 2 pi j / n_angles from the channel's first state
         toward its second.
     """
+    n_angles = check.integer("n_angles", n_angles, minimum=4)
+    if n_angles % 4:
+        raise ValueError(f"n_angles must be a multiple of 4 (the axes among the directions), got {n_angles}")
+    n = len(np.asarray(model.A))
+    rows = []
+    for block in channels(model):
+        if len(block) == 2:
+            angle = 2.0 * np.pi * np.arange(n_angles) / n_angles
+            d = np.zeros((n_angles, n))
+            d[:, block[0]], d[:, block[1]] = np.cos(angle), np.sin(angle)
+        else:
+            d = np.vstack([np.eye(n)[block], -np.eye(n)[block]])
+        rows.append(d)
+    return np.vstack(rows)
+
+
+def channels(model: LinearModel) -> list:
+    """The plant's decoupled channels: the blocks of A's coupling graph, in the order of their first state.
+
+    States i and j share a block when A_ij or A_ji is nonzero (SciPy's ``connected_components``).
+    In the paper's model (eq. (31)) the blocks are the three (position, rate) pairs (x1, x2),
+    (x3, x4), (x5, x6); the wind's bilinear terms (``Gwx``) couple them only through the wind.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The plant.
+
+    Returns
+    -------
+    list of ndarray of int
+        The states of each block, ascending.
+    """
     from scipy.sparse.csgraph import connected_components
 
     if not isinstance(model, LinearModel):
         raise TypeError(f"model must be a LinearModel, got {type(model).__name__}")
-    n_angles = check.integer("n_angles", n_angles, minimum=4)
-    if n_angles % 4:
-        raise ValueError(f"n_angles must be a multiple of 4 (the axes among the directions), got {n_angles}")
     A = np.asarray(model.A)
     _, label = connected_components((A != 0) | (A.T != 0), directed=False)
-    rows = []
-    for block in (np.flatnonzero(label == b) for b in np.unique(label)):
-        if len(block) == 2:
-            angle = 2.0 * np.pi * np.arange(n_angles) / n_angles
-            d = np.zeros((n_angles, len(A)))
-            d[:, block[0]], d[:, block[1]] = np.cos(angle), np.sin(angle)
-        else:
-            d = np.vstack([np.eye(len(A))[block], -np.eye(len(A))[block]])
-        rows.append(d)
-    return np.vstack(rows)
+    return [np.flatnonzero(label == b) for b in np.unique(label)]
 
 
 #: The lowest frequency a searched wind's mode takes: the searches place frequencies on a log scale from

@@ -132,7 +132,8 @@ class Budget:
 
 
 def cma_minimize(objective, starts, sigma0: float, counter: Budget, rng, popsize: int, *, lower=None, upper=None,
-                 patience: int = 6, stop_below: float | None = None):
+                 patience: int = 6, stop_below: float | None = None, stds=None, stop_runs: int | None = None,
+                 spread: list | None = None):
     """Minimize a batched ``objective`` with CMA-ES (``cma``), from each start in turn.
 
     Each generation is one call ``objective(Z)`` on a population Z (popsize, n): one ensemble of
@@ -160,6 +161,11 @@ def cma_minimize(objective, starts, sigma0: float, counter: Budget, rng, popsize
         Generations without an improvement of 1e-3 before the next start.
     stop_below : float, optional
         End at the first value below it.
+    stds : array_like (n,), optional
+        Each coordinate's first step relative to ``sigma0`` (``cma``'s ``CMA_stds``): the scale of
+        the feature that coordinate must resolve.
+    stop_runs : int, optional
+        No generation starts once the counter has spent this many runs (a stage's share).
 
     Returns
     -------
@@ -171,20 +177,29 @@ def cma_minimize(objective, starts, sigma0: float, counter: Budget, rng, popsize
     best_z, best_f = None, math.inf
     lo = None if lower is None else list(lower)
     hi = None if upper is None else list(upper)
+    cap = counter.budget if stop_runs is None else min(stop_runs, counter.budget)
+
+    def room():
+        return cap - counter.runs >= popsize
+
     for z0 in starts:
-        if counter.left < popsize:
+        if not room():
             break
         opts = {"popsize": popsize, "seed": np.nan, "verbose": -9, "randn": lambda *shape: rng.standard_normal(shape),
                 "bounds": [lo, hi], "maxfevals": counter.left}
+        if stds is not None:
+            opts["CMA_stds"] = list(stds)
         es = cma.CMAEvolutionStrategy(list(np.clip(z0, lower, upper) if lower is not None else z0), sigma0, opts)
         stall, run_best = 0, math.inf
-        while counter.left >= popsize and not es.stop():
+        while room() and not es.stop():
             Z = np.array(es.ask())
             f = np.asarray(objective(Z), dtype=float)
             es.tell(list(Z), list(f))
             i = int(np.argmin(f))
             if f[i] < best_f:
                 best_z, best_f = Z[i].copy(), float(f[i])
+                if spread is not None:
+                    spread[:] = [np.asarray(es.result.stds, dtype=float) / sigma0]
             if stop_below is not None and best_f < stop_below:
                 return best_z, best_f
             stall = 0 if f[i] < run_best - 1e-3 else stall + 1
@@ -258,7 +273,7 @@ def best_starts(Z, f, n: int = 8) -> list:
 
 
 def minimize(objective, known, bounds, budget, seed, popsize, counter, setup: ClaimSetup, settings, *, sigma0=0.25,
-             stop_below=None, n_known: int = 12) -> Search:
+             stop_below=None, n_known: int = 12, prelude=None) -> Search:
     """A search over a box: the first population, then CMA-ES from its best points in turn.
 
     The first population holds the ``known`` points, then uniform draws in ``bounds`` (its size
@@ -287,6 +302,9 @@ def minimize(objective, known, bounds, budget, seed, popsize, counter, setup: Cl
         End at the first margin below it.
     n_known : int
         Seeds the first population makes room for.
+    prelude : callable, optional
+        ``prelude(rng) -> ndarray (j, dim)``: a first stage (its runs counted on ``counter``) whose
+        points go before the ``known`` ones.
 
     Returns
     -------
@@ -296,15 +314,22 @@ def minimize(objective, known, bounds, budget, seed, popsize, counter, setup: Cl
     rng = np.random.default_rng(seed)
     first = check_budget(budget, len(bounds), popsize, n_known)
     Z = rng.uniform(lo, hi, size=(first, len(bounds)))
-    if known is not None:
-        Z[:min(len(known), first)] = known[:first]
     t0 = time.perf_counter()
     interrupted = False
+    def done():
+        return stop_below is not None and counter.best is not None and counter.best[0] < stop_below
+
     try:
-        f = np.asarray(objective(Z), dtype=float)
-        if stop_below is None or f.min() >= stop_below:
-            cma_minimize(objective, best_starts(Z, f), sigma0, counter, rng, popsize, lower=lo, upper=hi,
-                         stop_below=stop_below)
+        if prelude is not None:
+            found = prelude(rng)
+            known = found if known is None else np.vstack([found, known])
+        if not done():
+            if known is not None:
+                Z[:min(len(known), first)] = known[:first]
+            f = np.asarray(objective(Z), dtype=float)
+            if not done():
+                cma_minimize(objective, best_starts(Z, f), sigma0, counter, rng, popsize, lower=lo, upper=hi,
+                             stop_below=stop_below)
     except KeyboardInterrupt:
         interrupted = True
     finally:

@@ -16,7 +16,7 @@ from .. import _validate as check
 from ..control import paper_gains
 from ..disturbances import SinusoidalWind
 from ..records import Record, optional, unsaved
-from .claims import axis_points, ball_point, check_seeds, searched_wind, structure_directions
+from .claims import axis_points, ball_point, channels, check_seeds, searched_wind, structure_directions
 from .harness import Budget, Search, check_budget, cma_minimize, first_population, best_starts, minimize
 from .setup import ClaimSetup, claim_setup
 
@@ -130,7 +130,10 @@ def worst_wind(setup: ClaimSetup, mu: float, *, v0: float = 0.6, w0: float = 0.6
     some of them), with x0 on the sphere along ``x0_guess`` (or the state axes in turn); the rest
     is uniform. CMA-ES then starts from its best points in turn (as :func:`worst_initial_condition`).
     Random multi-mode winds spread their amplitude over the modes and rarely come near a resonance.
-    The set-up's own wind is not used: the wind is what is searched.
+    So with mu > 0 a first stage (40 % of the budget) searches single tones with x0 on the sphere
+    in each channel's plane (:func:`~stewart.falsify.channels`): 16 frequencies, then CMA-ES from
+    the best of each frequency. Its best tones go first in the first population. The set-up's own
+    wind is not used: the wind is what is searched.
 
     Parameters
     ----------
@@ -187,11 +190,46 @@ def worst_wind(setup: ClaimSetup, mu: float, *, v0: float = 0.6, w0: float = 0.6
         counter.take(m, x0s, res, winds)
         return m
 
+    planes = _tone_planes(setup.model) if mu > 0 and n_seeds else {}
+    share = int(0.4 * budget) // max(len(planes), 1)  # each plane's share of the tones stage
+    if share < 64 + popsize:
+        planes = {}
+
+    def tones(rng):
+        """Tones in each channel's plane on the sphere |x0| = mu: 16 frequencies, then CMA-ES from the best of each."""
+        lifted = []
+        for block in planes.values():
+            def margin(Z, block=block):
+                D = _tone_directions(block, Z)
+                x0s = mu * D / np.linalg.norm(D, axis=1, keepdims=True)
+                winds = [_tone_wind(z, n_modes, v0, w0, omega_max) for z in Z]
+                res = setup.runs(x0s, winds)
+                m = setup.score(res)
+                counter.take(m, x0s, res, winds)
+                return m
+
+            stop_runs = counter.runs + share
+            Z = _first_tones(rng)
+            m = margin(Z)
+            starts = sorted((k + int(np.argmin(m[k:k + 4])) for k in range(0, len(Z), 4)), key=lambda i: m[i])
+            best, f = Z[starts[0]], m[starts[0]]
+            if not (stop and f < 0):
+                z, fz = cma_minimize(margin, [Z[i] for i in starts], 0.2, counter, rng, popsize, lower=TONE_LOWER,
+                                     upper=TONE_UPPER, stop_below=0.0 if stop else None, stds=TONE_STEPS,
+                                     stop_runs=stop_runs)
+                if z is not None and fz < f:
+                    best, f = z, fz
+            d = _tone_directions(block, best[None])[0]
+            lifted.append((f, np.r_[d / np.linalg.norm(d), _sine_q(np.r_[best[2], best[3:5] % 1.0], n_modes)]))
+            if stop and f < 0:
+                break
+        return np.array([q for _, q in sorted(lifted, key=lambda c: c[0])]).reshape(-1, 6 + 6 * n_modes)
+
     settings = dict(mu=mu, v0=v0, w0=w0, n_modes=n_modes, omega_max=omega_max, T=setup.T, dt=setup.dt,
                     compensate=setup.compensate, budget=budget, seed=seed, popsize=popsize, **setup_settings(setup))
     bounds = [(-1.5, 1.5)] * 6 + [(0.0, 1.0)] * (6 * n_modes)
     return minimize(objective, known, bounds, budget, seed, popsize, counter, setup, settings,
-                    stop_below=0.0 if stop else None)
+                    stop_below=0.0 if stop else None, prelude=tones if planes else None)
 
 
 def _wind_seeds(n: int, n_modes: int, guess) -> np.ndarray:
@@ -381,6 +419,17 @@ def smallest_failure_radius(setup: ClaimSetup, *, wind=None, budget: int = 4000,
     (a search gives no proof that nothing smaller fails), confirmed by two runs: at radius (1 +
     1e-3) the claim fails, at radius (1 - 1e-3) it holds.
 
+    With ``wind="V"`` the search runs in three stages, each from the best point of the one before.
+    The worst wind of eq. (31) is one resonant tone: the parametric term w_x x1 of g1 pumps channel
+    (x1, x2) near twice its frequency, in a band a few tenths of a per cent wide at the edge. So
+    the first stage, 70 % of the budget, searches single tones of full amplitude with x0 in one
+    channel's plane (:func:`~stewart.falsify.channels`; five coordinates instead of nine), and
+    races its best starting frequencies by successive halving. The second, to 85 %, searches a
+    single sine with any direction. The last searches every wind of ``n_modes`` sines per axis.
+    Each descent's first step is scaled per coordinate: a frequency step of a few per cent, a
+    phase step of a tenth of a turn. After each failure found, the next step starts from twice the
+    spread that found it.
+
     Parameters
     ----------
     %(claim_setup)s
@@ -436,12 +485,25 @@ def smallest_failure_radius(setup: ClaimSetup, *, wind=None, budget: int = 4000,
     return search.run()
 
 
+@dataclass
+class _Front:
+    """One descent of :class:`_RadiusSearch`: its space, best point, radius and eta."""
+
+    space: str
+    z: np.ndarray
+    r: float
+    eta: float = 0.03
+    stds: np.ndarray | None = None
+
+
 class _RadiusSearch:
     """:func:`smallest_failure_radius`'s state: the best failure radius so far, and the spaces it descends.
 
     The spaces are maps z = (u, ...) -> (direction, wind): ``directions`` (the set-up's wind), and with the
-    wind searched first ``sines`` (z = (u, frequency, phase_x, phase_y), one sine of full amplitude on both
-    axes: the resonances a search must find), then ``winds`` (every wind of n_modes sines per axis).
+    wind searched first the ``tones<k>`` of each two-state channel (z = (a, b, frequency, phase_x,
+    phase_y): x0 along a e_i + b e_j, one sine of full amplitude on both axes: the resonances a search
+    must find), then ``sines`` (the same tone with any direction u), then ``winds`` (every wind of
+    n_modes sines per axis).
     """
 
     def __init__(self, setup, searched, *, budget, seed, progress, r_max, rtol, popsize, v0, w0, n_modes, omega_max,
@@ -455,17 +517,33 @@ class _RadiusSearch:
         self.rng = np.random.default_rng(seed)
         self.r, self.z, self.space, self.bracket, self.history = math.inf, None, None, (math.nan, math.nan), []
         self.dims = {"directions": 6, "sines": 9, "winds": 6 + 6 * n_modes}
+        # a tone in a channel's plane: z = (a, b, frequency, phase_x, phase_y), x0 along a e_i + b e_j
+        self.planes = _tone_planes(setup.model)
+        self.dims.update(dict.fromkeys(self.planes, 5))
+
+    def direction_of(self, space, Z):
+        """The (unnormalized) directions of search points Z (m, dim) in ``space``."""
+        if space in self.planes:
+            return _tone_directions(self.planes[space], Z)
+        return Z[:, :6]
+
+    def lift(self, space, z):
+        """Search point z of a tones space as the same point of the sines space (its phases wrapped into [0, 1))."""
+        return np.r_[self.direction_of(space, z[None])[0], z[2], z[3:5] % 1.0]
 
     def wind_of(self, space, z):
         """The wind of search point z in ``space`` (the set-up's, unless the wind is searched)."""
         if space == "directions":
             return self.setup.wind
+        if space in self.planes:
+            return _tone_wind(z, self.n_modes, self.v0, self.w0, self.omega_max)
         q = _sine_q(z[6:], self.n_modes) if space == "sines" else z[6:]
         return searched_wind(q, self.v0, self.w0, self.omega_max)
 
     def margins(self, space, Z, radii, record=True):
         """The margins of the runs from radii * direction(Z), each under its wind; counted on the budget."""
-        D = Z[:, :6] / np.linalg.norm(Z[:, :6], axis=1, keepdims=True)
+        D = self.direction_of(space, Z)
+        D = D / np.linalg.norm(D, axis=1, keepdims=True)
         winds = [self.wind_of(space, z) for z in Z] if self.searched else None
         x0s = np.asarray(radii, dtype=float).reshape(-1, 1) * D
         res = self.setup.runs(x0s, winds)
@@ -477,22 +555,68 @@ class _RadiusSearch:
         """Bisect search point z between lo (holds) and hi (fails), to the relative ``width``."""
         while lo > 0 and self.margins(space, z[None], [lo], record=False)[0] < 0:  # the lower end fails too
             hi, lo = lo, (lo * 0.5 if lo > 1e-3 * self.r_max else 0.0)
-        d = z[None, :6] / np.linalg.norm(z[:6])
+        d = self.direction_of(space, z[None])
+        d = d / np.linalg.norm(d)
         lo, hi = bisect(lambda x0s, i: self.margins(space, np.repeat(z[None], len(i), 0), np.linalg.norm(x0s, axis=1),
                                                     record=False) < 0, d, [lo], [hi], width)
         return float(lo[0]), float(hi[0])
 
-    def improve(self, space, z, lo, hi, width):
-        """Bisect z; keep it when its radius is the smallest so far."""
+    def improve(self, space, z, lo, hi, width, front=None):
+        """Bisect z; keep it as ``front``'s best (a :class:`_Front`) and the search's when its radius is smaller."""
         lo, hi = self.radius_of(space, z, lo, hi, width)
+        if front is not None and hi < front.r:
+            front.z, front.r = z.copy(), hi
         if hi < self.r:
             self.r, self.z, self.space, self.bracket = hi, z.copy(), space, (lo, hi)
             self.history.append((self.counter.runs, hi))
+        return hi
+
+    def bounds(self, space):
+        """The box of ``space``: directions and wrapped phases free, the rest in [0, 1]."""
+        if space in self.planes:
+            return TONE_LOWER, TONE_UPPER
+        dim = self.dims[space]
+        return np.r_[np.full(6, -np.inf), np.zeros(dim - 6)], np.r_[np.full(6, np.inf), np.ones(dim - 6)]
+
+    def steps(self, space):
+        """CMA-ES's first step per coordinate of ``space``, relative to 0.2: the directions 1, a wind's
+        coordinates as :data:`TONE_STEPS` scales them (amplitudes 0.5)."""
+        if space in self.planes:
+            return TONE_STEPS
+        if space == "directions":
+            return np.ones(6)
+        if space == "sines":
+            return np.r_[np.ones(6), TONE_STEPS[2:]]
+        return np.r_[np.ones(6), np.tile(np.repeat([0.5, TONE_STEPS[2], TONE_STEPS[3]], self.n_modes), 2)]
+
+    def advance(self, front, stop_runs):
+        """Descend ``front``: CMA-ES at rho = r (1 - eta) from its point; a failure found there is bisected for
+        its new r, none halves eta. Ends when eta < rtol or at ``stop_runs``.
+
+        CMA-ES's first step is 0.2 times :meth:`steps`. After a failure is found, the next step
+        starts from twice the spread that found it, within 1 % to 100 % of :meth:`steps`, so the
+        next radius does not relearn a resonance's width from scratch.
+        """
+        space, popsize = front.space, self.popsize
+        lower, upper = self.bounds(space)
+        base = self.steps(space)
+        while front.eta >= self.rtol and self.counter.runs + popsize <= stop_runs:
+            rho = front.r * (1 - front.eta)
+            spread = []
+            stds = front.stds if front.stds is not None else base
+            z, f = cma_minimize(lambda Zs: self.margins(space, Zs, np.full(len(Zs), rho)), [front.z], 0.2, self.counter,
+                                self.rng, popsize, lower=lower, upper=upper, stop_below=0.0, stds=stds,
+                                stop_runs=stop_runs, spread=spread)
+            if z is not None and f < 0:  # the next rho starts from twice the spread that found this failure
+                front.stds = np.clip(2.0 * spread[0], 0.01 * base, base)
+                self.improve(space, z, rho * (1 - 2 * front.eta), rho, max(self.rtol, min(front.eta, 1e-2) / 4), front)
+            else:
+                front.eta /= 2
 
     def descend(self, space, Z, stop_runs):
-        """The first population Z at r_max (its earliest failures bisected), then CMA-ES at rho = r* (1 - eta)."""
-        dim, r_max, popsize = self.dims[space], self.r_max, self.popsize
-        lower, upper = np.r_[np.full(6, -np.inf), np.zeros(dim - 6)], np.r_[np.full(6, np.inf), np.ones(dim - 6)]
+        """The first population Z at r_max (its earliest failures bisected), then :meth:`advance` from the best."""
+        r_max, popsize = self.r_max, self.popsize
+        lower, upper = self.bounds(space)
         if len(Z):
             m0 = self.margins(space, Z, np.full(len(Z), min(r_max, self.r)))
             failing = np.flatnonzero(m0 < 0)
@@ -500,18 +624,48 @@ class _RadiusSearch:
                 self.improve(space, Z[i], 0.5 * min(r_max, self.r), min(r_max, self.r), 1e-2)
             if self.z is None:  # nothing fails at r_max yet: search there first
                 z, f = cma_minimize(lambda Zs: self.margins(space, Zs, np.full(len(Zs), r_max)), best_starts(Z, m0),
-                                    0.25, self.counter, self.rng, popsize, lower=lower, upper=upper, stop_below=0.0)
+                                    0.25, self.counter, self.rng, popsize, lower=lower, upper=upper, stop_below=0.0,
+                                    stop_runs=stop_runs)
                 if z is not None and f < 0:
                     self.improve(space, z, 0.5 * r_max, r_max, 1e-2)
-        eta = 0.03
-        while self.z is not None and self.space == space and eta >= self.rtol and self.counter.runs + popsize <= stop_runs:
-            rho = self.r * (1 - eta)
-            z, f = cma_minimize(lambda Zs: self.margins(space, Zs, np.full(len(Zs), rho)), [self.z], 0.2, self.counter,
-                                self.rng, popsize, lower=lower, upper=upper, stop_below=0.0)
-            if z is not None and f < 0:
-                self.improve(space, z, rho * (1 - 2 * eta), rho, max(self.rtol, min(eta, 1e-2) / 4))
-            else:
-                eta /= 2
+        if self.z is not None and self.space == space:
+            self.advance(_Front(space, self.z, self.r), stop_runs)
+
+    def tones(self, stop_runs):
+        """Single tones in the channels' planes (:func:`~stewart.falsify.channels`), raced by successive halving.
+
+        Each plane's first population (:func:`_first_tones`: 16 frequencies) runs at r_max. A
+        resonance is narrow and the plant has several (a tone near a channel's frequency, one near
+        twice it), and the one that fails earliest at r_max need not fail from the smallest radius;
+        so the earliest failure of each frequency is bisected, and the smallest of them, one per
+        frequency, are descended (:meth:`advance`) side by side in rounds, the worse half dropped
+        after each, the last until the stage's ``stop_runs``: up to four, one for each 200 runs
+        left after the screen (a descent needs a few hundred runs to find a resonance's floor).
+        """
+        screened = []
+        for space in self.planes:
+            if self.counter.runs + 64 > stop_runs:  # a small budget screens the first planes only
+                break
+            Z = _first_tones(self.rng)
+            m = self.margins(space, Z, np.full(len(Z), self.r_max))
+            for k in range(0, len(Z), 4):  # one frequency's four points
+                i = k + int(np.argmin(m[k:k + 4]))
+                if m[i] < 0:
+                    screened.append((float(m[i]), space, Z[i]))
+        n_fronts = min(4, max(1, (stop_runs - self.counter.runs) // 200))
+        fronts = []
+        for _, space, z in sorted(screened, key=lambda c: c[0])[:2 * n_fronts]:
+            front = _Front(space, z, math.inf)
+            self.improve(space, z, 0.5 * self.r_max, self.r_max, 1e-2, front)
+            fronts.append(front)
+        fronts = sorted(fronts, key=lambda f: f.r)[:n_fronts]
+        while fronts:
+            share = (stop_runs - self.counter.runs) // (len(fronts) if len(fronts) == 1 else 2 * len(fronts))
+            for front in fronts:
+                self.advance(front, min(stop_runs, self.counter.runs + share))
+            fronts = sorted(fronts, key=lambda f: f.r)[:len(fronts) // 2]
+        if self.space in self.planes:
+            self.z, self.space = self.lift(self.space, self.z), "sines"
 
     def confirm(self, r) -> dict:
         """The margins of the runs at r (1 + CHECK_RTOL) and r (1 - CHECK_RTOL) along the best point."""
@@ -545,9 +699,10 @@ class _RadiusSearch:
             known = np.vstack([axis_points(), *(() if self.extra is None else (self.extra,))])
             if not self.searched:
                 self.descend("directions", _first_directions(known, self.popsize, self.rng), self.budget)
-            else:  # single sines at 16 frequencies and 4 phases along the seeds' directions (or the axes), then every wind
+            else:  # tones in the channels' planes; single sines along the seeds (or the axes); then every wind
+                self.tones(int(0.7 * self.budget))
                 self.descend("sines", _first_sines(known[12:] if self.extra is not None else known, self.rng),
-                             int(0.6 * self.budget))
+                             int(0.85 * self.budget))
                 if self.z is not None:
                     self.z, self.space = np.r_[self.z[:6], _sine_q(self.z[6:], self.n_modes)], "winds"
                 self.descend("winds", np.zeros((0, self.dims["winds"])), self.budget)
@@ -577,6 +732,37 @@ def _first_directions(known, popsize: int, rng) -> np.ndarray:
     Z = rng.normal(size=(first, 6))
     Z[:min(first, len(known))] = known[:first]
     return Z
+
+
+#: CMA-ES's first step in a tones space, per coordinate, relative to its 0.2: the direction in the plane (a, b),
+#: the frequency on its log scale (a unit there spans omega_max / OMEGA_MIN = 400 in omega, so 0.1 x 0.2 is
+#: about 13 % of omega: the few per cent of a resonance's width), the two phases (0.1 of a turn).
+TONE_STEPS = np.array([1.0, 1.0, 0.1, 0.5, 0.5])
+#: The box of a tones space: the direction and the wrapped phases free, the frequency in [0, 1].
+TONE_LOWER, TONE_UPPER = np.array([-np.inf, -np.inf, 0.0, -np.inf, -np.inf]), np.array([np.inf, np.inf, 1.0, np.inf, np.inf])
+
+
+def _tone_planes(model) -> dict:
+    """The tones spaces of a model: ``{"tones<k>": (i, j)}`` for each two-state channel (:func:`channels`)."""
+    return {f"tones{k}": block for k, block in enumerate(b for b in channels(model) if len(b) == 2)}
+
+
+def _tone_directions(block, Z) -> np.ndarray:
+    """The (unnormalized) directions a e_i + b e_j of tones points Z (m, 5) in the plane ``block`` = (i, j)."""
+    D = np.zeros((len(Z), 6))
+    D[:, block] = Z[:, :2]
+    return D
+
+
+def _tone_wind(z, n_modes: int, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
+    """The wind of tones point z: one sine of full amplitude on both axes, its phases wrapped into [0, 1)."""
+    return searched_wind(_sine_q(np.r_[z[2], z[3:5] % 1.0], n_modes), v0, w0, omega_max)
+
+
+def _first_tones(rng) -> np.ndarray:
+    """The first population of a tones space: 16 frequencies, each at 4 random angles in the plane and phases."""
+    angle = rng.uniform(0.0, 2.0 * np.pi, 64)
+    return np.column_stack([np.cos(angle), np.sin(angle), np.repeat(np.arange(1, 17) / 16, 4), rng.uniform(size=(64, 2))])
 
 
 def _first_sines(directions, rng) -> np.ndarray:
