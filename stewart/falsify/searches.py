@@ -196,40 +196,49 @@ def worst_wind(setup: ClaimSetup, mu: float, *, v0: float = 0.6, w0: float = 0.6
         planes = {}
 
     def tones(rng):
-        """Tones in each channel's plane on the sphere |x0| = mu: 16 frequencies, then CMA-ES from the best of each."""
-        lifted = []
-        for block in planes.values():
-            def margin(Z, block=block):
-                D = _tone_directions(block, Z)
-                x0s = mu * D / np.linalg.norm(D, axis=1, keepdims=True)
-                winds = [_tone_wind(z, n_modes, v0, w0, omega_max) for z in Z]
-                res = setup.runs(x0s, winds)
-                m = setup.score(res)
-                counter.take(m, x0s, res, winds)
-                return m
-
-            stop_runs = counter.runs + share
-            Z = _first_tones(rng)
-            m = margin(Z)
-            starts = sorted((k + int(np.argmin(m[k:k + 4])) for k in range(0, len(Z), 4)), key=lambda i: m[i])
-            best, f = Z[starts[0]], m[starts[0]]
-            if not (stop and f < 0):
-                z, fz = cma_minimize(margin, [Z[i] for i in starts], 0.2, counter, rng, popsize, lower=TONE_LOWER,
-                                     upper=TONE_UPPER, stop_below=0.0 if stop else None, stds=TONE_STEPS,
-                                     stop_runs=stop_runs)
-                if z is not None and fz < f:
-                    best, f = z, fz
-            d = _tone_directions(block, best[None])[0]
-            lifted.append((f, np.r_[d / np.linalg.norm(d), _sine_q(np.r_[best[2], best[3:5] % 1.0], n_modes)]))
-            if stop and f < 0:
-                break
-        return np.array([q for _, q in sorted(lifted, key=lambda c: c[0])]).reshape(-1, 6 + 6 * n_modes)
+        return _tones_on_sphere(setup, mu, planes, share, counter, rng, popsize=popsize, stop=stop, n_modes=n_modes,
+                                v0=v0, w0=w0, omega_max=omega_max)
 
     settings = dict(mu=mu, v0=v0, w0=w0, n_modes=n_modes, omega_max=omega_max, T=setup.T, dt=setup.dt,
                     compensate=setup.compensate, budget=budget, seed=seed, popsize=popsize, **setup_settings(setup))
     bounds = [(-1.5, 1.5)] * 6 + [(0.0, 1.0)] * (6 * n_modes)
     return minimize(objective, known, bounds, budget, seed, popsize, counter, setup, settings,
                     stop_below=0.0 if stop else None, prelude=tones if planes else None)
+
+
+def _tones_on_sphere(setup, mu, planes, share, counter, rng, *, popsize, stop, n_modes, v0, w0, omega_max):
+    """:func:`worst_wind`'s first stage: tones with x0 on the sphere |x0| = mu in each channel's plane.
+
+    Each plane spends ``share`` runs: its 64 tones (:func:`_first_tones`), then CMA-ES from the best
+    tone of each frequency. Returns the best tone of each plane as a point (u, q) of the joint search,
+    best first (with ``stop``, the planes end at the first counterexample).
+    """
+    lifted = []
+    for block in planes.values():
+        def margin(Z, block=block):
+            D = _tone_directions(block, Z)
+            x0s = mu * D / np.linalg.norm(D, axis=1, keepdims=True)
+            winds = [_tone_wind(z, n_modes, v0, w0, omega_max) for z in Z]
+            res = setup.runs(x0s, winds)
+            m = setup.score(res)
+            counter.take(m, x0s, res, winds)
+            return m
+
+        stop_runs = counter.runs + share
+        Z = _first_tones(rng)
+        m = margin(Z)
+        starts = sorted((k + int(np.argmin(m[k:k + 4])) for k in range(0, len(Z), 4)), key=lambda i: m[i])
+        best, f = Z[starts[0]], m[starts[0]]
+        if not (stop and f < 0):
+            z, fz = cma_minimize(margin, [Z[i] for i in starts], 0.2, counter, rng, popsize, lower=TONE_LOWER,
+                                 upper=TONE_UPPER, stop_below=0.0 if stop else None, stds=TONE_STEPS, stop_runs=stop_runs)
+            if z is not None and fz < f:
+                best, f = z, fz
+        d = _tone_directions(block, best[None])[0]
+        lifted.append((f, np.r_[d / np.linalg.norm(d), _sine_q(np.r_[best[2], best[3:5] % 1.0], n_modes)]))
+        if stop and f < 0:
+            break
+    return np.array([q for _, q in sorted(lifted, key=lambda c: c[0])]).reshape(-1, 6 + 6 * n_modes)
 
 
 def _wind_seeds(n: int, n_modes: int, guess) -> np.ndarray:
