@@ -30,7 +30,7 @@ import numpy as np
 
 #: Radii where no hint fails: the 36 structure directions fail from 0.6094 at best (channel 1's plane at
 #: 150 degrees), and the smallest failure radius found is 0.6029, so only the descent can win there.
-MUS = (0.607,)
+MUS = (0.605, 0.607)
 #: Trials per method and radius (each its own seed).
 TRIALS = tuple(range(20))
 BUDGET = 2000

@@ -644,7 +644,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("parts", nargs="*", metavar="PART",
                     help=f"parts to run, in their order ({', '.join(PARTS)}); all by default. Each part measures "
                          "its own baselines, so its ratios stand alone. The falsification race takes most of a "
-                         "whole run (about 45 minutes on 2 cores); the ensemble part about a minute")
+                         "whole run (about 80 minutes on 2 cores); the ensemble part about a minute")
     args = ap.parse_args(argv)
     unknown = [p for p in args.parts if p not in PARTS]
     if unknown:
