@@ -166,6 +166,9 @@ def cma_minimize(objective, starts, sigma0: float, counter: Budget, rng, popsize
         the feature that coordinate must resolve.
     stop_runs : int, optional
         No generation starts once the counter has spent this many runs (a stage's share).
+    spread : list, optional
+        Set to ``[stds]``: the per-coordinate spread (relative to ``sigma0``) of the CMA-ES run when
+        it reached its best point, for a descent to start its next run from.
 
     Returns
     -------
@@ -316,6 +319,7 @@ def minimize(objective, known, bounds, budget, seed, popsize, counter, setup: Cl
     Z = rng.uniform(lo, hi, size=(first, len(bounds)))
     t0 = time.perf_counter()
     interrupted = False
+
     def done():
         return stop_below is not None and counter.best is not None and counter.best[0] < stop_below
 

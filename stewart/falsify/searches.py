@@ -235,7 +235,7 @@ def _tones_on_sphere(setup, mu, planes, share, counter, rng, *, popsize, stop, n
             if z is not None and fz < f:
                 best, f = z, fz
         d = _tone_directions(block, best[None])[0]
-        lifted.append((f, np.r_[d / np.linalg.norm(d), _sine_q(np.r_[best[2], best[3:5] % 1.0], n_modes)]))
+        lifted.append((f, np.r_[d / np.linalg.norm(d), _sine_q(_tone_sine(best), n_modes)]))
         if stop and f < 0:
             break
     return np.array([q for _, q in sorted(lifted, key=lambda c: c[0])]).reshape(-1, 6 + 6 * n_modes)
@@ -538,7 +538,7 @@ class _RadiusSearch:
 
     def lift(self, space, z):
         """Search point z of a tones space as the same point of the sines space (its phases wrapped into [0, 1))."""
-        return np.r_[self.direction_of(space, z[None])[0], z[2], z[3:5] % 1.0]
+        return np.r_[self.direction_of(space, z[None])[0], _tone_sine(z)]
 
     def wind_of(self, space, z):
         """The wind of search point z in ``space`` (the set-up's, unless the wind is searched)."""
@@ -578,7 +578,6 @@ class _RadiusSearch:
         if hi < self.r:
             self.r, self.z, self.space, self.bracket = hi, z.copy(), space, (lo, hi)
             self.history.append((self.counter.runs, hi))
-        return hi
 
     def bounds(self, space):
         """The box of ``space``: directions and wrapped phases free, the rest in [0, 1]."""
@@ -764,8 +763,13 @@ def _tone_directions(block, Z) -> np.ndarray:
 
 
 def _tone_wind(z, n_modes: int, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
-    """The wind of tones point z: one sine of full amplitude on both axes, its phases wrapped into [0, 1)."""
-    return searched_wind(_sine_q(np.r_[z[2], z[3:5] % 1.0], n_modes), v0, w0, omega_max)
+    """The wind of tones point z: one sine of full amplitude on both axes."""
+    return searched_wind(_sine_q(_tone_sine(z), n_modes), v0, w0, omega_max)
+
+
+def _tone_sine(z) -> np.ndarray:
+    """A tones point's sine (frequency, phase_x, phase_y) as :func:`_sine_q` reads it, its phases wrapped into [0, 1)."""
+    return np.r_[z[2], z[3:5] % 1.0]
 
 
 def _first_tones(rng) -> np.ndarray:
