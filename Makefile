@@ -72,7 +72,7 @@ report: $(VENV)/.stamp
 	$(PY) -m stewart.reproduction.report
 
 ## make bench [PARTS="ensemble ..."]: the engine against C and the searches against PSY-TaLiRo (all parts: about
-## 45 minutes on 2 cores, most of it the falsification race (20 trials of 4 methods); parts: paper derived ensemble platform search falsification startup)
+## 80 minutes on 2 cores, most of it the falsification race (4 methods, 20 trials, 2 radii); parts: paper derived ensemble platform search falsification startup)
 bench: $(VENV)/.stamp
 	$(PY) -m benchmarks.run $(PARTS)
 

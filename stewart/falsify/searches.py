@@ -227,7 +227,7 @@ def _tones_on_sphere(setup, mu, planes, share, counter, rng, *, popsize, stop, n
         stop_runs = counter.runs + share
         Z = _first_tones(rng)
         m = margin(Z)
-        starts = sorted((k + int(np.argmin(m[k:k + 4])) for k in range(0, len(Z), 4)), key=lambda i: m[i])
+        starts = sorted(_best_of_each_frequency(m), key=lambda i: m[i])
         best, f = Z[starts[0]], m[starts[0]]
         if not (stop and f < 0):
             z, fz = cma_minimize(margin, [Z[i] for i in starts], 0.2, counter, rng, popsize, lower=TONE_LOWER,
@@ -656,10 +656,7 @@ class _RadiusSearch:
                 break
             Z = _first_tones(self.rng)
             m = self.margins(space, Z, np.full(len(Z), self.r_max))
-            for k in range(0, len(Z), 4):  # one frequency's four points
-                i = k + int(np.argmin(m[k:k + 4]))
-                if m[i] < 0:
-                    screened.append((float(m[i]), space, Z[i]))
+            screened += [(float(m[i]), space, Z[i]) for i in _best_of_each_frequency(m) if m[i] < 0]
         n_fronts = min(4, max(1, (stop_runs - self.counter.runs) // 200))
         fronts = []
         for _, space, z in sorted(screened, key=lambda c: c[0])[:2 * n_fronts]:
@@ -770,6 +767,11 @@ def _tone_wind(z, n_modes: int, v0: float, w0: float, omega_max: float) -> Sinus
 def _tone_sine(z) -> np.ndarray:
     """A tones point's sine (frequency, phase_x, phase_y) as :func:`_sine_q` reads it, its phases wrapped into [0, 1)."""
     return np.r_[z[2], z[3:5] % 1.0]
+
+
+def _best_of_each_frequency(m) -> list:
+    """The index of the least margin among each frequency's four points of a :func:`_first_tones` population."""
+    return [k + int(np.argmin(m[k:k + 4])) for k in range(0, len(m), 4)]
 
 
 def _first_tones(rng) -> np.ndarray:
