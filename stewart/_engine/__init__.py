@@ -4,7 +4,8 @@ One file per concern, bottom to top (``tests/conventions/test_layers.py`` declar
 
 * :mod:`~stewart._engine.sources`: the engine's files, their hash, and Numba's cache keyed on all
   of them (an edit of any file recompiles every cached kernel);
-* :mod:`~stewart._engine.elementary`: :func:`fma`, :func:`cbrt`, :func:`sign`, :func:`root`;
+* :mod:`~stewart._engine.elementary`: :func:`fma`, :func:`cbrt`, :func:`sincos`, :func:`sign`,
+  :func:`root`;
 * :mod:`~stewart._engine.layout`: the counts, the observers' registry (:data:`ADDED_OBSERVERS`),
   the rows of the loop's array V and the typed tuples the loop takes;
 * :mod:`~stewart._engine.equations`: the paper's step equations, one function each (observers

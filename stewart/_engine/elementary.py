@@ -1,7 +1,8 @@
-"""The elementary functions of the compiled engine: fused multiply-add, cube root, sign, root.
+"""The elementary functions of the compiled engine: fused multiply-add, cube root, sine and cosine, sign, root.
 
 :func:`fma` rounds once (``llvm.fma`` at each call), so each path that calls it rounds alike; :func:`cbrt`
-is a vectorizable cube root within 1 ulp; :func:`sign` and :func:`root` are the sign and the
+is a vectorizable cube root within 1 ulp; :func:`sincos` the sine and the cosine of an angle, vectorizable,
+within 1 ulp; :func:`sign` and :func:`root` are the sign and the
 signed power of the sliding-mode terms; :func:`constant` turns a literal argument back into a
 compile-time constant. Every kernel uses ``error_model="numpy"`` (:data:`stewart._engine.sources._JIT`):
 IEEE semantics for division, no Python exception checks in the loops.
@@ -17,7 +18,7 @@ from numba.extending import intrinsic, lower_builtin, overload, type_callable
 
 from .sources import _JIT
 
-__all__ = ["cbrt", "constant", "float_bits", "fma", "root", "sign", "sqrt"]
+__all__ = ["SINCOS_MAX", "cbrt", "constant", "float_bits", "fma", "root", "sign", "sincos", "sqrt"]
 
 
 # --- compile-time constants -----------------------------------------------------------------------
@@ -187,6 +188,75 @@ def cbrt(x):
     r = (r - t) / ((t + t) + r)
     t = fma(t, r, t)
     return 0.0 if x == 0.0 else t
+
+
+# pi/2 as fdlibm's pio2_1 + pio2_2 (33 bits each: q * piece is exact for |q| < 2**20) and the tail pio2_2t
+_PIO2_1, _PIO2_2, _PIO2_2T = 1.57079632673412561417e+00, 6.07710050630396597660e-11, 2.02226624879595063154e-21
+_INV_PIO2 = 6.36619772367581382433e-01
+_ROUND = 6755399441055744.0  # 1.5 * 2**52: x + _ROUND - _ROUND rounds x to an integer (|x| < 2**51)
+# the minimax polynomials of fdlibm's __kernel_sin and __kernel_cos on [-pi/4, pi/4]
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+#: The largest |x| at which :func:`sincos` is held to 1 ulp (its reduction is exact below 2**20 pi/2).
+SINCOS_MAX = 2.0 ** 19 * math.pi
+
+
+@numba.njit(inline="always", **_JIT)
+def sincos(x):
+    """(sin x, cos x) within 1 ulp for |x| <= :data:`SINCOS_MAX`, without a branch or a call.
+
+    fdlibm's algorithm (``s_sin.c``, ``k_sin.c``, ``k_cos.c``, as musl keeps it): x = q pi/2 + r with q
+    the nearest integer and r in [-pi/4, pi/4] by a two-piece Cody-Waite reduction and its tail (exact
+    products for |q| < 2**20; r + y to 118 bits), the kernels' minimax polynomials of r, then the
+    quadrant q mod 4 by selections. libm's ``sin`` and ``cos`` are calls the compiler cannot vectorize;
+    this one is arithmetic, so the mechanism's lanes take it a vector at a time
+    (tests/engine/test_kernels.py checks it against the correctly rounded values). Every path of the
+    nonlinear plant calls it, so a lane of an ensemble and a single run give the same numbers.
+    Non-finite x gives NaN; beyond SINCOS_MAX the result is finite and inaccurate.
+
+    Parameters
+    ----------
+    x : float
+        An angle [rad].
+
+    Returns
+    -------
+    (float, float)
+        sin x, cos x.
+
+    Examples
+    --------
+    >>> s, c = sincos(0.5)
+    >>> abs(s - math.sin(0.5)) <= 1e-16, abs(c - math.cos(0.5)) <= 1e-16
+    (True, True)
+    """
+    q = (x * _INV_PIO2 + _ROUND) - _ROUND
+    # x - q pi/2 as r + y to 118 bits (musl's __rem_pio2, its second round always)
+    t = x - q * _PIO2_1
+    w = q * _PIO2_2
+    r0 = t - w
+    w = q * _PIO2_2T - ((t - r0) - w)
+    r = r0 - w
+    y = (r0 - r) - w
+    z = r * r
+    zz = z * z
+    # __kernel_sin(r, y, 1): r + (r^3 (S1 + ...) - (y/2 r^2 ... - y)), musl's ordering
+    ps = _S2 + z * (_S3 + z * _S4) + z * zz * (_S5 + z * _S6)
+    v = z * r
+    s = r - ((z * (0.5 * y - v * ps) - y) - v * _S1)
+    # __kernel_cos(r, y)
+    pc = z * (_C1 + z * (_C2 + z * _C3)) + zz * zz * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    w1 = 1.0 - hz
+    c = w1 + (((1.0 - w1) - hz) + (z * pc - r * y))
+    n = numba.int64(q) & 3
+    sin_x = c if n & 1 else s
+    cos_x = s if n & 1 else c
+    sin_x = -sin_x if n & 2 else sin_x
+    cos_x = -cos_x if (n + 1) & 2 else cos_x
+    return sin_x, cos_x
 
 
 @numba.njit(inline="always", **_JIT)

@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from .sources import _JIT
-from .elementary import constant, sqrt
+from .elementary import constant, sincos, sqrt
 from .layout import ROW_DX, ROW_G, ROW_PHYS, ROW_U, ROW_W, ROW_X
 
 __all__ = ["LIMITS", "P_A", "P_B", "P_G", "P_H0", "P_M", "P_RX", "P_RY", "P_RZ", "P_TILT", "P_UMIN", "cholesky_solve3",
@@ -153,7 +153,7 @@ def mechanism_rhs(alpha, x2, beta, x4, x5, x6, u1, u2, u3, w_x, w_y, prm, sa, ca
     prm : ndarray
         The plant's data (:func:`plant_data`).
     sa, ca, sb, cb : float
-        sin(alpha), cos(alpha), sin(beta), cos(beta) (taken once per step, outside the vectorized pass).
+        sin(alpha), cos(alpha), sin(beta), cos(beta) (:func:`~stewart._engine.elementary.sincos`, once per step).
 
     Returns
     -------
@@ -204,7 +204,7 @@ def nonlinear_rhs(x, u, w, prm, dx):
     int
         0, or 1 when the result is not finite.
     """
-    sa, ca, sb, cb = math.sin(x[0]), math.cos(x[0]), math.sin(x[2]), math.cos(x[2])
+    (sa, ca), (sb, cb) = sincos(x[0]), sincos(x[2])
     d2, d4, d6 = mechanism_rhs(x[0], x[1], x[2], x[3], x[4], x[5], u[0], u[1], u[2], w[0], w[1], prm, sa, ca, sb, cb)
     dx[0], dx[1], dx[2], dx[3], dx[4], dx[5] = x[1], d2, x[3], d4, x[5], d6
     return 0 if math.isfinite(d2) and math.isfinite(d4) and math.isfinite(d6) else 1
@@ -217,10 +217,10 @@ def nonlinear_plant(pdata, V, k, lanes, fail):
     """The nonlinear plant of Section II-A: dx of every lane, g = dx before the MAP_PLANT triplets
     subtract A x + B u (g is what the linear model misses), and the run's physical record.
 
-    Two passes over the lanes: the first takes the sines and cosines of alpha and beta (calls of the
-    C library) into the rows of dx, which the plant writes last; the second is arithmetic without a
-    call, a branch or an exception (:func:`mechanism_rhs`, :func:`physical_slack`; offsets unsigned,
-    every load unconditional), which the compiler vectorizes over the lanes. Each lane performs the
+    One pass over the lanes, arithmetic without a call, a branch or an exception (:func:`sincos`,
+    :func:`mechanism_rhs`, :func:`physical_slack`; offsets unsigned, every load unconditional), which
+    the compiler vectorizes over the lanes. (libm's sines and cosines were a first pass of scalar
+    calls, about 80 % of the mechanism's time: docs/performance.md.) Each lane performs the
     floating-point operations of one run (:func:`nonlinear_rhs`). The ``physical`` block of V keeps,
     per lane, the least :func:`physical_slack` so far, the step at which it first fell to 0 or below
     (-1: never) and the limit it broke (:data:`LIMITS`).
@@ -247,19 +247,14 @@ def nonlinear_plant(pdata, V, k, lanes, fail):
     x, u, w = numba.uint64(ROW_X * lanes), numba.uint64(ROW_U * lanes), numba.uint64(ROW_W * lanes)
     dx, g, phys, n = numba.uint64(ROW_DX * lanes), numba.uint64(ROW_G * lanes), numba.uint64(ROW_PHYS * lanes), \
         numba.uint64(lanes)
-    for l in range(lanes):
-        o = numba.uint64(l)
-        alpha, beta = V[x + o], V[x + 2 * n + o]
-        V[dx + o], V[dx + n + o] = math.sin(alpha), math.cos(alpha)
-        V[dx + 2 * n + o], V[dx + 3 * n + o] = math.sin(beta), math.cos(beta)
     b, h_0, tilt_max, u_min = pdata[P_B], pdata[P_H0], pdata[P_TILT], pdata[P_UMIN]
     failed = 0
     for l in range(lanes):  # no call, no branch, no exception: a vector of lanes at a time
         o = numba.uint64(l)
-        sa, ca, sb, cb = V[dx + o], V[dx + n + o], V[dx + 2 * n + o], V[dx + 3 * n + o]
         x1, x2, x3, x4, x5, x6 = V[x + o], V[x + n + o], V[x + 2 * n + o], V[x + 3 * n + o], V[x + 4 * n + o], \
             V[x + 5 * n + o]
         u1, u2, u3 = V[u + o], V[u + n + o], V[u + 2 * n + o]
+        (sa, ca), (sb, cb) = sincos(x1), sincos(x3)
         d2, d4, d6 = mechanism_rhs(x1, x2, x3, x4, x5, x6, u1, u2, u3, V[w + o], V[w + n + o], pdata, sa, ca, sb, cb)
         V[dx + o] = V[g + o] = x2
         V[dx + n + o] = V[g + n + o] = d2

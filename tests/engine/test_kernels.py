@@ -89,3 +89,38 @@ def test_cbrt_of_exact_cubes_and_zero():
     k = np.arange(1.0, 2000.0)
     np.testing.assert_array_equal(_cbrt_all(k**3), k)
     assert _cbrt_all(np.array([0.0]))[0] == 0.0
+
+
+@numba.njit(cache=False, error_model="numpy")
+def _sincos_all(x):
+    s, c = np.empty(x.size), np.empty(x.size)
+    for i in range(x.size):
+        s[i], c[i] = kernels.sincos(x[i])
+    return s, c
+
+
+@pytest.mark.parametrize("lo, hi", [(-np.pi / 4, np.pi / 4), (-4.0, 4.0), (-100.0, 100.0),
+                                    (-kernels.SINCOS_MAX, kernels.SINCOS_MAX)])
+def test_sincos_is_within_one_ulp_of_the_correctly_rounded_values(lo, hi):
+    mpmath = pytest.importorskip("mpmath")
+    rng = np.random.default_rng(1)
+    x = np.r_[rng.uniform(lo, hi, 1500), np.pi / 2 * np.arange(-8, 9) * (hi / 100 if hi > 100 else 1)]
+    s, c = _sincos_all(x)
+    with mpmath.workprec(200):  # the true values, to 200 bits: an independent truth, not libm's
+        for xi, si, ci in zip(x, s, c):
+            for got, true in ((si, mpmath.sin(mpmath.mpf(xi))), (ci, mpmath.cos(mpmath.mpf(xi)))):
+                assert abs(mpmath.mpf(got) - true) < np.spacing(abs(float(true))) or abs(true) < 2.0**-60, (xi, got)
+
+
+def test_sincos_special_values_and_the_quadrants():
+    s, c = _sincos_all(np.array([0.0, -0.0, np.inf, -np.inf, np.nan]))
+    assert s[0] == 0.0 and c[0] == 1.0 and np.signbit(s[1]) and c[1] == 1.0
+    assert np.all(np.isnan(s[2:])) and np.all(np.isnan(c[2:]))
+    # each quadrant's selection: sin and cos of k pi/2 + 0.3 against the identities of the shift
+    k = np.arange(-6, 7)
+    s, c = _sincos_all(k * (np.pi / 2) + 0.3)
+    s0, c0 = np.sin(0.3), np.cos(0.3)
+    want_s = np.select([k % 4 == 0, k % 4 == 1, k % 4 == 2], [s0, c0, -s0], -c0)
+    want_c = np.select([k % 4 == 0, k % 4 == 1, k % 4 == 2], [c0, -s0, -c0], s0)
+    np.testing.assert_allclose(s, want_s, atol=4e-16)
+    np.testing.assert_allclose(c, want_c, atol=4e-16)
