@@ -201,8 +201,10 @@ SMALL_BLOCK = 32
 #: The same crossover for long runs' blocks of FUSED_LANES lanes in the fused loop (:func:`_block`). Measured
 #: the same way, 2026-12-22 (AMD EPYC, AVX2): a block of 16 lanes 0.32 s whatever it holds, one run 0.057 s.
 SMALL_FUSED_BLOCK = 5
-#: The same for the nonlinear plant's blocks of NONLINEAR_LANES lanes.
-SMALL_NONLINEAR_BLOCK = 1
+#: The same for the nonlinear plant's blocks of NONLINEAR_LANES lanes. Measured the same way with the
+#: vectorized sines (`elementary.sincos`), 2026-12-25 (Zen 5), runs to T = 35 from |x0| = 0.3 on one thread:
+#: one run 0.13 s, a block of 16 lanes 0.65 s (4.9-5.0x): up to 4 runs go one at a time.
+SMALL_NONLINEAR_BLOCK = 4
 
 
 class _Take(NamedTuple):

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from stewart import model, simulation as sim, symbolic
+from stewart.ensemble import SMALL_NONLINEAR_BLOCK
 from stewart.control import optimize_gains
 from stewart.parameters import PlatformParameters
 
@@ -73,6 +74,8 @@ def test_the_physical_record_is_the_least_slack_over_the_recorded_steps(K):
     # one run that breaks no limit, then one that breaks each of them first: the tilt, a leg force, a vertex
     x0s = np.array([0.3 * np.asarray(sim.X0_PAPER), [1.45, 0, 0, 0, 0, 0], [-0.972, -0.215, -0.636, 0.79, 0.052, -0.386],
                     [0.569, -0.693, 0.591, -0.013, -0.808, -0.203]])
+    # enough runs for a block of lanes (a few go one lane at a time): the vectorized plant's record is checked
+    x0s = np.vstack([x0s, np.tile(x0s[:1], (SMALL_NONLINEAR_BLOCK + 1 - len(x0s), 1))]) if len(x0s) <= SMALL_NONLINEAR_BLOCK else x0s
     res = simulate_ensemble(D, x0s, T=3.0, dt=2e-4, K=K, plant="nonlinear", record_every=1)
     x, u = res.records["x"], res.records["u"]
     r_b = P.b / np.sqrt(3)
@@ -83,7 +86,7 @@ def test_the_physical_record_is_the_least_slack_over_the_recorded_steps(K):
                        1 + u.min(axis=-1)])
     slack = limits.min(axis=0)
     alive = ~res.diverged
-    assert alive.all() and res.physical_limit == ["", "tilt", "force", "vertex"]
+    assert alive.all() and res.physical_limit[:4] == ["", "tilt", "force", "vertex"]
     np.testing.assert_allclose(res.physical_slack[alive], np.nanmin(slack[alive], axis=1), rtol=1e-12)
     broke = slack <= 0
     first = np.where(broke.any(axis=1), broke.argmax(axis=1) * 2e-4, np.nan)
@@ -127,8 +130,9 @@ def test_a_singular_pose_is_reported_by_name_and_only_its_lane_stops(K):
 
     singular = [np.pi, 0, 0, 0, 0, 0]
     D = model.derived_model(P)
-    res = simulate_ensemble(D, [singular, 0.1 * np.asarray(sim.X0_PAPER)], T=1.0, dt=1e-3, K=K, plant="nonlinear")
-    assert res.diverged.tolist() == [True, False] and res.t_diverged[0] == 0.0
+    others = [0.1 * np.asarray(sim.X0_PAPER)] * SMALL_NONLINEAR_BLOCK  # with it, a block of lanes (not one at a time)
+    res = simulate_ensemble(D, [singular, *others], T=1.0, dt=1e-3, K=K, plant="nonlinear")
+    assert res.diverged.tolist() == [True] + [False] * len(others) and res.t_diverged[0] == 0.0
     assert res.diverged_state[0] == kernels.STATUS[kernels.PLANT_FAILED] == "nonlinear plant (a singular pose)"
     with pytest.raises(sim.SimulationDiverged, match=r"at t = 0 .*nonlinear plant \(a singular pose\) is"):
         sim.simulate_nonlinear(D, T=1.0, dt=1e-3, K=K, x0=singular)
