@@ -219,8 +219,8 @@ def nonlinear_plant(pdata, V, k, lanes, fail):
 
     One pass over the lanes, arithmetic without a call, a branch or an exception (:func:`sincos`,
     :func:`mechanism_rhs`, :func:`physical_slack`; offsets unsigned, every load unconditional), which
-    the compiler vectorizes over the lanes. (libm's sines and cosines were a first pass of scalar
-    calls, about 80 % of the mechanism's time: docs/performance.md.) Each lane performs the
+    the compiler vectorizes over the lanes (libm's sines and cosines were a first pass of scalar
+    calls; docs/performance.md measures what taking them in the pass saved). Each lane performs the
     floating-point operations of one run (:func:`nonlinear_rhs`). The ``physical`` block of V keeps,
     per lane, the least :func:`physical_slack` so far, the step at which it first fell to 0 or below
     (-1: never) and the limit it broke (:data:`LIMITS`).
