@@ -75,7 +75,7 @@ def test_the_physical_record_is_the_least_slack_over_the_recorded_steps(K):
     x0s = np.array([0.3 * np.asarray(sim.X0_PAPER), [1.45, 0, 0, 0, 0, 0], [-0.972, -0.215, -0.636, 0.79, 0.052, -0.386],
                     [0.569, -0.693, 0.591, -0.013, -0.808, -0.203]])
     # enough runs for a block of lanes (a few go one lane at a time): the vectorized plant's record is checked
-    x0s = np.vstack([x0s, np.tile(x0s[:1], (SMALL_NONLINEAR_BLOCK + 1 - len(x0s), 1))]) if len(x0s) <= SMALL_NONLINEAR_BLOCK else x0s
+    x0s = np.vstack([x0s, np.tile(x0s[:1], (max(0, SMALL_NONLINEAR_BLOCK + 1 - len(x0s)), 1))])
     res = simulate_ensemble(D, x0s, T=3.0, dt=2e-4, K=K, plant="nonlinear", record_every=1)
     x, u = res.records["x"], res.records["u"]
     r_b = P.b / np.sqrt(3)
