@@ -121,9 +121,12 @@ def rung(name: str, setup: falsify.ClaimSetup, *, mu: float, n_basin: int, radiu
     also = ("physical",) if setup.plant == "nonlinear" else ()
     # side by side, each search's populations (16 runs) fill one block of lanes on one thread
     alone = setup.replace(workers=1) if workers > 1 else setup
+    # a wind that enters only through the state (Gw = 0, the derived model's) leaves the survivors' peaks flat: their
+    # settling times rank them (falsify.margins, kind "settle"; docs/performance.md)
+    windy = alone.replace(margin="settle") if not np.any(setup.model.Gw) and setup.claim == "stabilization" else alone
     jobs = {"smallest": lambda: falsify.smallest_failure_radius(alone, **radius),
             "smallest_nominal": lambda: falsify.smallest_failure_radius(alone, compensate=False, **radius),
-            "wind": lambda: falsify.smallest_failure_radius(alone, wind="V", v0=v0, w0=w0, n_modes=n_modes,
+            "wind": lambda: falsify.smallest_failure_radius(windy, wind="V", v0=v0, w0=w0, n_modes=n_modes,
                                                             omega_max=omega_max, **dict(radius, budget=wind_budget)),
             "basin": lambda: falsify.basin(setup, mu, n_basin, seed=seed, also=also)}
     with cf.ThreadPoolExecutor(max_workers=workers) as pool:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import _validate as check
 from ..disturbances import SinusoidalWind
-from .._engine import BLOWUP
+from .._engine import BLOWUP, PAPER_OBSERVERS
 from ..metrics import observer_report
 from ..model import LinearModel
 from ..simulation import Trajectory
@@ -32,7 +32,7 @@ DIVERGED_ID = -20.0
 
 
 #: What a surviving run's stabilization margin measures (:func:`margins`).
-MARGIN_KINDS = ("peak", "final")
+MARGIN_KINDS = ("peak", "final", "settle")
 
 
 def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL, kind: str = "peak") -> np.ndarray:
@@ -49,6 +49,15 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
       of x0 that shrinks exponentially with the time a run lingers there, so along a ray the margin
       falls from about log10(BLOWUP / 2) to below 0 in one step of any grid (notebook 09, section 3);
       away from it the margin descends toward the failing set where the final one is flat.
+    * ``kind="settle"``: for a run that survives, ``(1 - t_s / 2T) log10(BLOWUP / peak) / log10(BLOWUP)``,
+      t_s the latest convergence time of the observers' velocity errors (2T where one has not
+      converged); a diverged run's as for ``"peak"``. It needs runs that track every metric
+      (``metrics="all"``). A run near the basin's boundary lingers there before it settles, so t_s
+      grows toward 2T as x0 nears the failing set, and the margin falls toward 0 from above. Where the
+      wind enters only through the state (Gw = 0: the derived model, whose wind is parametric), the
+      survivors' peaks do not rank them, and t_s does: along a failing tone's ray t_s grows 2.8, 4.5,
+      6.8, 9.1, 11.6, 14.1 as r goes 0.20 ... 0.297, and the run diverges by 0.298 (docs/performance.md).
+      Under an additive wind a run need not settle at all; there ``"peak"`` is the margin.
     * ``kind="final"`` (the margin before): ``log10(BLOWUP / |x(2T)|_inf)`` for a survivor, the same
       for a diverged run. A converging run's final size says nothing of how near it came to failing:
       most of the ball sits on a plateau at its top (log10(BLOWUP / 1e-300) is capped by the decay).
@@ -75,7 +84,7 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
         The claim judged.
     id_tol : float
         The identification tolerance.
-    kind : {"peak", "final"}
+    kind : {"peak", "final", "settle"}
         What a surviving run's stabilization margin measures (above).
 
     Returns
@@ -91,6 +100,10 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
     late = np.minimum(-(1.0 - np.nan_to_num(runs["t_diverged"], nan=2 * T) / (2 * T)), -np.nextafter(0.0, 1.0))
     size = np.nan_to_num(np.asarray(runs["size"], dtype=float), nan=BLOWUP, posinf=BLOWUP)
     stab = np.where(runs["diverged"], late, math.log10(BLOWUP) - np.log10(np.maximum(size, 1e-300)))
+    if kind == "settle":  # the peak's margin scaled to (0, 1], times the share of 2T left after settling
+        settled = 1.0 - np.minimum(np.nan_to_num(runs["t_settled"], nan=2 * T), 2 * T) / (2 * T)
+        held = np.maximum(settled * np.clip(stab / math.log10(BLOWUP), 0.0, 1.0), np.nextafter(0.0, 1.0))
+        stab = np.where(runs["diverged"], late, held)
     if claim == "stabilization":
         return stab
     if claim == "physical":
@@ -110,6 +123,9 @@ def _readings(res, T, claim, kind) -> dict:
     when it records every step), its identification error observer (14)'s over (T/2, T).
     """
     if isinstance(res, Trajectory):
+        if kind == "settle":
+            raise ValueError("kind 'settle' reads an ensemble's convergence times: runs of simulate_ensemble with "
+                             "metrics='all'")
         diverged = np.array([res.diverged])
         if kind == "peak":
             size = [np.nanmax(np.abs(np.concatenate([res.x] + [e.xhat for e in res.estimates.values()], axis=1)))]
@@ -128,8 +144,15 @@ def _readings(res, T, claim, kind) -> dict:
         return out
     if not all(hasattr(res, a) for a in ("diverged", "t_diverged", "x_final", "peak", "metrics")):
         raise TypeError(f"res must be an EnsembleResult of simulate_ensemble or a Trajectory, got {type(res).__name__}")
-    size = res.peak if kind == "peak" else np.max(np.abs(np.nan_to_num(res.x_final, nan=BLOWUP)), axis=1)
+    size = res.peak if kind in ("peak", "settle") else np.max(np.abs(np.nan_to_num(res.x_final, nan=BLOWUP)), axis=1)
     out = dict(diverged=res.diverged, t_diverged=res.t_diverged, size=size)
+    if kind == "settle":
+        if res.settings.get("metrics", "all") != "all":
+            raise ValueError(f"kind 'settle' reads the observers' convergence times: runs with metrics='all', got "
+                             f"metrics={res.settings['metrics']!r}")
+        t = np.stack([res.metrics[o].convergence_t for o in PAPER_OBSERVERS], axis=1).reshape(len(size), -1)
+        # not converged by 2T: NaN in a survivor (2T here); a diverged run's NaNs are not read
+        out["t_settled"] = np.where(np.isnan(t), np.inf, t).max(axis=1)
     if claim == "identification":
         out["identification"] = np.max(np.nan_to_num(res.metrics["third"].identification, nan=np.inf), axis=1)
     if claim == "physical":

@@ -38,11 +38,12 @@ def setup_settings(setup: ClaimSetup) -> dict:
     Returns
     -------
     dict
-        Empty, or ``plant`` and ``K``.
+        Empty, or ``plant`` and ``K``, and ``margin`` where it is not the peak's.
     """
+    out = {} if setup.margin == "peak" else dict(margin=setup.margin)
     if setup.plant == "linear" and np.array_equal(setup.K, paper_gains()):
-        return {}
-    return dict(plant=setup.plant, K=np.asarray(setup.K).tolist())
+        return out
+    return dict(plant=setup.plant, K=np.asarray(setup.K).tolist(), **out)
 
 
 @claim_setup
@@ -439,6 +440,15 @@ def smallest_failure_radius(setup: ClaimSetup, *, wind=None, budget: int = 4000,
     phase step of a tenth of a turn. After each failure found, the next step starts from twice the
     spread that found it.
 
+    Where one equation is driven by both wind axes (the derived model: alpha'' = -5.196 (w_x x1 +
+    w_y x3), and its wind enters only through the state), the worst wind has a frequency per axis,
+    and at one radius the failing winds are a few in thousands with the survivors' peaks flat
+    between them (docs/performance.md). There the first stage, 80 % of the budget, searches tones
+    with a frequency per axis in the plane of the states the wind multiplies, ranked first by the
+    least of a few radii at which each fails (:meth:`_RadiusSearch.screen_pairs`), and the last
+    searches every wind. With ``margin="settle"`` in the set-up the survivors are ranked by how
+    long they took to settle as well (:func:`margins`).
+
     Parameters
     ----------
     %(claim_setup)s
@@ -512,7 +522,9 @@ class _RadiusSearch:
     wind searched first the ``tones<k>`` of each two-state channel (z = (a, b, frequency, phase_x,
     phase_y): x0 along a e_i + b e_j, one sine of full amplitude on both axes: the resonances a search
     must find), then ``sines`` (the same tone with any direction u), then ``winds`` (every wind of
-    n_modes sines per axis).
+    n_modes sines per axis). Where one equation is driven by both wind axes, the tones spaces are
+    ``pair<i><j>`` instead, one per plane of :func:`_two_axis_planes` (z = (a, b, f_x, f_y, phase_x,
+    phase_y): a frequency per axis), followed by ``winds``.
     """
 
     def __init__(self, setup, searched, *, budget, seed, progress, r_max, rtol, popsize, v0, w0, n_modes, omega_max,
@@ -526,9 +538,13 @@ class _RadiusSearch:
         self.rng = np.random.default_rng(seed)
         self.r, self.z, self.space, self.bracket, self.history = math.inf, None, None, (math.nan, math.nan), []
         self.dims = {"directions": 6, "sines": 9, "winds": 6 + 6 * n_modes}
-        # a tone in a channel's plane: z = (a, b, frequency, phase_x, phase_y), x0 along a e_i + b e_j
-        self.planes = _tone_planes(setup.model)
-        self.dims.update(dict.fromkeys(self.planes, 5))
+        # a tone in a channel's plane: z = (a, b, frequency, phase_x, phase_y), x0 along a e_i + b e_j; where one
+        # equation is driven by both wind axes, a frequency per axis, z = (a, b, f_x, f_y, phase_x, phase_y), in the
+        # planes of the states the wind multiplies there instead
+        cross = _two_axis_planes(setup.model)
+        self.per_axis = bool(cross)
+        self.planes = {f"pair{i}{j}": (i, j) for i, j in cross} if cross else _tone_planes(setup.model)
+        self.dims.update(dict.fromkeys(self.planes, 6 if self.per_axis else 5))
 
     def direction_of(self, space, Z):
         """The (unnormalized) directions of search points Z (m, dim) in ``space``."""
@@ -537,7 +553,10 @@ class _RadiusSearch:
         return Z[:, :6]
 
     def lift(self, space, z):
-        """Search point z of a tones space as the same point of the sines space (its phases wrapped into [0, 1))."""
+        """Search point z of a tones space as the same point of the sines space (its phases wrapped into [0, 1)),
+        or, with a frequency per axis, of the winds space."""
+        if self.per_axis:
+            return np.r_[self.direction_of(space, z[None])[0], _tone_q(z, self.n_modes)]
         return np.r_[self.direction_of(space, z[None])[0], _tone_sine(z)]
 
     def wind_of(self, space, z):
@@ -582,7 +601,7 @@ class _RadiusSearch:
     def bounds(self, space):
         """The box of ``space``: directions and wrapped phases free, the rest in [0, 1]."""
         if space in self.planes:
-            return TONE_LOWER, TONE_UPPER
+            return (PAIR_LOWER, PAIR_UPPER) if self.per_axis else (TONE_LOWER, TONE_UPPER)
         dim = self.dims[space]
         return np.r_[np.full(6, -np.inf), np.zeros(dim - 6)], np.r_[np.full(6, np.inf), np.ones(dim - 6)]
 
@@ -590,7 +609,7 @@ class _RadiusSearch:
         """CMA-ES's first step per coordinate of ``space``, relative to 0.2: the directions 1, a wind's
         coordinates as :data:`TONE_STEPS` scales them (amplitudes 0.5)."""
         if space in self.planes:
-            return TONE_STEPS
+            return PAIR_STEPS if self.per_axis else TONE_STEPS
         if space == "directions":
             return np.ones(6)
         if space == "sines":
@@ -640,28 +659,21 @@ class _RadiusSearch:
             self.advance(_Front(space, self.z, self.r), stop_runs)
 
     def tones(self, stop_runs):
-        """Single tones in the channels' planes (:func:`~stewart.falsify.channels`), raced by successive halving.
+        """Single tones in the planes of :meth:`screen`, raced by successive halving.
 
-        Each plane's first population (:func:`_first_tones`: 16 frequencies) runs at r_max. A
-        resonance is narrow and the plant has several (a tone near a channel's frequency, one near
+        A resonance is narrow and the plant has several (a tone near a channel's frequency, one near
         twice it), and the one that fails earliest at r_max need not fail from the smallest radius;
-        so the earliest failure of each frequency is bisected, and the smallest of them, one per
-        frequency, are descended (:meth:`advance`) side by side in rounds, the worse half dropped
-        after each, the last until the stage's ``stop_runs``: up to four, one for each 200 runs
-        left after the screen (a descent needs a few hundred runs to find a resonance's floor).
+        so the best points of the screen are bisected, and the smallest of them are descended
+        (:meth:`advance`) side by side in rounds, the worse half dropped after each, the last until
+        the stage's ``stop_runs``: up to four, one for each 200 runs left after the screen (a descent
+        needs a few hundred runs to find a resonance's floor).
         """
-        screened = []
-        for space in self.planes:
-            if self.counter.runs + 64 > stop_runs:  # a small budget screens the first planes only
-                break
-            Z = _first_tones(self.rng)
-            m = self.margins(space, Z, np.full(len(Z), self.r_max))
-            screened += [(float(m[i]), space, Z[i]) for i in _best_of_each_frequency(m) if m[i] < 0]
+        screened = self.screen_pairs(stop_runs) if self.per_axis else self.screen_tones(stop_runs)
         n_fronts = min(4, max(1, (stop_runs - self.counter.runs) // 200))
         fronts = []
-        for _, space, z in sorted(screened, key=lambda c: c[0])[:2 * n_fronts]:
+        for _, space, z, lo, hi in sorted(screened, key=lambda c: c[0])[:2 * n_fronts]:
             front = _Front(space, z, math.inf)
-            self.improve(space, z, 0.5 * self.r_max, self.r_max, 1e-2, front)
+            self.improve(space, z, lo, hi, 1e-2, front)
             fronts.append(front)
         fronts = sorted(fronts, key=lambda f: f.r)[:n_fronts]
         while fronts:
@@ -670,7 +682,51 @@ class _RadiusSearch:
                 self.advance(front, min(stop_runs, self.counter.runs + share))
             fronts = sorted(fronts, key=lambda f: f.r)[:len(fronts) // 2]
         if self.space in self.planes:
-            self.z, self.space = self.lift(self.space, self.z), "sines"
+            self.z, self.space = self.lift(self.space, self.z), "winds" if self.per_axis else "sines"
+
+    def screen_tones(self, stop_runs) -> list:
+        """One tone shared by both axes in each channel's plane (:func:`~stewart.falsify.channels`).
+
+        Each plane's first population (:func:`_first_tones`: 16 frequencies) runs at r_max, and the
+        earliest failure of each frequency is kept: ``(margin, space, z, r_max / 2, r_max)``.
+        """
+        screened = []
+        for space in self.planes:
+            if self.counter.runs + 64 > stop_runs:  # a small budget screens the first planes only
+                break
+            Z = _first_tones(self.rng)
+            m = self.margins(space, Z, np.full(len(Z), self.r_max))
+            screened += [(float(m[i]), space, Z[i], 0.5 * self.r_max, self.r_max)
+                         for i in _best_of_each_frequency(m) if m[i] < 0]
+        return screened
+
+    def screen_pairs(self, stop_runs) -> list:
+        """Tones with a frequency per axis in each plane of the states the wind multiplies, ranked by radius.
+
+        Where the wind enters only through the state, one (x0, wind) fails from a radius that varies
+        with the tones' frequencies and phases over a factor of several, and at one radius the
+        failing ones are a few in thousands (docs/performance.md): a margin at r_max does not say
+        which will fail from the smallest. So each of :data:`PAIR_SCREEN_SHARE` of the budget's
+        uniform points (its direction in the plane, two frequencies, two phases) runs at each of
+        :data:`PAIR_SCREEN_RADII` (times r_max), all in one ensemble per plane, and each failing
+        point is ranked by the least radius at which it fails, then by its margin there: ``((r,
+        margin), space, z, the radius below, r)``. Directions d and -d are one (the loop is odd in
+        (x, x-hat)), so the angle in the plane is drawn in [0, pi).
+        """
+        radii = self.r_max * PAIR_SCREEN_RADII
+        screened = []
+        for space in self.planes:
+            n = min(int(PAIR_SCREEN_SHARE * self.budget), stop_runs - self.counter.runs) // len(radii)
+            if n < 1:
+                break
+            angle = self.rng.uniform(0.0, np.pi, n)
+            Z = np.column_stack([np.cos(angle), np.sin(angle), self.rng.uniform(size=(n, 4))])
+            m = self.margins(space, np.repeat(Z, len(radii), axis=0), np.tile(radii, n)).reshape(n, len(radii))
+            for i in np.flatnonzero(np.any(m < 0, axis=1)):
+                j = int(np.argmax(m[i] < 0))
+                screened.append(((radii[j], float(m[i, j])), space, Z[i], radii[j - 1] if j else 0.5 * radii[0],
+                                 radii[j]))
+        return screened
 
     def confirm(self, r) -> dict:
         """The margins of the runs at r (1 + CHECK_RTOL) and r (1 - CHECK_RTOL) along the best point."""
@@ -704,6 +760,9 @@ class _RadiusSearch:
             known = np.vstack([axis_points(), *(() if self.extra is None else (self.extra,))])
             if not self.searched:
                 self.descend("directions", _first_directions(known, self.popsize, self.rng), self.budget)
+            elif self.per_axis:  # tones with a frequency per axis in the planes, then every wind
+                self.tones(int(0.8 * self.budget))
+                self.descend("winds", np.zeros((0, self.dims["winds"])), self.budget)
             else:  # tones in the channels' planes; single sines along the seeds (or the axes); then every wind
                 self.tones(int(0.7 * self.budget))
                 self.descend("sines", _first_sines(known[12:] if self.extra is not None else known, self.rng),
@@ -745,6 +804,14 @@ def _first_directions(known, popsize: int, rng) -> np.ndarray:
 TONE_STEPS = np.array([1.0, 1.0, 0.1, 0.5, 0.5])
 #: The box of a tones space: the direction and the wrapped phases free, the frequency in [0, 1].
 TONE_LOWER, TONE_UPPER = np.array([-np.inf, -np.inf, 0.0, -np.inf, -np.inf]), np.array([np.inf, np.inf, 1.0, np.inf, np.inf])
+#: The same with a frequency per axis, z = (a, b, f_x, f_y, phase_x, phase_y).
+PAIR_STEPS = np.array([1.0, 1.0, 0.1, 0.1, 0.5, 0.5])
+PAIR_LOWER = np.array([-np.inf, -np.inf, 0.0, 0.0, -np.inf, -np.inf])
+PAIR_UPPER = np.array([np.inf, np.inf, 1.0, 1.0, np.inf, np.inf])
+#: The radii (times r_max) at which :meth:`_RadiusSearch.screen_pairs` runs each point, and the share of the
+#: budget its points take.
+PAIR_SCREEN_RADII = np.geomspace(0.25, 1.0, 5)
+PAIR_SCREEN_SHARE = 0.32
 
 
 def _tone_planes(model) -> dict:
@@ -761,7 +828,34 @@ def _tone_directions(block, Z) -> np.ndarray:
 
 def _tone_wind(z, n_modes: int, v0: float, w0: float, omega_max: float) -> SinusoidalWind:
     """The wind of tones point z: one sine of full amplitude on both axes."""
-    return searched_wind(_sine_q(_tone_sine(z), n_modes), v0, w0, omega_max)
+    return searched_wind(_tone_q(z, n_modes), v0, w0, omega_max)
+
+
+def _tone_q(z, n_modes: int) -> np.ndarray:
+    """The search point q (:func:`searched_wind`) of tones point z: one frequency (5 coordinates) or one per axis
+    (6: z = (a, b, f_x, f_y, phase_x, phase_y)), full amplitude, the phases wrapped into [0, 1)."""
+    if len(z) == 5:
+        return _sine_q(_tone_sine(z), n_modes)
+    q = np.full((2, 3, n_modes), 0.5)
+    q[:, 0, 0] = 1.0
+    q[:, 1, 0] = np.clip(z[2:4], 0.0, 1.0)
+    q[:, 2, :] = 0.0
+    q[:, 2, 0] = z[4:6] % 1.0
+    return q.ravel()
+
+
+def _two_axis_planes(model) -> list:
+    """The planes (i, j) of the states the wind multiplies in an equation driven by both axes.
+
+    Where one equation reads w_x x_i + w_y x_j (eq. (2)'s bilinear part Gwx, i != j), the two axes'
+    frequencies beat in it, and the worst wind need not be one tone shared by both: the derived model's
+    alpha'' = -5.196 (w_x x1 + w_y x3). Eq. (31) has no such equation (each is driven by one axis).
+    """
+    planes = set()
+    for row in range(model.Gwx.shape[1]):
+        cx, cy = np.flatnonzero(model.Gwx[0, row]), np.flatnonzero(model.Gwx[1, row])
+        planes.update((min(i, j), max(i, j)) for i in cx for j in cy if i != j)
+    return sorted((int(i), int(j)) for i, j in planes)
 
 
 def _tone_sine(z) -> np.ndarray:

@@ -59,6 +59,10 @@ SETUP_DOCS = {
     by default.""",
     "allow_unstable": """allow_unstable : bool
     Run gains that do not stabilize the model's own linear loop, on purpose.""",
+    "margin": """margin : {"peak", "settle"}
+    What ranks the runs that survive the stabilization claim (:func:`stewart.falsify.margins`' kind):
+    their peak, or also how long they took to settle (``"settle"``: for a wind that enters only
+    through the state, where the peaks do not rank them; its runs track every metric).""",
     "workers": """workers : int, optional
     Threads of each ensemble (the machine's cores by default; 1 where searches run side by side).""",
 }
@@ -101,6 +105,8 @@ class ClaimSetup:
         Let gains that do not stabilize the model's own loop run.
     workers : int, optional
         Threads of each ensemble (the machine's cores by default; 1 where searches run side by side).
+    margin : {"peak", "settle"}
+        What ranks the surviving runs of the stabilization claim (:func:`~stewart.falsify.margins`' kind).
 
     Examples
     --------
@@ -123,6 +129,7 @@ class ClaimSetup:
     limits: PhysicalLimits | None = None
     allow_unstable: bool = False
     workers: int | None = field(default=None, repr=False)
+    margin: str = "peak"
 
     def __post_init__(self):
         if not isinstance(self.model, LinearModel):
@@ -134,6 +141,10 @@ class ClaimSetup:
             raise TypeError(f"wind must be None (Section VI's) or a SinusoidalWind, got {type(self.wind).__name__}")
         claim = check.choice("claim", self.claim, CLAIMS)
         plant = check.choice("plant", self.plant, PLANTS)
+        margin = check.choice("margin", self.margin, ("peak", "settle"))
+        if margin == "settle" and claim != "stabilization":
+            raise ValueError(f"margin 'settle' ranks the runs of the stabilization claim; claim {claim!r} has its own "
+                             "margin (margin='peak')")
         if claim == "physical" and plant != "nonlinear":
             raise ValueError("claim 'physical' judges the mechanism itself: it needs plant='nonlinear' (the linear plant "
                              "keeps no physical record)")
@@ -142,7 +153,7 @@ class ClaimSetup:
                              params=self.params, limits=self.limits, allow_unstable=self.allow_unstable)
         for name, value in (("T", T), ("dt", dt), ("claim", claim), ("plant", plant), ("K", spec.K),
                             ("compensate", spec.compensate), ("params", spec.params), ("limits", spec.limits),
-                            ("allow_unstable", check.boolean("allow_unstable", self.allow_unstable)),
+                            ("allow_unstable", check.boolean("allow_unstable", self.allow_unstable)), ("margin", margin),
                             ("executor", check.executor("executor", self.executor)),
                             ("workers", check.optional(check.integer, "workers", self.workers, minimum=1))):
             object.__setattr__(self, name, value)
@@ -171,8 +182,9 @@ class ClaimSetup:
         """The runs the claim is judged on: from each x0, to ``horizon`` T, steady window (T/2, T).
 
         They track only what the claim's margin reads (``metrics="margins"`` of
-        :func:`~stewart.ensemble.simulate_ensemble` for the identification claim, ``"peak"`` for the
-        others): a search pays for nothing it does not read.
+        :func:`~stewart.ensemble.simulate_ensemble` for the identification claim, ``"all"`` for
+        ``margin="settle"``, which reads the convergence times, ``"peak"`` for the others): a search
+        pays for nothing it does not read.
 
         Parameters
         ----------
@@ -195,7 +207,7 @@ class ClaimSetup:
             The runs, with what the margins read (and the physical record on the mechanism).
         """
         return simulate_ensemble(self.model, x0s, T=horizon * self.T, dt=self.dt if dt is None else dt,
-                                 metrics="margins" if self.claim == "identification" else "peak",
+                                 metrics={"identification": "margins"}.get(self.claim, "all" if self.margin == "settle" else "peak"),
                                  wind=self.wind if winds is None else winds, compensate=self.compensate, K=self.K,
                                  plant=self.plant, params=self.params, limits=self.limits,
                                  allow_unstable=self.allow_unstable, window=(self.T / 2, self.T), scheme=scheme,
@@ -214,7 +226,7 @@ class ClaimSetup:
         ndarray (N,)
             Positive where the claim holds, negative where it fails.
         """
-        return margins(res, self.T, self.claim)
+        return margins(res, self.T, self.claim, kind=self.margin)
 
     def margins(self, x0s, winds=None) -> np.ndarray:
         """The claim's margin of the run from each x0 (:meth:`runs`, then :meth:`score`).
@@ -267,6 +279,8 @@ class ClaimSetup:
                    wind=self.wind_label, compensate=self.compensate, claim=self.claim)
         if self.plant == "nonlinear":
             out.update(params=self.params.as_dict(), limits=dataclasses.asdict(self.limits))
+        if self.margin != "peak":
+            out["margin"] = self.margin
         return out
 
 

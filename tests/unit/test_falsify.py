@@ -327,3 +327,84 @@ def test_a_wind_searched_in_V_is_in_V_and_fails_on_its_own():
     assert not _diverges_single(found.radius * (1 - falsify.CHECK_RTOL), found.direction, w)
     with pytest.raises(ValueError, match="wind must be None, a SinusoidalWind or 'V'"):
         falsify.smallest_failure_radius(m, wind="W", T=T, dt=DT)
+
+
+def _settling(t_second, t_third, diverged, t_div, peak, metrics="all"):
+    """A hand-made ensemble result with each run's convergence times (N, 3) per observer."""
+    res = _res(diverged, t_div, [[0.0] * 6] * len(diverged), [[0.0] * 3] * len(diverged), peak=peak)
+    res.metrics = {"second": SimpleNamespace(convergence_t=np.array(t_second, float)),
+                   "third": SimpleNamespace(convergence_t=np.array(t_third, float))}
+    res.settings = {"metrics": metrics}
+    return res
+
+
+def test_the_settle_margin_is_the_peak_scaled_by_the_time_left_after_the_last_observer_settles():
+    B = math.log10(BLOWUP)
+    res = _settling([[1.0, 2.0, 0.5], [1.0, 1.0, 1.0], [np.nan, 1.0, 1.0], [np.nan] * 3],
+                    [[3.0, 0.5, 0.5], [9.0, 1.0, 1.0], [1.0, 1.0, 1.0], [np.nan] * 3],
+                    [False, False, False, True], [np.nan, np.nan, np.nan, 0.25 * 2 * T], [2.0, 10.0, 2.0, np.inf])
+    m = falsify.margins(res, T, "stabilization", kind="settle")
+    assert m[0] == pytest.approx((1 - 3.0 / (2 * T)) * math.log10(BLOWUP / 2.0) / B)  # the latest of six times: 3
+    assert m[1] == pytest.approx((1 - 9.0 / (2 * T)) * math.log10(BLOWUP / 10.0) / B)
+    assert m[2] == pytest.approx(np.nextafter(0.0, 1.0))  # one observer never settled: the least survivor's margin
+    assert m[3] == pytest.approx(-0.75)  # a diverged run's margin is the peak kind's
+    assert np.all(m[:3] > 0) and 0 < m[1] < m[0] <= 1  # later settling, larger peak: nearer to failing
+    with pytest.raises(ValueError, match="metrics='all'"):
+        falsify.margins(_settling(*[[[1.0] * 3]] * 2, [False], [np.nan], [1.0], metrics="peak"), T, kind="settle")
+
+
+def test_the_settle_margin_of_a_real_run_reads_the_convergence_times_of_simulate():
+    from stewart.control import corrected_gains
+    from stewart.metrics import observer_report
+    from stewart.model import derived_model
+    D, K = derived_model(), corrected_gains()
+    setup = falsify.ClaimSetup(D, K=K, T=T, dt=DT, margin="settle")
+    x0 = np.array([0.2, 0.0, 0.15, 0.0, 0.1, 0.0])
+    res = setup.runs(x0[None])
+    assert "metrics" not in res.settings  # the runs track every metric (their settings name only a subset)
+    tr = simulate(D, T=2 * T, dt=DT, x0=x0, K=K, wind=setup.wind, compensate=setup.compensate, record_every=1)
+    rep = observer_report(tr, 1e-2, (T / 2, T))  # simulate_ensemble's default tolerance
+    t_s = max(float(np.nanmax(np.where(np.isnan(rep[o].convergence_t), 2 * T, rep[o].convergence_t)))
+              for o in ("second", "third"))
+    assert 0 < t_s < 2 * T
+    peak = float(res.peak[0])
+    want = (1 - t_s / (2 * T)) * min(1.0, math.log10(BLOWUP / peak) / math.log10(BLOWUP))  # a peak below 1: 1
+    assert setup.score(res)[0] == pytest.approx(want, abs=DT / (2 * T) + 1e-12)
+
+
+def test_the_settle_margin_is_refused_where_it_reads_nothing():
+    with pytest.raises(ValueError, match="margin 'settle' ranks the runs of the stabilization claim"):
+        falsify.ClaimSetup(paper_model(), claim="identification", margin="settle")
+    with pytest.raises(ValueError, match="margin"):
+        falsify.ClaimSetup(paper_model(), margin="final")
+    traj = simulate(paper_model(), T=1.0, dt=DT, x0=np.zeros(6), record_every=1)
+    with pytest.raises(ValueError, match="kind 'settle' reads an ensemble"):
+        falsify.margins(traj, T, kind="settle")
+
+
+def test_the_planes_where_both_wind_axes_drive_one_equation_are_read_off_the_model():
+    from stewart.model import derived_model
+    from stewart.falsify.searches import _two_axis_planes
+    assert _two_axis_planes(paper_model()) == []  # eq. (31): each wind axis drives its own channel
+    # the derived alpha'' = -5.196 (w_x x1 + w_y x3) and beta'' = 2.309 (w_x x3 - w_y x1): both in (x1, x3)
+    assert _two_axis_planes(derived_model()) == [(0, 2)]
+
+
+def test_a_wind_searched_on_the_derived_model_has_a_frequency_per_axis_and_fails_on_its_own():
+    from stewart.control import corrected_gains
+    from stewart.model import derived_model
+    D, K = derived_model(), corrected_gains()
+    setup = falsify.ClaimSetup(D, K=K, T=T, dt=DT, margin="settle")
+    found = falsify.smallest_failure_radius(setup, wind="V", budget=600, seed=0, n_modes=1, r_max=2.0, v0=2.4, w0=2.4)
+    w = found.wind
+    assert isinstance(w, SinusoidalWind) and np.abs(w(np.linspace(0, 2 * T, 20001))).max() <= 2.4 + 1e-12
+    assert found.settings["margin"] == "settle" and found.checked["above"] < 0 <= found.checked["below"]
+
+    def diverges(r):
+        try:
+            simulate(D, T=2 * T, dt=DT, x0=r * found.direction, wind=w, K=K, record_every=1000)
+        except SimulationDiverged:
+            return True
+        return False
+
+    assert diverges(found.radius * (1 + falsify.CHECK_RTOL)) and not diverges(found.radius * (1 - falsify.CHECK_RTOL))
