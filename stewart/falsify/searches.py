@@ -364,6 +364,10 @@ class FailureRadius(Record):
     checked : dict
         The runs at ``radius (1 + 1e-3)`` and ``radius (1 - 1e-3)``: their margins (the first
         negative, the second not).
+    knife_edges : tuple of float, optional
+        Smaller radii the search found failing whose run at ``(1 + 1e-3)`` of them holds: failing
+        sets along a ray thinner than the check, passed over for the best confirmed one (None:
+        there were none).
     interrupted : bool
         Cut short (Ctrl-C): the best so far is kept.
     settings : dict
@@ -380,6 +384,7 @@ class FailureRadius(Record):
     wind: SinusoidalWind | None = optional(default=None, repr=False)
     bracket: tuple = (math.nan, math.nan)
     checked: dict = field(default_factory=dict)
+    knife_edges: tuple | None = optional(default=None)
     interrupted: bool = False
     settings: dict = field(default_factory=dict)
     setup: ClaimSetup | None = unsaved(default=None, repr=False, compare=False)
@@ -537,6 +542,7 @@ class _RadiusSearch:
                               f"smallest failure radius ({setup.claim}{', wind in V' if searched else ''})")
         self.rng = np.random.default_rng(seed)
         self.r, self.z, self.space, self.bracket, self.history = math.inf, None, None, (math.nan, math.nan), []
+        self.found = []  # every improvement: (space, z, bracket), the final check's fallbacks
         self.dims = {"directions": 6, "sines": 9, "winds": 6 + 6 * n_modes}
         # a tone in a channel's plane: z = (a, b, frequency, phase_x, phase_y), x0 along a e_i + b e_j; where one
         # equation is driven by both wind axes, a frequency per axis, z = (a, b, f_x, f_y, phase_x, phase_y), in the
@@ -551,6 +557,11 @@ class _RadiusSearch:
         if space in self.planes:
             return _tone_directions(self.planes[space], Z)
         return Z[:, :6]
+
+    def unit_direction(self, space, z) -> np.ndarray:
+        """The unit direction of search point z in ``space``."""
+        d = self.direction_of(space, z[None])[0]
+        return d / np.linalg.norm(d)
 
     def lift(self, space, z):
         """Search point z of a tones space as the same point of the sines space (its phases wrapped into [0, 1)),
@@ -583,8 +594,7 @@ class _RadiusSearch:
         """Bisect search point z between lo (holds) and hi (fails), to the relative ``width``."""
         while lo > 0 and self.margins(space, z[None], [lo], record=False)[0] < 0:  # the lower end fails too
             hi, lo = lo, (lo * 0.5 if lo > 1e-3 * self.r_max else 0.0)
-        d = self.direction_of(space, z[None])
-        d = d / np.linalg.norm(d)
+        d = self.unit_direction(space, z)[None]
         lo, hi = bisect(lambda x0s, i: self.margins(space, np.repeat(z[None], len(i), 0), np.linalg.norm(x0s, axis=1),
                                                     record=False) < 0, d, [lo], [hi], width)
         return float(lo[0]), float(hi[0])
@@ -597,6 +607,7 @@ class _RadiusSearch:
         if hi < self.r:
             self.r, self.z, self.space, self.bracket = hi, z.copy(), space, (lo, hi)
             self.history.append((self.counter.runs, hi))
+            self.found.append((space, self.z, self.bracket))
 
     def bounds(self, space):
         """The box of ``space``: directions and wrapped phases free, the rest in [0, 1]."""
@@ -728,29 +739,40 @@ class _RadiusSearch:
                                  radii[j]))
         return screened
 
-    def confirm(self, r) -> dict:
-        """The margins of the runs at r (1 + CHECK_RTOL) and r (1 - CHECK_RTOL) along the best point."""
-        m = self.margins(self.space, np.repeat(self.z[None], 2, 0), [r * (1 + CHECK_RTOL), r * (1 - CHECK_RTOL)],
-                         record=False)
+    def confirm(self, space, z, r) -> dict:
+        """The margins of the runs at r (1 + CHECK_RTOL) and r (1 - CHECK_RTOL) along search point z."""
+        m = self.margins(space, np.repeat(z[None], 2, 0), [r * (1 + CHECK_RTOL), r * (1 - CHECK_RTOL)], record=False)
         return {"above": float(m[0]), "below": float(m[1]), "rtol": CHECK_RTOL}
 
     def final_bracket(self):
-        """The final bracket along the best point, to ``rtol``, and its confirmation (:meth:`confirm`).
+        """The final bracket along the best point, to ``rtol``, its confirmation (:meth:`confirm`), and the
+        knife edges passed over.
 
         Where the run at radius (1 - CHECK_RTOL) fails too (holes along the ray: its failing set
-        starts lower down), the ray is bisected again from 0; still failing there is refused.
+        starts lower down), the ray is bisected again from 0; still failing there is refused. Where
+        the run at radius (1 + CHECK_RTOL) holds, the failing set along the ray is thinner than the
+        check (a knife edge: the counterexample, the run at radius (1 + CHECK_RTOL), would hold), and the
+        improvements before it are tried in turn, best first; the first confirmed one is the result
+        (none: the best, unconfirmed).
         """
-        bracket = self.bracket
-        if bracket[1] - bracket[0] > self.rtol * bracket[1]:
-            bracket = self.radius_of(self.space, self.z, *bracket, self.rtol)
-        checked = self.confirm(bracket[1])
-        if checked["below"] < 0:
-            bracket = self.radius_of(self.space, self.z, 0.0, bracket[1] * (1 - CHECK_RTOL), self.rtol)
-            checked = self.confirm(bracket[1])
+        edges, best = [], None
+        for space, z, bracket in reversed(self.found):
+            if bracket[1] - bracket[0] > self.rtol * bracket[1]:
+                bracket = self.radius_of(space, z, *bracket, self.rtol)
+            checked = self.confirm(space, z, bracket[1])
             if checked["below"] < 0:
-                raise RuntimeError(f"smallest_failure_radius: along the direction found the claim fails at "
-                                   f"{bracket[1] * (1 - CHECK_RTOL):.6g} too, with holes below it")
-        return bracket, checked
+                bracket = self.radius_of(space, z, 0.0, bracket[1] * (1 - CHECK_RTOL), self.rtol)
+                checked = self.confirm(space, z, bracket[1])
+                if checked["below"] < 0:
+                    raise RuntimeError(f"smallest_failure_radius: along the direction found the claim fails at "
+                                       f"{bracket[1] * (1 - CHECK_RTOL):.6g} too, with holes below it")
+            best = best or (space, z, bracket, checked)
+            if checked["above"] < 0:
+                self.space, self.z = space, z
+                return bracket, checked, tuple(edges) or None
+            edges.append(bracket[1])
+        self.space, self.z, bracket, checked = best  # none is confirmed: the best, as it stands
+        return bracket, checked, None
 
     def run(self) -> FailureRadius:
         """The search, then its final bracket and check (Ctrl-C keeps the best so far, unchecked)."""
@@ -772,9 +794,9 @@ class _RadiusSearch:
                 self.descend("winds", np.zeros((0, self.dims["winds"])), self.budget)
         except KeyboardInterrupt:
             interrupted = True
-        checked, radius, bracket = {}, self.r, self.bracket
+        checked, radius, bracket, edges = {}, self.r, self.bracket, None
         if self.z is not None and not interrupted:
-            bracket, checked = self.final_bracket()
+            bracket, checked, edges = self.final_bracket()
             radius = bracket[1]
         self.counter.close()
         z, setup = self.z, self.setup
@@ -783,10 +805,12 @@ class _RadiusSearch:
                         wind="V" if self.searched else setup.wind_label,
                         **(dict(v0=self.v0, w0=self.w0, n_modes=self.n_modes, omega_max=self.omega_max)
                            if self.searched else {}), **setup_settings(setup))
-        return FailureRadius(radius=float(radius), direction=np.full(6, np.nan) if z is None else z[:6] / np.linalg.norm(z[:6]),
+        direction = np.full(6, np.nan) if z is None else self.unit_direction(self.space, z)
+        return FailureRadius(radius=float(radius), direction=direction,
                              runs=self.counter.runs, seconds=time.perf_counter() - t0, history=self.history,
                              wind=self.wind_of(self.space, z) if z is not None else setup.wind,
                              bracket=tuple(float(b) for b in bracket), checked=checked, interrupted=interrupted,
+                             knife_edges=None if edges is None else tuple(float(e) for e in edges),
                              settings=settings, setup=setup)
 
 

@@ -207,11 +207,18 @@ class ClaimSetup:
             The runs, with what the margins read (and the physical record on the mechanism).
         """
         return simulate_ensemble(self.model, x0s, T=horizon * self.T, dt=self.dt if dt is None else dt,
-                                 metrics={"identification": "margins"}.get(self.claim, "all" if self.margin == "settle" else "peak"),
+                                 metrics=self.metrics,
                                  wind=self.wind if winds is None else winds, compensate=self.compensate, K=self.K,
                                  plant=self.plant, params=self.params, limits=self.limits,
                                  allow_unstable=self.allow_unstable, window=(self.T / 2, self.T), scheme=scheme,
                                  record_every=record_every, executor=self.executor, workers=self.workers)
+
+    @property
+    def metrics(self) -> str:
+        """What the runs track (:meth:`runs`): ``simulate_ensemble``'s ``metrics``."""
+        if self.claim == "identification":
+            return "margins"
+        return "all" if self.margin == "settle" else "peak"
 
     def score(self, res: EnsembleResult) -> np.ndarray:
         """The margin of the set-up's claim of each run of ``res`` (:func:`~stewart.falsify.margins`).

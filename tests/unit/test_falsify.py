@@ -408,3 +408,29 @@ def test_a_wind_searched_on_the_derived_model_has_a_frequency_per_axis_and_fails
         return False
 
     assert diverges(found.radius * (1 + falsify.CHECK_RTOL)) and not diverges(found.radius * (1 - falsify.CHECK_RTOL))
+
+
+def test_a_knife_edge_is_passed_over_for_the_best_confirmed_failure_radius():
+    from stewart.falsify.searches import _RadiusSearch
+
+    class Island(_RadiusSearch):
+        """Every ray fails on [0.5, 0.5004] (thinner than the check's 1e-3) and from 0.7 on."""
+
+        def margins(self, space, Z, radii, record=True):
+            r = np.asarray(radii, float)
+            return np.where(((r >= 0.5) & (r <= 0.5004)) | (r >= 0.7), -1.0, 1.0)
+
+    def search():
+        return Island(falsify.ClaimSetup(paper_model(), T=T, dt=DT), False, budget=100, seed=0, progress=False,
+                      r_max=1.5, rtol=1e-4, popsize=16, v0=0.6, w0=0.6, n_modes=1, omega_max=20.0, extra=None)
+
+    s = search()
+    d = np.eye(6)
+    s.found = [("directions", d[0], (0.69, 0.71)), ("directions", d[1], (0.499, 0.501))]  # in the order found
+    bracket, checked, edges = s.final_bracket()
+    assert bracket[1] == pytest.approx(0.7, rel=1e-4) and checked["above"] < 0 <= checked["below"]
+    assert edges == pytest.approx((0.5,), rel=1e-4) and np.array_equal(s.z, d[0])
+    s = search()
+    s.found = [("directions", d[1], (0.499, 0.501))]  # nothing confirmed: the best, as it stands
+    bracket, checked, edges = s.final_bracket()
+    assert bracket[1] == pytest.approx(0.5, rel=1e-4) and checked["above"] > 0 and edges is None
