@@ -72,7 +72,9 @@ report: $(VENV)/.stamp
 	$(PY) -m stewart.reproduction.report
 
 ## make bench [PARTS="ensemble ..."]: the engine against C and the searches against PSY-TaLiRo (all parts: about
-## 80 minutes on 2 cores, most of it the falsification race (4 methods, 20 trials, 2 radii); parts: paper derived ensemble platform search falsification startup)
+## 90 minutes on 2 cores, most of it the falsification race (4 methods, 20 trials, 2 radii); parts: paper derived
+## ensemble platform heldout search falsification startup; heldout, notebook 10's platform searches against
+## held-out checks, about 10 minutes)
 bench: $(VENV)/.stamp
 	$(PY) -m benchmarks.run $(PARTS)
 

@@ -614,6 +614,57 @@ def part_platform() -> None:
           f"{b.others['physical'].n_failed}")
 
 
+def _held_out_directions(d0, rng, n: int, deg: float) -> np.ndarray:
+    """``n`` unit directions uniform in the cap of ``deg`` degrees around the unit vector ``d0`` (deg >= 180: the
+    whole sphere)."""
+    if deg >= 180:
+        d = rng.normal(size=(n, 6))
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+    v = rng.normal(size=(n, 6))
+    v -= (v @ d0)[:, None] * d0
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    angle = np.radians(deg) * np.sqrt(rng.uniform(size=n))  # uniform over the cap's disc, to first order
+    return np.cos(angle)[:, None] * d0 + np.sin(angle)[:, None] * v
+
+
+def part_heldout() -> None:
+    """Notebook 10's platform searches against held-out checks (issue 39's 0.5 %): sampling evidence, no bound.
+
+    Rung (iv)'s compensated smallest failure radius (the mechanism, 400 runs, seed 0) against the failure
+    radius along 256 uniform directions and 4 x 64 in caps of 1-20 degrees around the direction it found,
+    drawn from seeds no search uses; rung (iii)'s wind (2,000 runs, seed 0) against three searches of 8,000
+    runs from other seeds, their confirmed radii and the knife edges they passed over. About 10 minutes.
+    """
+    from stewart import falsify
+    from stewart.parameters import PhysicalLimits
+
+    D, K = derived_model(), control.corrected_gains()
+    mech = falsify.ClaimSetup(D, K=K, T=35.0, dt=1e-4, plant="nonlinear", limits=PhysicalLimits(tilt_max_deg=90.0))
+    found = falsify.smallest_failure_radius(mech, budget=400, seed=0, r_max=1.5, rtol=1e-3)
+    r0, d0 = found.radius, found.direction
+    print(f"held-out checks of notebook 10 (sampling evidence, not bounds); rung (iv), the mechanism, compensated: "
+          f"the search's {r0:.5f} in {found.runs} runs")
+    rng = np.random.default_rng(12345)  # no search draws from this seed
+    for deg, n in ((180, 256), (1, 64), (3, 64), (8, 64), (20, 64)):
+        d = _held_out_directions(d0, rng, n, deg)
+        t0 = time.perf_counter()
+        r = falsify.failure_radius(mech, d, r_max=1.2 if deg >= 180 else 1.2 * r0, rtol=1e-4,
+                                   scan=12 if deg >= 180 else 6)
+        least = float(np.min(r))
+        where = "uniform on the sphere" if deg >= 180 else f"within {deg:g} deg of its direction"
+        print(f"  {n} directions {where}: least {least:.5f} ({(r0 / least - 1) * 100:+.2f} % from the search's), "
+              f"{int(np.isfinite(r).sum())} fail, {time.perf_counter() - t0:.0f} s")
+    lin = falsify.ClaimSetup(D, K=K, T=35.0, dt=1e-4, margin="settle")
+    wind = dict(wind="V", r_max=1.5, rtol=1e-3, n_modes=1)
+    ours = falsify.smallest_failure_radius(lin, budget=2000, seed=0, **wind)
+    print(f"rung (iii), the derived linear model, a wind in V: the search's {ours.radius:.5f} in {ours.runs} runs")
+    for seed in (1, 2, 3):
+        other = falsify.smallest_failure_radius(lin, budget=8000, seed=seed, **wind)
+        edges = ", ".join(f"{e:.5f}" for e in other.knife_edges or ()) or "none"
+        print(f"  8,000 runs, seed {seed}: {other.radius:.5f} ({(ours.radius / other.radius - 1) * 100:+.2f} % from "
+              f"the search's), knife edges passed over: {edges}")
+
+
 def part_search() -> None:
     """The worst-case search's runs per second against simulate_ensemble on the same populations."""
     print("\n".join(_search_lines(T_BENCH, DT_BENCH)))
@@ -634,7 +685,7 @@ def part_startup() -> None:
 
 #: The parts of the bench, in the order a whole run prints them (``make bench PARTS="ensemble"``: some of them).
 PARTS = {"paper": part_paper, "derived": part_derived, "ensemble": part_ensemble, "platform": part_platform,
-         "search": part_search, "falsification": part_falsification, "startup": part_startup}
+         "heldout": part_heldout, "search": part_search, "falsification": part_falsification, "startup": part_startup}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -644,7 +695,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("parts", nargs="*", metavar="PART",
                     help=f"parts to run, in their order ({', '.join(PARTS)}); all by default. Each part measures "
                          "its own baselines, so its ratios stand alone. The falsification race takes most of a "
-                         "whole run (about 80 minutes on 2 cores); the ensemble part about a minute")
+                         "whole run (about 90 minutes on 2 cores); the ensemble part about a minute")
     args = ap.parse_args(argv)
     unknown = [p for p in args.parts if p not in PARTS]
     if unknown:

@@ -49,9 +49,9 @@ def margins(res, T: float, claim: str = "stabilization", id_tol: float = ID_TOL,
       of x0 that shrinks exponentially with the time a run lingers there, so along a ray the margin
       falls from about log10(BLOWUP / 2) to below 0 in one step of any grid (notebook 09, section 3);
       away from it the margin descends toward the failing set where the final one is flat.
-    * ``kind="settle"``: for a run that survives, ``(1 - t_s / 2T) log10(BLOWUP / peak) / log10(BLOWUP)``,
+    * ``kind="settle"``: for a run that survives, ``(1 - t_s / 2T) min(1, log10(BLOWUP / peak) / log10(BLOWUP))``,
       t_s the latest convergence time of the observers' velocity errors (2T where one has not
-      converged); a diverged run's as for ``"peak"``. It needs runs that track every metric
+      converged: the least positive margin); a diverged run's as for ``"peak"``. It needs runs that track every metric
       (``metrics="all"``). A run near the basin's boundary lingers there before it settles, so t_s
       grows toward 2T as x0 nears the failing set, and the margin falls toward 0 from above. Where the
       wind enters only through the state (Gw = 0: the derived model, whose wind is parametric), the

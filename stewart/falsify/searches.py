@@ -670,7 +670,7 @@ class _RadiusSearch:
             self.advance(_Front(space, self.z, self.r), stop_runs)
 
     def tones(self, stop_runs):
-        """Single tones in the planes of :meth:`screen`, raced by successive halving.
+        """Single tones in the planes of :meth:`screen_tones` or :meth:`screen_pairs`, raced by successive halving.
 
         A resonance is narrow and the plant has several (a tone near a channel's frequency, one near
         twice it), and the one that fails earliest at r_max need not fail from the smallest radius;
@@ -721,16 +721,18 @@ class _RadiusSearch:
         uniform points (its direction in the plane, two frequencies, two phases) runs at each of
         :data:`PAIR_SCREEN_RADII` (times r_max), all in one ensemble per plane, and each failing
         point is ranked by the least radius at which it fails, then by its margin there: ``((r,
-        margin), space, z, the radius below, r)``. Directions d and -d are one (the loop is odd in
-        (x, x-hat)), so the angle in the plane is drawn in [0, pi).
+        margin), space, z, the radius below, r)``. Where the wind enters only through the state (Gw = 0)
+        the loop is odd in (x, x-hat), so directions d and -d are one, and the angle in the plane is
+        drawn in [0, pi); in [0, 2 pi) otherwise.
         """
         radii = self.r_max * PAIR_SCREEN_RADII
+        span = np.pi if not np.any(self.setup.model.Gw) else 2.0 * np.pi
         screened = []
         for space in self.planes:
             n = min(int(PAIR_SCREEN_SHARE * self.budget), stop_runs - self.counter.runs) // len(radii)
             if n < 1:
                 break
-            angle = self.rng.uniform(0.0, np.pi, n)
+            angle = self.rng.uniform(0.0, span, n)
             Z = np.column_stack([np.cos(angle), np.sin(angle), self.rng.uniform(size=(n, 4))])
             m = self.margins(space, np.repeat(Z, len(radii), axis=0), np.tile(radii, n)).reshape(n, len(radii))
             for i in np.flatnonzero(np.any(m < 0, axis=1)):

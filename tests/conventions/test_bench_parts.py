@@ -22,7 +22,7 @@ def test_the_parts_named_run_in_the_bench_order_and_none_runs_them_all(monkeypat
     assert ran == ["ensemble", "startup"]
     ran.clear()
     run.main([])
-    assert ran == ["paper", "derived", "ensemble", "platform", "search", "falsification", "startup"]
+    assert ran == ["paper", "derived", "ensemble", "platform", "heldout", "search", "falsification", "startup"]
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc: make bench cannot build its C baselines here")
