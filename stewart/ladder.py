@@ -25,7 +25,7 @@ from .records import Record, unsaved
 from .settings import X0_PAPER, spectral_abscissa
 from .simulation import simulate
 
-__all__ = ["Rung", "UnstableRung", "rung", "rungs", "MECHANISM_RUN_COST", "unstable_rung", "ladder_rows", "counterexample_run", "both_plants"]
+__all__ = ["Rung", "UnstableRung", "rung", "unstable_rung", "ladder_rows", "counterexample_run", "both_plants"]
 
 
 @dataclass(frozen=True)
@@ -78,8 +78,7 @@ def rung(name: str, setup: falsify.ClaimSetup, *, mu: float, n_basin: int, radiu
     identification, every counterexample rechecked.
 
     The four searches are independent, and each of the smaller ones is a call of one population at a
-    time: ``workers`` of them run side by side in threads (the engine releases the GIL). :func:`rungs`
-    runs several rungs' searches in one pool.
+    time: ``workers`` of them run side by side in threads (the engine releases the GIL).
 
     Parameters
     ----------
@@ -115,62 +114,9 @@ def rung(name: str, setup: falsify.ClaimSetup, *, mu: float, n_basin: int, radiu
     Rung
         The rung's numbers and the searches that gave them.
     """
-    return rungs(dict(name=name, setup=setup, mu=mu, n_basin=n_basin, radius_budget=radius_budget,
-                      wind_budget=wind_budget, r_max=r_max, rtol=rtol, v0=v0, w0=w0, n_modes=n_modes,
-                      omega_max=omega_max, seed=seed, progress=progress), workers=workers)[0]
-
-
-def rungs(*plans: dict, workers: int = 2) -> list:
-    """Search several rungs in one pool: each plan holds :func:`rung`'s arguments but ``workers``.
-
-    Each rung's searches are independent, and so are the rungs': all of them go to one pool of
-    ``workers`` threads, the costliest first (its runs, a run of the mechanism counted as
-    :data:`MECHANISM_RUN_COST` runs of a linear model), so that no core idles at the end of one rung
-    while another's searches wait. Each search is one thread's and seeded on its own, so the order
-    changes no result.
-
-    Parameters
-    ----------
-    *plans : dict
-        One per rung: ``name``, ``setup`` and :func:`rung`'s keywords (``mu``, ``n_basin``,
-        ``radius_budget``, ``wind_budget`` required).
-    workers : int
-        Searches run side by side.
-
-    Returns
-    -------
-    list of Rung
-        In the order of ``plans``.
-    """
-    workers = check.integer("workers", workers, minimum=1)
-    planned = [_plan(workers=workers, **p) for p in plans]
-    jobs = sorted(((cost, i, k, job) for i, p in enumerate(planned) for k, (cost, job) in p["jobs"].items()),
-                  key=lambda j: -j[0])
-    with cf.ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = {(i, k): pool.submit(job) for _, i, k, job in jobs}
-        found = [{k: futures[i, k].result() for k in p["jobs"]} for i, p in enumerate(planned)]
-        later = {(i, k): pool.submit(falsify.recheck, f[k]) for i, f in enumerate(found)
-                 for k in ("smallest", "smallest_nominal", "wind") if f[k].checked}
-        idents = [pool.submit(_identification, p["setup"]) for p in planned]
-        rechecks = [{k: later[i, k].result() for k in ("smallest", "smallest_nominal", "wind") if (i, k) in later}
-                    for i in range(len(planned))]
-        idents = [f.result() for f in idents]
-    return [Rung(name=p["name"], abscissa=spectral_abscissa(p["setup"].model, p["setup"].K), identification=ident,
-                 rechecks=rc, settings=p["settings"], setup=p["setup"], **f)
-            for p, f, rc, ident in zip(planned, found, rechecks, idents)]
-
-
-#: What a run of the mechanism costs in runs of a linear model, to order :func:`rungs`' searches
-#: (`make bench PARTS=platform`: 4.97x per run-step); the order changes no result.
-MECHANISM_RUN_COST = 5
-
-
-def _plan(*, name: str, setup: falsify.ClaimSetup, mu: float, n_basin: int, radius_budget: int, wind_budget: int,
-          r_max: float = 1.5, rtol: float = 1e-3, v0: float = 0.6, w0: float = 0.6, n_modes: int = 1,
-          omega_max: float = 20.0, seed: int = 0, workers: int = 2, progress: bool = False) -> dict:
-    """One rung's searches, each with its cost in linear runs, and its settings (:func:`rungs`)."""
     if not isinstance(setup, falsify.ClaimSetup):
         raise TypeError(f"setup must be a falsify.ClaimSetup, got {type(setup).__name__}")
+    workers = check.integer("workers", workers, minimum=1)
     radius = dict(budget=radius_budget, seed=seed, r_max=r_max, rtol=rtol, progress=progress)
     also = ("physical",) if setup.plant == "nonlinear" else ()
     # side by side, each search's populations (16 runs) fill one block of lanes on one thread
@@ -178,23 +124,22 @@ def _plan(*, name: str, setup: falsify.ClaimSetup, mu: float, n_basin: int, radi
     # a wind that enters only through the state (Gw = 0, the derived model's) leaves the survivors' peaks flat: their
     # settling times rank them (falsify.margins, kind "settle"; docs/performance.md)
     windy = alone.replace(margin="settle") if not np.any(setup.model.Gw) and setup.claim == "stabilization" else alone
-    per_run = MECHANISM_RUN_COST if setup.plant == "nonlinear" else 1
-    jobs = {"smallest": (radius_budget, lambda: falsify.smallest_failure_radius(alone, **radius)),
-            "smallest_nominal": (radius_budget,
-                                 lambda: falsify.smallest_failure_radius(alone, compensate=False, **radius)),
-            "wind": (wind_budget, lambda: falsify.smallest_failure_radius(
-                windy, wind="V", v0=v0, w0=w0, n_modes=n_modes, omega_max=omega_max, **dict(radius, budget=wind_budget))),
-            "basin": (n_basin, lambda: falsify.basin(setup, mu, n_basin, seed=seed, also=also))}
-    return dict(name=name, setup=setup, jobs={k: (runs * per_run, job) for k, (runs, job) in jobs.items()},
-                settings=dict(mu=mu, n_basin=n_basin, radius_budget=radius_budget, wind_budget=wind_budget, r_max=r_max,
-                              rtol=rtol, seed=seed, plant=setup.plant, model=setup.model.name))
-
-
-def _identification(setup: falsify.ClaimSetup) -> float:
-    """The largest identification error of observer (14) over (T/2, T) from Section VI's x0 (NaN: it diverges)."""
+    jobs = {"smallest": lambda: falsify.smallest_failure_radius(alone, **radius),
+            "smallest_nominal": lambda: falsify.smallest_failure_radius(alone, compensate=False, **radius),
+            "wind": lambda: falsify.smallest_failure_radius(windy, wind="V", v0=v0, w0=w0, n_modes=n_modes,
+                                                            omega_max=omega_max, **dict(radius, budget=wind_budget)),
+            "basin": lambda: falsify.basin(setup, mu, n_basin, seed=seed, also=also)}
+    with cf.ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {k: pool.submit(job) for k, job in jobs.items()}
+        found = {k: f.result() for k, f in futures.items()}
+    rechecks = {k: falsify.recheck(found[k]) for k in ("smallest", "smallest_nominal", "wind") if found[k].checked}
     tr = simulate(setup.model, T=setup.T, dt=setup.dt, x0=X0_PAPER, K=setup.K, plant=setup.plant, params=setup.params,
                   record_every=10, throw=False)
-    return math.nan if tr.diverged else float(np.max(observer_report(tr, 1e-2, (setup.T / 2, setup.T))["third"].identification))
+    ident = math.nan if tr.diverged else float(np.max(observer_report(tr, 1e-2, (setup.T / 2, setup.T))["third"].identification))
+    return Rung(name=name, abscissa=spectral_abscissa(setup.model, setup.K), identification=ident, rechecks=rechecks,
+                settings=dict(mu=mu, n_basin=n_basin, radius_budget=radius_budget, wind_budget=wind_budget, r_max=r_max,
+                              rtol=rtol, seed=seed, plant=setup.plant, model=setup.model.name),
+                setup=setup, **found)
 
 
 @dataclass(frozen=True)

@@ -434,23 +434,3 @@ def test_a_knife_edge_is_passed_over_for_the_best_confirmed_failure_radius():
     s.found = [("directions", d[1], (0.499, 0.501))]  # nothing confirmed: the best, as it stands
     bracket, checked, edges = s.final_bracket()
     assert bracket[1] == pytest.approx(0.5, rel=1e-4) and checked["above"] > 0 and edges is None
-
-
-def test_rungs_in_one_pool_give_what_each_rung_gives_alone():
-    from stewart import ladder
-    from stewart.control import corrected_gains
-    from stewart.model import derived_model
-    small = dict(mu=0.9, n_basin=32, radius_budget=100, wind_budget=120, r_max=1.5, rtol=1e-3, seed=0)
-    plans = [dict(name="eq. (31)", setup=falsify.ClaimSetup(paper_model(), T=T, dt=DT, wind=STRONG.scaled(0.5)), **small),
-             dict(name="derived", setup=falsify.ClaimSetup(derived_model(), K=corrected_gains(), T=T, dt=DT), **small)]
-    together = ladder.rungs(*plans, workers=2)
-    for plan, got in zip(plans, together):
-        alone = ladder.rung(plan.pop("name"), plan.pop("setup"), workers=1, **plan)
-        assert got.name == alone.name
-        for k in ("smallest", "smallest_nominal", "wind"):
-            assert getattr(got, k).radius == getattr(alone, k).radius
-            np.testing.assert_array_equal(getattr(got, k).direction, getattr(alone, k).direction)
-        np.testing.assert_array_equal(got.basin.margin, alone.basin.margin)
-        assert got.rechecks.keys() == alone.rechecks.keys()
-        assert got.identification == alone.identification or (math.isnan(got.identification)
-                                                               and math.isnan(alone.identification))
