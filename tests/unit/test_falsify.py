@@ -85,9 +85,9 @@ def test_V_bounds_w_but_not_its_rate():
         assert rate == pytest.approx(0.6 * Om, rel=1e-3)
 
 
-def _diverges_single(r, d, wind=STRONG):
+def _diverges_single(r, d, wind=STRONG, model=None, K=None):
     try:
-        simulate(paper_model(), T=2 * T, dt=DT, x0=r * d, wind=wind, record_every=1000)
+        simulate(paper_model() if model is None else model, T=2 * T, dt=DT, x0=r * d, wind=wind, K=K, record_every=1000)
     except SimulationDiverged:
         return True
     return False
@@ -350,7 +350,7 @@ def test_the_settle_margin_is_the_peak_scaled_by_the_time_left_after_the_last_ob
     assert m[3] == pytest.approx(-0.75)  # a diverged run's margin is the peak kind's
     assert np.all(m[:3] > 0) and 0 < m[1] < m[0] <= 1  # later settling, larger peak: nearer to failing
     with pytest.raises(ValueError, match="metrics='all'"):
-        falsify.margins(_settling(*[[[1.0] * 3]] * 2, [False], [np.nan], [1.0], metrics="peak"), T, kind="settle")
+        falsify.margins(_settling([[1.0] * 3], [[1.0] * 3], [False], [np.nan], [1.0], metrics="peak"), T, kind="settle")
 
 
 def test_the_settle_margin_of_a_real_run_reads_the_convergence_times_of_simulate():
@@ -399,15 +399,9 @@ def test_a_wind_searched_on_the_derived_model_has_a_frequency_per_axis_and_fails
     w = found.wind
     assert isinstance(w, SinusoidalWind) and np.abs(w(np.linspace(0, 2 * T, 20001))).max() <= 2.4 + 1e-12
     assert found.settings["margin"] == "settle" and found.checked["above"] < 0 <= found.checked["below"]
-
-    def diverges(r):
-        try:
-            simulate(D, T=2 * T, dt=DT, x0=r * found.direction, wind=w, K=K, record_every=1000)
-        except SimulationDiverged:
-            return True
-        return False
-
-    assert diverges(found.radius * (1 + falsify.CHECK_RTOL)) and not diverges(found.radius * (1 - falsify.CHECK_RTOL))
+    r, d = found.radius, found.direction
+    assert _diverges_single(r * (1 + falsify.CHECK_RTOL), d, w, D, K)
+    assert not _diverges_single(r * (1 - falsify.CHECK_RTOL), d, w, D, K)
 
 
 def test_a_knife_edge_is_passed_over_for_the_best_confirmed_failure_radius():
